@@ -1,0 +1,242 @@
+"""Robots from ``example-robot-data``: controlled upper-body joints, locked rest, limits.
+
+The pelvis is fixed in the world (upper-body motion, no balance: as in the paper). Every joint
+that is not controlled is locked at the SRDF ``half_sitting`` posture (or zero), and the
+resulting reduced :class:`pinocchio.Model` carries the enforced limits and the actuator inertia
+``I`` of eq. (6) as Pinocchio's ``armature``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from splinemotion.errors import UserError
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    """Frames of one arm used by the retargeting: joint centres and a point on the hand."""
+
+    side: str  # "left" or "right"
+    shoulder: str
+    elbow: str
+    wrist: str
+    hand: str
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Where a bundled robot's files are and which joints drive its upper body."""
+
+    name: str
+    urdf: str  # relative to the example-robot-data robots folder
+    srdf: str | None
+    upper_body: tuple[str, ...]  # default controlled joints: torso, arms, head
+    torso_frame: str
+    head_frame: str | None
+    arms: tuple[ArmSpec, ArmSpec]
+
+
+def _arm_joints(prefix: str, count: int, suffix: str = "_joint") -> tuple[str, ...]:
+    return tuple(f"{prefix}{i}{suffix}" for i in range(1, count + 1))
+
+
+ROBOTS: dict[str, RobotSpec] = {
+    "talos": RobotSpec(
+        name="talos",
+        urdf="talos_data/robots/talos_reduced.urdf",
+        srdf="talos_data/srdf/talos.srdf",
+        upper_body=("torso_1_joint", "torso_2_joint", *_arm_joints("arm_left_", 7),
+                    *_arm_joints("arm_right_", 7), "head_1_joint", "head_2_joint"),
+        torso_frame="torso_2_link",
+        head_frame="head_2_link",
+        arms=(ArmSpec("left", "arm_left_2_link", "arm_left_4_link", "arm_left_7_link",
+                      "gripper_left_base_link"),
+              ArmSpec("right", "arm_right_2_link", "arm_right_4_link", "arm_right_7_link",
+                      "gripper_right_base_link")),
+    ),
+    "romeo": RobotSpec(
+        name="romeo",
+        urdf="romeo_description/urdf/romeo.urdf",
+        srdf="romeo_description/srdf/romeo.srdf",
+        upper_body=("TrunkYaw",
+                    *(f"L{j}" for j in ("ShoulderPitch", "ShoulderYaw", "ElbowRoll", "ElbowYaw",
+                                        "WristRoll", "WristYaw", "WristPitch")),
+                    *(f"R{j}" for j in ("ShoulderPitch", "ShoulderYaw", "ElbowRoll", "ElbowYaw",
+                                        "WristRoll", "WristYaw", "WristPitch")),
+                    "NeckYaw", "NeckPitch", "HeadPitch", "HeadRoll"),
+        torso_frame="torso",
+        head_frame="HeadRoll",
+        arms=(ArmSpec("left", "LShoulderPitch", "LElbowRoll", "l_wrist", "l_gripper"),
+              ArmSpec("right", "RShoulderPitch", "RElbowRoll", "r_wrist", "r_gripper")),
+    ),
+    "g1": RobotSpec(
+        name="g1",
+        urdf="g1_description/urdf/g1_29dof_rev_1_0.urdf",
+        srdf=None,
+        upper_body=("waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint",
+                    *(f"left_{j}_joint" for j in ("shoulder_pitch", "shoulder_roll",
+                                                  "shoulder_yaw", "elbow", "wrist_roll",
+                                                  "wrist_pitch", "wrist_yaw")),
+                    *(f"right_{j}_joint" for j in ("shoulder_pitch", "shoulder_roll",
+                                                   "shoulder_yaw", "elbow", "wrist_roll",
+                                                   "wrist_pitch", "wrist_yaw"))),
+        torso_frame="torso_link",
+        head_frame=None,  # the G1 head is rigidly fixed to the torso
+        arms=(ArmSpec("left", "left_shoulder_roll_joint", "left_elbow_joint",
+                      "left_wrist_pitch_joint", "left_rubber_hand"),
+              ArmSpec("right", "right_shoulder_roll_joint", "right_elbow_joint",
+                      "right_wrist_pitch_joint", "right_rubber_hand")),
+    ),
+}
+
+LIMIT_FIELDS = ("lower", "upper", "velocity", "effort", "armature")
+
+
+@cache
+def robots_directory() -> Path:
+    """The installed ``cmeel.prefix/share/example-robot-data/robots`` folder."""
+    for entry in sys.path:
+        candidate = Path(entry) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+        if candidate.is_dir():
+            return candidate
+    raise UserError("example-robot-data is not installed: pip install example-robot-data")
+
+
+def robot_spec(name: str) -> RobotSpec:
+    try:
+        return ROBOTS[name]
+    except KeyError:
+        raise UserError(f"unknown robot {name!r}; valid robots: {', '.join(sorted(ROBOTS))}") \
+            from None
+
+
+@dataclass
+class Robot:
+    """A robot reduced to its controlled joints, with the limits a run enforces."""
+
+    spec: RobotSpec
+    model: pin.Model  # reduced model; armature = actuator inertia I of eq. (6)
+    full_model: pin.Model
+    joint_names: list[str]
+    locked_joint_names: list[str]
+    locked_joint_values: np.ndarray
+    position_lower: np.ndarray
+    position_upper: np.ndarray
+    velocity_limit: np.ndarray
+    torque_limit: np.ndarray
+    data: pin.Data = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.data = self.model.createData()
+
+    @property
+    def armature(self) -> np.ndarray:
+        return np.array(self.model.armature)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    def frame_id(self, name: str) -> int:
+        if not self.model.existFrame(name):
+            raise UserError(f"robot {self.spec.name!r} has no frame {name!r}")
+        return self.model.getFrameId(name)
+
+    def full_configuration(self, q: np.ndarray) -> np.ndarray:
+        """The full model's configuration with the controlled joints at ``q``."""
+        full = np.array(self.reference_configuration)
+        for name, value in zip(self.joint_names, np.atleast_1d(q), strict=True):
+            full[self.full_model.joints[self.full_model.getJointId(name)].idx_q] = value
+        return full
+
+    @property
+    def reference_configuration(self) -> np.ndarray:
+        q = pin.neutral(self.full_model)
+        for name, value in zip(self.locked_joint_names, self.locked_joint_values, strict=True):
+            q[self.full_model.joints[self.full_model.getJointId(name)].idx_q] = value
+        return q
+
+
+def _check_names(kind: str, names: Sequence[str], valid: Sequence[str], robot: str) -> None:
+    unknown = [n for n in names if n not in valid]
+    if unknown:
+        raise UserError(f"unknown {kind} {unknown[0]!r} for robot {robot!r}; "
+                        f"valid: {', '.join(valid)}")
+
+
+def _full_model(spec: RobotSpec) -> tuple[pin.Model, np.ndarray]:
+    """Fixed-base model with rotor armature from the SRDF, and the rest posture."""
+    root = robots_directory()
+    model = pin.buildModelFromUrdf(str(root / spec.urdf))
+    rest = pin.neutral(model)
+    if spec.srdf is not None:
+        srdf = str(root / spec.srdf)
+        if "<rotor_params>" in Path(srdf).read_text():
+            pin.loadRotorParameters(model, srdf, False)
+            model.armature = model.rotorInertia * model.rotorGearRatio**2
+        pin.loadReferenceConfigurations(model, srdf, False)
+        if "half_sitting" in model.referenceConfigurations:
+            rest = np.array(model.referenceConfigurations["half_sitting"])
+    return model, rest
+
+
+def load_robot(name: str, joints: Sequence[str] | None = None,
+               overrides: Mapping[str, Mapping[str, float]] | None = None,
+               velocity_scale: float = 1.0, torque_scale: float = 1.0) -> Robot:
+    """Load a bundled robot, controlling ``joints`` (default: its upper body).
+
+    ``overrides`` maps a joint to any of ``lower``, ``upper``, ``velocity``, ``effort`` (URDF
+    units) and ``armature`` (kg m^2); the scale factors then multiply the velocity and torque
+    limits (e.g. ``torque_scale=0.5`` as in the paper's Fig. 6).
+    """
+    spec = robot_spec(name)
+    full, rest = _full_model(spec)
+    movable = [full.names[i] for i in range(1, full.njoints) if full.joints[i].nv > 0]
+    joints = list(spec.upper_body if joints is None else joints)
+    _check_names("joint", joints, movable, name)
+    if len(set(joints)) != len(joints):
+        raise UserError(f"joint list for robot {name!r} repeats a joint")
+    for joint in joints:
+        if full.joints[full.getJointId(joint)].nq != 1:
+            raise UserError(f"joint {joint!r} of {name!r} has {full.joints[full.getJointId(joint)].nq}"
+                            " configuration variables; only 1-dof joints can be controlled")
+    joints.sort(key=full.getJointId)  # tree order: the order of the reduced model's dofs
+    locked = [n for n in movable if n not in joints]
+    locked_ids = [full.getJointId(n) for n in locked]
+    model = pin.buildReducedModel(full, locked_ids, rest)
+    idx = np.array([model.joints[model.getJointId(n)].idx_v for n in joints])
+
+    lower = np.array(model.lowerPositionLimit)[idx]
+    upper = np.array(model.upperPositionLimit)[idx]
+    velocity = np.array(model.velocityLimit)[idx]
+    effort = np.array(model.effortLimit)[idx]
+    armature = np.array(model.armature)[idx]
+    for joint, values in (overrides or {}).items():
+        _check_names("joint in limit overrides", [joint], joints, name)
+        _check_names(f"limit field for joint {joint!r}", list(values), LIMIT_FIELDS, name)
+        j = joints.index(joint)
+        for key, value in values.items():
+            {"lower": lower, "upper": upper, "velocity": velocity, "effort": effort,
+             "armature": armature}[key][j] = float(value)
+    for label, scale in (("velocity_scale", velocity_scale), ("torque_scale", torque_scale)):
+        if not scale > 0:
+            raise UserError(f"{label} must be > 0, got {scale}")
+    if np.any(lower > upper):
+        j = int(np.argmax(lower > upper))
+        raise UserError(f"joint {joints[j]!r}: lower limit {lower[j]} is above upper {upper[j]}")
+    if np.any(velocity <= 0) or np.any(effort <= 0):
+        j = int(np.argmax((velocity <= 0) | (effort <= 0)))
+        raise UserError(f"joint {joints[j]!r} of {name!r} has no velocity/effort limit in its "
+                        "URDF; give one in the limit overrides")
+    model.armature[idx] = armature
+    locked_values = np.array([rest[full.joints[i].idx_q] for i in locked_ids])
+    return Robot(spec, model, full, joints, locked, locked_values, lower, upper,
+                 velocity * velocity_scale, effort * torque_scale)

@@ -1,0 +1,83 @@
+"""Robot loading from example-robot-data: joints, locking, limits, armature."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from splinemotion.errors import UserError
+from splinemotion.robot import ROBOTS, load_robot, robots_directory
+
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_default_upper_body(name):
+    robot = load_robot(name)
+    spec = ROBOTS[name]
+    assert sorted(robot.joint_names) == sorted(spec.upper_body)
+    assert robot.model.nv == robot.n_joints == len(spec.upper_body)
+    # reduced model dofs are in joint_names order
+    assert [robot.model.names[i] for i in range(1, robot.model.njoints)] == robot.joint_names
+    assert len(robot.locked_joint_names) + robot.n_joints == robot.full_model.nv
+    for frame in (spec.torso_frame, spec.head_frame, *(f for a in spec.arms
+                                                       for f in (a.shoulder, a.elbow, a.wrist,
+                                                                 a.hand))):
+        if frame is not None:
+            robot.frame_id(frame)
+
+
+def test_talos_limits_come_from_the_urdf():
+    robot = load_robot("talos")
+    j = robot.joint_names.index("arm_left_4_joint")
+    assert robot.position_lower[j] == pytest.approx(-2.356, abs=1e-3)
+    assert robot.position_upper[j] == pytest.approx(0.0)
+    assert robot.velocity_limit[j] == pytest.approx(4.58)
+    assert robot.torque_limit[j] == pytest.approx(17.86)
+    # rotor inertia 1e-5 kg m^2 with gear ratio 100 in talos.srdf
+    assert robot.armature[j] == pytest.approx(0.1)
+
+
+def test_locked_joints_hold_the_half_sitting_posture():
+    robot = load_robot("talos")
+    model = robot.full_model
+    pin.loadReferenceConfigurations(model, str(robots_directory() / ROBOTS["talos"].srdf))
+    half = model.referenceConfigurations["half_sitting"]
+    knee = robot.locked_joint_names.index("leg_left_4_joint")
+    assert robot.locked_joint_values[knee] == pytest.approx(half[model.joints[
+        model.getJointId("leg_left_4_joint")].idx_q])
+    # the reduced model's kinematics equal the full model's at the reference posture
+    q = np.random.default_rng(0).uniform(-0.5, 0.5, robot.n_joints)
+    full_q = robot.full_configuration(q)
+    data_full = model.createData()
+    pin.framesForwardKinematics(model, data_full, full_q)
+    pin.framesForwardKinematics(robot.model, robot.data, q)
+    fid = "gripper_left_base_link"
+    assert np.allclose(robot.data.oMf[robot.model.getFrameId(fid)].translation,
+                       data_full.oMf[model.getFrameId(fid)].translation, atol=1e-12)
+
+
+def test_overrides_and_scales():
+    base = load_robot("talos")
+    robot = load_robot("talos", overrides={"head_1_joint": {"velocity": 0.5, "armature": 0.02}},
+                       velocity_scale=0.8, torque_scale=0.5)
+    j = robot.joint_names.index("head_1_joint")
+    assert robot.velocity_limit[j] == pytest.approx(0.4)
+    assert robot.armature[j] == pytest.approx(0.02)
+    assert np.allclose(robot.torque_limit, 0.5 * base.torque_limit)
+
+
+def test_custom_joint_subset_any_order():
+    robot = load_robot("g1", joints=["left_elbow_joint", "waist_yaw_joint"])
+    assert robot.joint_names == ["waist_yaw_joint", "left_elbow_joint"]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    (dict(name="atlas"), "unknown robot 'atlas'; valid robots: g1, romeo, talos"),
+    (dict(name="talos", joints=["arm_left_9_joint"]), "unknown joint 'arm_left_9_joint'"),
+    (dict(name="talos", overrides={"nope": {"velocity": 1}}), "unknown joint in limit overrides"),
+    (dict(name="talos", overrides={"head_1_joint": {"speed": 1}}), "unknown limit field"),
+    (dict(name="talos", torque_scale=0), "torque_scale must be > 0"),
+    (dict(name="talos", overrides={"head_1_joint": {"lower": 2}}), "lower limit 2.0 is above"),
+])
+def test_bad_input_names_what_is_allowed(kwargs, message):
+    name = kwargs.pop("name")
+    with pytest.raises(UserError, match=message.replace("(", r"\(")):
+        load_robot(name, **kwargs)
