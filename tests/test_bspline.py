@@ -138,9 +138,10 @@ def test_least_squares_is_optimal():
 def test_choose_rate_meets_threshold_and_is_minimal():
     t, theta = sine_data()
     rate = bspline.choose_rate(t, theta, 1e-2)
-    assert bspline.tracking_error(bspline.decompose_redundant(t, theta, rate), t, theta).max() <= 1e-2
-    assert bspline.tracking_error(bspline.decompose_redundant(t, theta, rate - 1), t,
-                                  theta).max() > 1e-2
+    def worst(r):
+        return bspline.tracking_error(bspline.decompose_redundant(t, theta, r), t, theta).max()
+
+    assert worst(rate) <= 1e-2 < worst(rate - 1)
     per_joint = bspline.choose_rate(t, theta, 1e-2, per_joint=True)
     assert per_joint.shape == (2,) and per_joint.max() == rate
 

@@ -225,8 +225,9 @@ def fit_least_squares(times: np.ndarray, angles: np.ndarray, rate: float) -> Spl
     basis = collocation_matrix(times, times[0], period, n_periods + 3)
     normal = (basis.T @ basis).tocsc()
     if np.any(normal.diagonal() < 1e-12):
-        raise UserError(f"rate {rate}/s is too high for samples at {1 / np.median(np.diff(times)):.4g}/s:"
-                        " some control points touch no sample")
+        sample_rate = 1.0 / np.median(np.diff(times))
+        raise UserError(f"rate {rate}/s is too high for samples at {sample_rate:.4g}/s: some "
+                        "control points touch no sample")
     control_points = scipy.sparse.linalg.spsolve(normal, basis.T @ angles)
     return Spline(np.asarray(control_points).reshape(n_periods + 3, -1), period, float(times[0]))
 

@@ -19,7 +19,7 @@ from splinemotion.errors import UserError
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
 
-def _joint_axis(joint: pin.JointModel) -> tuple[str, np.ndarray]:
+def joint_axis(joint: pin.JointModel) -> tuple[str, np.ndarray]:
     """("revolute" | "prismatic", unit axis in the joint frame) for a 1-dof joint."""
     short = joint.shortname()
     if short in ("JointModelRX", "JointModelRY", "JointModelRZ"):
@@ -46,7 +46,7 @@ def _joint_transforms(model: pin.Model, q: ca.SX) -> list[tuple[ca.SX, ca.SX, ca
     out = [None]
     for i in range(1, model.njoints):
         joint = model.joints[i]
-        kind, axis = _joint_axis(joint)
+        kind, axis = joint_axis(joint)
         placement = model.jointPlacements[i]
         r0, p0 = ca.DM(placement.rotation), ca.DM(placement.translation)
         qi = q[joint.idx_q]

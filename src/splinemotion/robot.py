@@ -29,6 +29,7 @@ class ArmSpec:
     elbow: str
     wrist: str
     hand: str
+    elbow_joint: str  # the joint that flexes the elbow
 
 
 @dataclass(frozen=True)
@@ -58,9 +59,9 @@ ROBOTS: dict[str, RobotSpec] = {
         torso_frame="torso_2_link",
         head_frame="head_2_link",
         arms=(ArmSpec("left", "arm_left_2_link", "arm_left_4_link", "arm_left_7_link",
-                      "gripper_left_base_link"),
+                      "gripper_left_base_link", "arm_left_4_joint"),
               ArmSpec("right", "arm_right_2_link", "arm_right_4_link", "arm_right_7_link",
-                      "gripper_right_base_link")),
+                      "gripper_right_base_link", "arm_right_4_joint")),
     ),
     "romeo": RobotSpec(
         name="romeo",
@@ -74,8 +75,9 @@ ROBOTS: dict[str, RobotSpec] = {
                     "NeckYaw", "NeckPitch", "HeadPitch", "HeadRoll"),
         torso_frame="torso",
         head_frame="HeadRoll",
-        arms=(ArmSpec("left", "LShoulderPitch", "LElbowRoll", "l_wrist", "l_gripper"),
-              ArmSpec("right", "RShoulderPitch", "RElbowRoll", "r_wrist", "r_gripper")),
+        arms=(ArmSpec("left", "LShoulderPitch", "LElbowRoll", "l_wrist", "l_gripper", "LElbowYaw"),
+              ArmSpec("right", "RShoulderPitch", "RElbowRoll", "r_wrist", "r_gripper",
+                      "RElbowYaw")),
     ),
     "g1": RobotSpec(
         name="g1",
@@ -91,9 +93,9 @@ ROBOTS: dict[str, RobotSpec] = {
         torso_frame="torso_link",
         head_frame=None,  # the G1 head is rigidly fixed to the torso
         arms=(ArmSpec("left", "left_shoulder_roll_joint", "left_elbow_joint",
-                      "left_wrist_pitch_joint", "left_rubber_hand"),
+                      "left_wrist_pitch_joint", "left_rubber_hand", "left_elbow_joint"),
               ArmSpec("right", "right_shoulder_roll_joint", "right_elbow_joint",
-                      "right_wrist_pitch_joint", "right_rubber_hand")),
+                      "right_wrist_pitch_joint", "right_rubber_hand", "right_elbow_joint")),
     ),
 }
 
@@ -190,12 +192,14 @@ def _full_model(spec: RobotSpec) -> tuple[pin.Model, np.ndarray]:
 
 def load_robot(name: str, joints: Sequence[str] | None = None,
                overrides: Mapping[str, Mapping[str, float]] | None = None,
-               velocity_scale: float = 1.0, torque_scale: float = 1.0) -> Robot:
+               velocity_scale: float = 1.0, torque_scale: float = 1.0,
+               locked_values: Mapping[str, float] | None = None) -> Robot:
     """Load a bundled robot, controlling ``joints`` (default: its upper body).
 
     ``overrides`` maps a joint to any of ``lower``, ``upper``, ``velocity``, ``effort`` (URDF
     units) and ``armature`` (kg m^2); the scale factors then multiply the velocity and torque
-    limits (e.g. ``torque_scale=0.5`` as in the paper's Fig. 6).
+    limits (e.g. ``torque_scale=0.5`` as in the paper's Fig. 6). ``locked_values`` replaces
+    the rest posture of locked joints (e.g. the values a result file recorded).
     """
     spec = robot_spec(name)
     full, rest = _full_model(spec)
@@ -205,12 +209,16 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
     if len(set(joints)) != len(joints):
         raise UserError(f"joint list for robot {name!r} repeats a joint")
     for joint in joints:
-        if full.joints[full.getJointId(joint)].nq != 1:
-            raise UserError(f"joint {joint!r} of {name!r} has {full.joints[full.getJointId(joint)].nq}"
-                            " configuration variables; only 1-dof joints can be controlled")
+        nq = full.joints[full.getJointId(joint)].nq
+        if nq != 1:
+            raise UserError(f"joint {joint!r} of {name!r} has {nq} configuration variables; "
+                            "only 1-dof joints can be controlled")
     joints.sort(key=full.getJointId)  # tree order: the order of the reduced model's dofs
     locked = [n for n in movable if n not in joints]
     locked_ids = [full.getJointId(n) for n in locked]
+    for joint, value in (locked_values or {}).items():
+        _check_names("locked joint", [joint], locked, name)
+        rest[full.joints[full.getJointId(joint)].idx_q] = float(value)
     model = pin.buildReducedModel(full, locked_ids, rest)
     idx = np.array([model.joints[model.getJointId(n)].idx_v for n in joints])
 

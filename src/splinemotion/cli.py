@@ -1,0 +1,175 @@
+"""The ``splinemotion`` command line: ``retarget``, ``decompose``, ``verify``.
+
+User mistakes print one line ``splinemotion: error: ...`` and exit 2; a verification that
+finds a limit exceeded exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from splinemotion import bspline, bvh
+from splinemotion.errors import UserError
+from splinemotion.result import Result, atomic_write_json
+from splinemotion.retarget import RetargetedMotion, retarget
+from splinemotion.robot import ROBOTS, load_robot
+from splinemotion.verify import Tolerances, verify
+
+DEFAULT_CLIP = "cmu_05_01.bvh"
+
+
+def bundled_clip() -> Path:
+    """The embedded default clip (CMU 05_01, see ``data/ATTRIBUTION.md``)."""
+    return Path(str(resources.files("splinemotion") / "data" / DEFAULT_CLIP))
+
+
+def excerpt(motion: bvh.Motion, start: float, duration: float | None) -> bvh.Motion:
+    """Frames of ``motion`` from ``start`` seconds, ``duration`` seconds long (None: to the end)."""
+    first = int(round(start / motion.frame_time))
+    last = motion.n_frames if duration is None else first + int(round(duration
+                                                                      / motion.frame_time)) + 1
+    if start < 0 or first >= motion.n_frames - 1 or (duration is not None and duration <= 0):
+        raise UserError(f"{motion.path}: excerpt start={start} s, duration={duration} s is "
+                        f"outside the clip ({(motion.n_frames - 1) * motion.frame_time:.2f} s)")
+    values = motion.values[first:min(last, motion.n_frames)]
+    return bvh.Motion(motion.path, motion.joint_names, motion.parents, motion.offsets,
+                      motion.channels, motion.frame_time, values)
+
+
+def load_clip(path: str | None, start: float = 0.0, duration: float | None = None,
+              keep_first_frame: bool = False) -> bvh.Motion:
+    motion = bvh.parse(bundled_clip() if path is None else path)
+    if not keep_first_frame:
+        motion = bvh.drop_reference_pose(motion)
+    return excerpt(motion, start, duration)
+
+
+def cmd_retarget(args: argparse.Namespace) -> int:
+    motion = load_clip(args.bvh, args.start, args.duration, args.keep_first_frame)
+    robot = load_robot(args.robot, joints=args.joints)
+    started = time.perf_counter()
+    result = retarget(motion, robot)
+    elapsed = time.perf_counter() - started
+    result.save(args.output)
+    stats = result.stats
+    print(f"retargeted {motion.n_frames} frames of {motion.path} to {robot.spec.name} "
+          f"({robot.n_joints} joints) in {elapsed:.2f} s -> {args.output}")
+    print(f"continuity: largest joint step {stats['max_joint_step']:.3f} rad/frame, "
+          f"performer's largest step {stats['max_human_step']:.3f} rad/frame; arm direction "
+          f"error {stats['arm_direction_error_rms_deg']:.2f} deg RMS")
+    return 0
+
+
+def cmd_decompose(args: argparse.Namespace) -> int:
+    motion = RetargetedMotion.load(args.motion)
+    robot = load_robot(motion.robot, joints=motion.joint_names,
+                       velocity_scale=args.velocity_scale, torque_scale=args.torque_scale)
+    started = time.perf_counter()
+    rate = args.rate
+    if args.threshold is not None:
+        rate = bspline.choose_rate(motion.times, motion.angles, args.threshold,
+                                   method=args.method)
+    spline = bspline.DECOMPOSITIONS[args.method](motion.times, motion.angles, rate)
+    elapsed = time.perf_counter() - started
+    result = Result.from_robot(robot, spline, motion.times, motion.angles, motion.hand_frames,
+                               motion.hand_positions)
+    output = Path(args.output)
+    error = bspline.tracking_error(spline, motion.times, motion.angles)
+    report = {
+        "approach": "decomposition",
+        "settings": {"method": args.method, "rate": rate, "threshold": args.threshold,
+                     "velocity_scale": args.velocity_scale, "torque_scale": args.torque_scale,
+                     "motion": str(args.motion)},
+        "guarantee": "none: a plain decomposition enforces no limit",
+        "control_points": int(spline.control_points.shape[0]),
+        "knot_period": spline.knot_period,
+        "tracking_error": {"rms": float(np.sqrt((error**2).mean())), "max": float(error.max()),
+                           "per_joint_max": dict(zip(robot.joint_names, error.max(0).tolist()))},
+        "timings": {"decompose_s": elapsed},
+    }
+    result.save(output)
+    atomic_write_json(output.with_name("report.json"), report)
+    print(f"{args.method} decomposition at {rate:g} control points/s: "
+          f"{spline.control_points.shape[0]} control points, max error "
+          f"{error.max():.4f} rad -> {output}")
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    result = Result.load(args.result)
+    tolerances = Tolerances(args.angle_tolerance, args.velocity_tolerance,
+                            args.torque_tolerance)
+    check = verify(result, args.rate, args.meshes, tolerances)
+    print(f"{args.result}: {result.robot}, {len(result.joint_names)} joints, "
+          f"{result.spline.start_time:.3f}..{result.spline.end_time:.3f} s")
+    print(check.table())
+    return 0 if check.passed else 1
+
+
+def parser() -> argparse.ArgumentParser:
+    main = argparse.ArgumentParser(
+        prog="splinemotion",
+        description="Turn captured human motion into humanoid upper-body B-spline trajectories "
+                    "that respect joint angle, velocity, torque and self-collision limits.")
+    commands = main.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sub = commands.add_parser("retarget", help="BVH clip -> raw joint angles Theta(n) "
+                              "(motion.npz)")
+    sub.add_argument("bvh", nargs="?", help=f"BVH file (default: the bundled {DEFAULT_CLIP})")
+    sub.add_argument("--robot", default="talos", choices=sorted(ROBOTS))
+    sub.add_argument("--joints", nargs="+", help="controlled joints (default: upper body)")
+    sub.add_argument("--start", type=float, default=0.0, help="excerpt start (s)")
+    sub.add_argument("--duration", type=float, help="excerpt length (s; default: to the end)")
+    sub.add_argument("--keep-first-frame", action="store_true",
+                     help="keep a leading reference pose (CMU clips start with one)")
+    sub.add_argument("-o", "--output", default="out/motion.npz")
+    sub.set_defaults(run=cmd_retarget)
+
+    sub = commands.add_parser("decompose", help="motion.npz -> plain B-spline decomposition "
+                              "(trajectory.npz, no limits enforced)")
+    sub.add_argument("motion", help="motion.npz written by 'retarget'")
+    sub.add_argument("--method", default="redundant", choices=sorted(bspline.DECOMPOSITIONS))
+    sub.add_argument("--rate", type=float, default=20.0,
+                     help="control points per second (default 20, as in the paper)")
+    sub.add_argument("--threshold", type=float,
+                     help="instead of --rate, the lowest rate whose error detector (eq. 11) "
+                     "finds no sample more than this many rad off")
+    sub.add_argument("--velocity-scale", type=float, default=1.0)
+    sub.add_argument("--torque-scale", type=float, default=1.0)
+    sub.add_argument("-o", "--output", default="out/trajectory.npz")
+    sub.set_defaults(run=cmd_decompose)
+
+    sub = commands.add_parser("verify", help="re-check a trajectory.npz densely; exit 1 when "
+                              "a limit is exceeded")
+    sub.add_argument("result", help="trajectory.npz")
+    sub.add_argument("--rate", type=float, default=1000.0, help="samples per second")
+    sub.add_argument("--meshes", action="store_true",
+                     help="also check self-collision on the URDF collision meshes")
+    defaults = Tolerances()
+    sub.add_argument("--angle-tolerance", type=float, default=defaults.angle,
+                     help=f"rad beyond the limits (default {defaults.angle:g})")
+    sub.add_argument("--velocity-tolerance", type=float, default=defaults.velocity,
+                     help=f"ratio to the limit (default {defaults.velocity:g})")
+    sub.add_argument("--torque-tolerance", type=float, default=defaults.torque,
+                     help=f"ratio to the limit (default {defaults.torque:g})")
+    sub.set_defaults(run=cmd_verify)
+    return main
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except UserError as exc:
+        print(f"splinemotion: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

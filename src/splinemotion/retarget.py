@@ -1,0 +1,414 @@
+"""Retargeting a performer's BVH motion to a robot's upper body by per-frame inverse kinematics.
+
+Everything is expressed in the performer's *hips frame* (x forward, y left, z up, built from the
+skeleton's rest pose), which is mapped onto the robot's fixed pelvis frame. Per frame the IK
+matches, in the least-squares sense:
+
+- the torso (chest) orientation relative to the hips, and the head orientation;
+- per arm the upper-arm, forearm and hand *directions* (so elbow and wrist land where the
+  performer's would after scaling each segment to the robot's length), and the elbow's
+  flexion axis. The performer's flexion axis is upper arm x forearm; where the arm is nearly
+  straight it blends into a hinge axis fixed in the upper arm (estimated once from the bent
+  frames and carried by the upper arm's rotation), so it stays defined. It fixes the humeral
+  rotation and the side the robot's elbow bends to: no flip through a straight arm.
+
+The raw angles Theta(n) are NOT clipped to the robot's limits: enforcing them is the job of the
+approaches. Continuity comes from warm-starting every frame at the previous solution with a
+small pull towards it (no branch flips where a direction is degenerate, e.g. a straight arm).
+The scaled hand positions Pos(n) of objective (13) are the robot's shoulder plus the performer's
+shoulder-to-wrist vector scaled by the ratio of arm lengths.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import scipy.ndimage
+
+from splinemotion import bvh
+from splinemotion.dynamics import joint_axis
+from splinemotion.errors import UserError
+from splinemotion.robot import Robot
+
+#: BVH joint names tried, in order, for each body point (CMU, Motionbuilder, Poser/DAZ).
+CANDIDATES: dict[str, tuple[str, ...]] = {
+    "hips": ("Hips", "hip", "pelvis", "Pelvis"),
+    "left_hip": ("LeftUpLeg", "lThigh", "LeftHip", "LeftUpperLeg"),
+    "right_hip": ("RightUpLeg", "rThigh", "RightHip", "RightUpperLeg"),
+    "chest": ("Spine1", "Spine2", "chest", "Chest", "Spine"),
+    "head": ("Head", "head"),
+    "left_shoulder": ("LeftArm", "lShldr", "LeftUpperArm", "LeftShoulder"),
+    "left_elbow": ("LeftForeArm", "lForeArm", "LeftLowerArm", "LeftElbow"),
+    "left_wrist": ("LeftHand", "lHand", "LeftWrist"),
+    "left_hand": ("LeftHandIndex1", "LeftHandIndex1_end", "LeftHand_end", "lHand_end",
+                  "LeftHandMiddle1"),
+    "right_shoulder": ("RightArm", "rShldr", "RightUpperArm", "RightShoulder"),
+    "right_elbow": ("RightForeArm", "rForeArm", "RightLowerArm", "RightElbow"),
+    "right_wrist": ("RightHand", "rHand", "RightWrist"),
+    "right_hand": ("RightHandIndex1", "RightHandIndex1_end", "RightHand_end", "rHand_end",
+                   "RightHandMiddle1"),
+}
+
+
+#: Weight of the upper-arm hinge axis in the elbow axis: it takes over below ~10 deg of bend.
+HINGE_BLEND = np.sin(np.radians(10.0))
+
+
+def skeleton_map(motion: bvh.Motion) -> dict[str, int]:
+    """Index of the BVH joint used for each body point (the first candidate present)."""
+    found = {}
+    for point, names in CANDIDATES.items():
+        index = next((motion.joint_names.index(n) for n in names if n in motion.joint_names),
+                     None)
+        if index is None:
+            raise UserError(f"{motion.path}: skeleton has no joint for the {point} "
+                            f"(looked for {', '.join(names)})")
+        found[point] = index
+    return found
+
+
+@dataclass(frozen=True)
+class HumanFeatures:
+    """What the IK matches, per frame, in the performer's hips frame."""
+
+    times: np.ndarray  # (N,)
+    torso: np.ndarray  # (N, 3, 3) chest frame relative to the hips frame
+    head: np.ndarray  # (N, 3, 3) head frame relative to the hips frame
+    directions: dict[str, np.ndarray]  # "<side>_<segment>" -> (N, 3) unit vectors
+    elbow_axes: dict[str, np.ndarray]  # side -> (N, 3) unit flexion axis (upper x forearm)
+    shoulder_to_wrist: dict[str, np.ndarray]  # side -> (N, 3), performer's length unit
+    arm_length: dict[str, float]  # side -> upper arm + forearm at rest
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    if np.any(norm < 1e-12):
+        raise UserError("degenerate skeleton: two mapped joints coincide")
+    return v / norm
+
+
+def human_features(motion: bvh.Motion) -> HumanFeatures:
+    """Torso/head orientations and arm directions of every frame (vectorized over frames)."""
+    points = skeleton_map(motion)
+    rest = bvh.rest_positions(motion)
+    up = _unit(rest[points["chest"]] - rest[points["hips"]])
+    left = rest[points["left_hip"]] - rest[points["right_hip"]]
+    left = _unit(left - left.dot(up) * up)
+    canonical = np.column_stack([np.cross(left, up), left, up])  # rest x-fwd, y-left, z-up
+    positions, rotations = bvh.forward_kinematics(motion)
+    hips = rotations[:, points["hips"]] @ canonical  # (N, 3, 3) hips frame in the BVH world
+
+    def relative(point: str) -> np.ndarray:
+        return np.swapaxes(hips, 1, 2) @ rotations[:, points[point]] @ canonical
+
+    def in_hips(vectors: np.ndarray) -> np.ndarray:
+        return np.einsum("nji,nj->ni", hips, vectors)
+
+    directions, elbow_axes, shoulder_to_wrist, arm_length = {}, {}, {}, {}
+    for side in ("left", "right"):
+        chain = [points[f"{side}_{p}"] for p in ("shoulder", "elbow", "wrist", "hand")]
+        for segment, (a, b) in zip(("upper_arm", "forearm", "hand"), zip(chain, chain[1:])):
+            directions[f"{side}_{segment}"] = _unit(in_hips(positions[:, b] - positions[:, a]))
+        flexion = np.cross(directions[f"{side}_upper_arm"], directions[f"{side}_forearm"])
+        bent = np.linalg.norm(flexion, axis=1) > np.sin(np.radians(20.0))
+        if not bent.any():
+            bent = np.linalg.norm(flexion, axis=1) >= np.linalg.norm(flexion, axis=1).max()
+        upper = np.swapaxes(hips, 1, 2) @ rotations[:, chain[0]]  # upper arm in the hips frame
+        hinge = upper @ _unit(np.einsum("nji,nj->i", upper[bent], _unit(flexion[bent])))
+        elbow_axes[side] = _unit(flexion + HINGE_BLEND * hinge)
+        shoulder_to_wrist[side] = in_hips(positions[:, chain[2]] - positions[:, chain[0]])
+        arm_length[side] = float(np.linalg.norm(rest[chain[1]] - rest[chain[0]])
+                                 + np.linalg.norm(rest[chain[2]] - rest[chain[1]]))
+    return HumanFeatures(motion.times, relative("chest"), relative("head"), directions,
+                         elbow_axes, shoulder_to_wrist, arm_length)
+
+
+@dataclass
+class IkSettings:
+    """Weights of the per-frame IK (dimensionless residuals: radians and unit vectors)."""
+
+    torso: float = 1.0
+    head: float = 0.7
+    arm: float = 1.0
+    hand: float = 0.3
+    previous: float = 1e-2  # pull towards the previous frame's solution (continuity)
+    rest: float = 1e-4  # pull towards the initial posture (redundant directions)
+    elbow: float = 1.0
+    limits: float = 1e-2  # beyond a limit only: breaks ties between poses alike (branches)
+    iterations: int = 30
+    first_iterations: int = 300
+    first_starts: int = 16  # the first frame is solved from this many postures, best kept
+    step_margin: float = 0.02  # rad a joint may step per frame beyond the performer's step
+    step_window: float = 0.1  # s around a frame where the performer's step is looked up
+    tolerance: float = 1e-9
+
+
+@dataclass
+class RetargetedMotion:
+    """Raw joint-angle trajectories Theta(n) and scaled hand positions Pos(n) (motion.npz)."""
+
+    robot: str
+    joint_names: list[str]
+    times: np.ndarray  # (N,)
+    angles: np.ndarray  # (N, J), rad
+    hand_frames: list[str]
+    hand_positions: np.ndarray  # (N, H, 3), m, robot base frame
+    source: str
+    stats: dict = field(default_factory=dict)
+
+    def save(self, path: str | Path) -> None:
+        from splinemotion.result import atomic_savez
+
+        atomic_savez(path, robot=self.robot, joint_names=np.array(self.joint_names),
+                     time=self.times, angles=self.angles,
+                     hand_frames=np.array(self.hand_frames),
+                     hand_positions=self.hand_positions, source=self.source)
+
+    @classmethod
+    def load(cls, path: str | Path) -> RetargetedMotion:
+        from splinemotion.result import load_npz
+
+        data = load_npz(path, ("robot", "joint_names", "time", "angles", "hand_frames",
+                               "hand_positions", "source"))
+        return cls(str(data["robot"]), [str(n) for n in data["joint_names"]], data["time"],
+                   data["angles"], [str(n) for n in data["hand_frames"]],
+                   data["hand_positions"], str(data["source"]))
+
+
+class _Ik:
+    """Levenberg-Marquardt on stacked weighted residuals, with Pinocchio's Jacobians."""
+
+    def __init__(self, robot: Robot, settings: IkSettings):
+        self.robot, self.s = robot, settings
+        self.model, self.data = robot.model, robot.data
+        spec = robot.spec
+        self.torso = robot.frame_id(spec.torso_frame)
+        self.head = robot.frame_id(spec.head_frame) if spec.head_frame else None
+        self.arms = {a.side: [robot.frame_id(f) for f in (a.shoulder, a.elbow, a.wrist, a.hand)]
+                     for a in spec.arms}
+        span = robot.position_upper - robot.position_lower
+        self.q_init = np.clip(np.zeros(robot.n_joints), robot.position_lower + 0.15 * span,
+                              robot.position_upper - 0.15 * span)
+        pin.framesForwardKinematics(self.model, self.data, np.zeros(robot.n_joints))
+        self.rest_rotation = {f: self.data.oMf[f].rotation.copy()
+                              for f in (self.torso, self.head) if f is not None}
+        self.lengths = {side: [np.linalg.norm(self.data.oMf[b].translation
+                                              - self.data.oMf[a].translation)
+                               for a, b in zip(ids, ids[1:])] for side, ids in self.arms.items()}
+        self.elbows = {arm.side: self._elbow(arm) for arm in spec.arms}
+
+    def _elbow(self, arm):
+        """(joint id, axis in the joint frame, sign) of the elbow: the sign makes
+        ``sign * axis`` the flexion axis (upper arm x forearm) when the elbow bends the way
+        its limits allow (at mid-range)."""
+        model, data = self.model, self.data
+        if arm.elbow_joint not in self.robot.joint_names:
+            raise UserError(f"the elbow joint {arm.elbow_joint!r} must be controlled to "
+                            "retarget the arms")
+        joint = model.getJointId(arm.elbow_joint)
+        kind, axis = joint_axis(model.joints[joint])
+        q = self.q_init.copy()
+        j = self.robot.joint_names.index(arm.elbow_joint)
+        q[j] = 0.5 * (self.robot.position_lower[j] + self.robot.position_upper[j])
+        pin.framesForwardKinematics(model, data, q)
+        s, e, w = (data.oMf[f].translation for f in self.arms[arm.side][:3])
+        flexion = np.cross(e - s, w - e)
+        return joint, axis, float(np.sign(flexion @ data.oMi[joint].rotation @ axis))
+
+    def residual(self, q, targets, with_jacobian=True, previous_weight=None):
+        model, data, s = self.model, self.data, self.s
+        pull = np.sqrt(s.previous if previous_weight is None else previous_weight)
+        if with_jacobian:
+            pin.computeJointJacobians(model, data, q)
+        else:
+            pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        rows, jacs = [], []
+
+        def orientation(frame, target, weight):
+            difference = target.T @ data.oMf[frame].rotation
+            rows.append(weight * pin.log3(difference))
+            if with_jacobian:
+                local = pin.getFrameJacobian(model, data, frame, pin.LOCAL)[3:]
+                jacs.append(weight * pin.Jlog3(difference) @ local)
+
+        orientation(self.torso, targets["torso"], s.torso)
+        if self.head is not None:
+            orientation(self.head, targets["head"], s.head)
+        for side, ids in self.arms.items():
+            world = [data.oMf[f].translation for f in ids]
+            if with_jacobian:
+                jac = [pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)[:3]
+                       for f in ids]
+            for k, segment in enumerate(("upper_arm", "forearm", "hand")):
+                weight = (s.hand if segment == "hand" else s.arm) / self.lengths[side][k]
+                rows.append(weight * (world[k + 1] - world[k])
+                            - (s.hand if segment == "hand" else s.arm)
+                            * targets[f"{side}_{segment}"])
+                if with_jacobian:
+                    jacs.append(weight * (jac[k + 1] - jac[k]))
+            joint, axis, sign = self.elbows[side]
+            flexion_axis = sign * data.oMi[joint].rotation @ axis
+            rows.append(s.elbow * (flexion_axis - targets[f"{side}_elbow_axis"]))
+            if with_jacobian:
+                omega = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)[3:]
+                jacs.append(-s.elbow * pin.skew(flexion_axis) @ omega)
+        eye = np.eye(len(q))
+        beyond = (np.maximum(q - self.robot.position_upper, 0.0)
+                  + np.minimum(q - self.robot.position_lower, 0.0))
+        rows += [pull * (q - targets["previous"]), np.sqrt(s.rest) * (q - self.q_init),
+                 np.sqrt(s.limits) * beyond]
+        if with_jacobian:
+            jacs += [pull * eye, np.sqrt(s.rest) * eye,
+                     np.sqrt(s.limits) * np.diag((beyond != 0.0).astype(float))]
+        r = np.concatenate(rows)
+        return (r, np.vstack(jacs)) if with_jacobian else r
+
+    def first_frame(self, targets) -> np.ndarray:
+        """Best of several starts (the q_init posture, then random postures in the limits):
+        the first frame picks the branch every later frame continues."""
+        rng = np.random.default_rng(0)
+        best, best_cost = None, np.inf
+        for start in range(self.s.first_starts):
+            q0 = self.q_init if start == 0 else rng.uniform(self.robot.position_lower,
+                                                            self.robot.position_upper)
+            q = self.q_init.copy()
+            for _ in range(3):  # re-centre the pull on the solution: only the task counts
+                targets["previous"] = q0
+                q = self.solve(q0, targets, self.s.first_iterations)
+                q0 = q
+            r = self.residual(q, targets, with_jacobian=False)
+            if r @ r < best_cost:
+                best, best_cost = q, r @ r
+        return best
+
+    def track(self, previous, targets, bound):
+        """Solve one frame, its largest joint step at most ``bound``: near a singularity the
+        pull towards the previous frame is raised (damped least squares) until it is, and the
+        step is capped as a last resort. No jump, no branch flip."""
+        weight = self.s.previous
+        for _ in range(12):
+            q = self.solve(previous, targets, self.s.iterations, weight)
+            if np.abs(q - previous).max() <= bound:
+                return q
+            weight *= 4.0
+        return previous + np.clip(q - previous, -bound, bound)
+
+    def solve(self, q, targets, iterations, previous_weight=None):
+        damping = 1e-4
+        r, jac = self.residual(q, targets, previous_weight=previous_weight)
+        cost = r @ r
+        for _ in range(iterations):
+            hessian = jac.T @ jac
+            step = -np.linalg.solve(hessian + damping * np.diag(np.diag(hessian) + 1e-9),
+                                    jac.T @ r)
+            trial = q + step
+            r_trial = self.residual(trial, targets, False, previous_weight)
+            if r_trial @ r_trial < cost:
+                q, damping = trial, max(damping / 3.0, 1e-7)
+                r, jac = self.residual(q, targets, previous_weight=previous_weight)
+                improvement, cost = cost - r @ r, r @ r
+                if np.abs(step).max() < self.s.tolerance or improvement < 1e-14:
+                    break
+            else:
+                damping *= 4.0
+                if damping > 1e8:
+                    break
+        return q
+
+
+def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = None
+             ) -> RetargetedMotion:
+    """Theta(n) for the robot's controlled joints and Pos(n), one IK per BVH frame."""
+    settings = settings or IkSettings()
+    human = human_features(motion)
+    ik = _Ik(robot, settings)
+    rotation = ik.rest_rotation
+    n = len(human.times)
+    angles = np.zeros((n, robot.n_joints))
+    bounds = step_bounds(human, settings)
+    q = ik.q_init.copy()
+    for i in range(n):
+        targets = {key: value[i] for key, value in human.directions.items()}
+        targets.update({f"{side}_elbow_axis": axes[i] for side, axes in human.elbow_axes.items()})
+        targets["torso"] = human.torso[i] @ rotation[ik.torso]
+        if ik.head is not None:
+            targets["head"] = human.head[i] @ rotation[ik.head]
+        targets["previous"] = q
+        q = ik.first_frame(targets) if i == 0 else ik.track(q, targets, bounds[i - 1])
+        angles[i] = q
+    points = _robot_points(robot, ik, angles)
+    hand_frames, hand_positions = _hand_positions(ik, human, points)
+    errors = direction_errors(human, points)
+    stats = continuity(angles, human, settings)
+    stats.update(arm_direction_error_rms_deg=float(np.degrees(np.sqrt((errors**2).mean()))),
+                 arm_direction_error_max_deg=float(np.degrees(errors.max())))
+    return RetargetedMotion(robot.spec.name, list(robot.joint_names), human.times, angles,
+                            hand_frames, hand_positions, motion.path, stats)
+
+
+def _robot_points(robot: Robot, ik: _Ik, angles: np.ndarray) -> dict[str, np.ndarray]:
+    """Shoulder, elbow, wrist and hand positions (N, 4, 3) of each arm at every frame."""
+    points = {side: np.zeros((len(angles), 4, 3)) for side in ik.arms}
+    for i, q in enumerate(angles):
+        pin.framesForwardKinematics(robot.model, robot.data, q)
+        for side, ids in ik.arms.items():
+            points[side][i] = [robot.data.oMf[f].translation for f in ids]
+    return points
+
+
+def _hand_positions(ik: _Ik, human: HumanFeatures, points: dict[str, np.ndarray]):
+    """Pos(n): robot shoulder at Theta(n) + performer's shoulder-to-wrist scaled to the robot."""
+    frames, positions = [], []
+    for side, ids in ik.arms.items():
+        frames.append(ik.model.frames[ids[2]].name)
+        scale = (ik.lengths[side][0] + ik.lengths[side][1]) / human.arm_length[side]
+        positions.append(points[side][:, 0] + scale * human.shoulder_to_wrist[side])
+    return frames, np.stack(positions, axis=1)
+
+
+def direction_errors(human: HumanFeatures, points: dict[str, np.ndarray]) -> np.ndarray:
+    """Angle (rad) between each robot arm segment and the performer's, shape (N, 6)."""
+    errors = []
+    for side, p in points.items():
+        for k, segment in enumerate(("upper_arm", "forearm", "hand")):
+            robot_dir = _unit(p[:, k + 1] - p[:, k])
+            cos = np.einsum("ni,ni->n", robot_dir, human.directions[f"{side}_{segment}"])
+            errors.append(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return np.column_stack(errors)
+
+
+def human_steps(human: HumanFeatures) -> np.ndarray:
+    """The performer's step between consecutive frames, shape (N-1,): the largest angle (rad)
+    any matched quantity turns, i.e. the torso and head rotations (geodesic angle), each
+    arm-segment direction and each elbow flexion axis."""
+    vectors = [*human.directions.values(), *human.elbow_axes.values()]
+    turns = [np.arccos(np.clip(np.einsum("ni,ni->n", d[1:], d[:-1]), -1.0, 1.0))
+             for d in vectors]
+    for rot in (human.torso, human.head):
+        relative = np.einsum("nji,njk->nik", rot[:-1], rot[1:])
+        cos = (np.trace(relative, axis1=1, axis2=2) - 1.0) / 2.0
+        turns.append(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return np.max(turns, axis=0)
+
+
+def step_bounds(human: HumanFeatures, settings: IkSettings) -> np.ndarray:
+    """Largest joint step allowed between frames n and n+1, shape (N-1,): the performer's
+    largest step within +-``step_window`` seconds, plus ``step_margin``, and never more than
+    the performer's largest step in the clip."""
+    steps = human_steps(human)
+    frames = int(round(settings.step_window / np.median(np.diff(human.times))))
+    local = scipy.ndimage.maximum_filter1d(steps, 2 * frames + 1, mode="nearest")
+    return np.minimum(local + settings.step_margin, steps.max())
+
+
+def continuity(angles: np.ndarray, human: HumanFeatures, settings: IkSettings) -> dict:
+    """The robot's largest frame-to-frame joint change against the performer's."""
+    robot_step = np.abs(np.diff(angles, axis=0)).max(axis=1)
+    return {"max_joint_step": float(robot_step.max()),
+            "max_human_step": float(human_steps(human).max()),
+            "worst_step_frame": int(robot_step.argmax()),
+            "max_step_over_bound": float((robot_step - step_bounds(human, settings)).max())}

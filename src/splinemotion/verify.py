@@ -1,0 +1,299 @@
+"""Independent re-check of a result file: dense sampling with Pinocchio's numeric algorithms.
+
+Nothing here uses the CasADi expressions the approaches optimize with: the curve is rebuilt
+from ``trajectory.npz`` alone, the torque comes from ``pinocchio.rnea`` (armature included),
+and the self-collision check runs on the URDF's own collision meshes through coal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from splinemotion.errors import UserError
+from splinemotion.result import Result
+from splinemotion.robot import Robot, load_robot, robots_directory
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """How far past a limit a sample may go before the check fails."""
+
+    angle: float = 1e-6  # rad beyond the position limits
+    velocity: float = 1.005  # ratio |qd| / limit
+    torque: float = 1.01  # ratio |tau| / limit
+    distance: float = 0.0  # m: mesh pairs must stay farther apart than this
+
+
+@dataclass
+class JointCheck:
+    name: str
+    angle_min: float
+    angle_max: float
+    lower: float
+    upper: float
+    angle_excess: float  # rad beyond the nearest limit (<= 0 when inside)
+    angle_excess_time: float
+    velocity_ratio: float  # max |qd| / limit
+    velocity_time: float
+    torque_ratio: float  # max |tau| / limit
+    torque_time: float
+
+
+@dataclass
+class PairCheck:
+    first: str
+    second: str
+    min_distance: float  # distance between convex hulls: a lower bound on the mesh distance
+    time: float
+    contact_samples: int  # samples where the meshes themselves intersect
+
+
+@dataclass
+class Verification:
+    rate: float
+    samples: int
+    tolerances: Tolerances
+    joints: list[JointCheck]
+    pairs: list[PairCheck] | None = None
+    skipped_pairs: list[tuple[str, str]] = field(default_factory=list)
+
+    def failures(self) -> list[str]:
+        """One line per exceeded limit (empty when everything holds)."""
+        tol, out = self.tolerances, []
+        for j in self.joints:
+            if j.angle_excess > tol.angle:
+                out.append(f"{j.name}: angle {j.angle_excess:.3g} rad beyond its limit at "
+                           f"t={j.angle_excess_time:.3f} s")
+            if j.velocity_ratio > tol.velocity:
+                out.append(f"{j.name}: velocity {j.velocity_ratio:.3f} x limit at "
+                           f"t={j.velocity_time:.3f} s")
+            if j.torque_ratio > tol.torque:
+                out.append(f"{j.name}: torque {j.torque_ratio:.3f} x limit at "
+                           f"t={j.torque_time:.3f} s")
+        for p in self.pairs or []:
+            if p.contact_samples and p.min_distance <= tol.distance:
+                out.append(f"collision {p.first} / {p.second}: meshes intersect in "
+                           f"{p.contact_samples} samples, first near t={p.time:.3f} s")
+        return out
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures()
+
+    def summary(self) -> dict:
+        """Worst ratios for report.json."""
+        out = {"rate": self.rate, "samples": self.samples, "passed": self.passed,
+               "worst_angle_excess": max(j.angle_excess for j in self.joints),
+               "worst_velocity_ratio": max(j.velocity_ratio for j in self.joints),
+               "worst_torque_ratio": max(j.torque_ratio for j in self.joints),
+               "failures": self.failures()}
+        if self.pairs is not None:
+            out["min_mesh_distance"] = min((p.min_distance for p in self.pairs), default=None)
+        return out
+
+    def table(self) -> str:
+        lines = [f"{'joint':<28}{'angle min..max':>17}{'limits':>17}{'excess':>10}"
+                 f"{'|qd|/lim':>10}{'|tau|/lim':>11}  status"]
+        tol = self.tolerances
+        for j in self.joints:
+            bad = (j.angle_excess > tol.angle or j.velocity_ratio > tol.velocity
+                   or j.torque_ratio > tol.torque)
+            lines.append(f"{j.name:<28}{j.angle_min:>8.3f}..{j.angle_max:<7.3f}"
+                         f"{j.lower:>8.3f}..{j.upper:<7.3f}{max(j.angle_excess, 0):>10.2e}"
+                         f"{j.velocity_ratio:>10.3f}{j.torque_ratio:>11.3f}  "
+                         f"{'FAIL' if bad else 'ok'}")
+        if self.pairs is not None:
+            lines.append("")
+            lines.append(f"{'closest mesh pairs (convex-hull distance, a lower bound)':<60}"
+                         f"{'dist [m]':>10}{'t [s]':>9}  contact samples")
+            for p in sorted(self.pairs, key=lambda p: p.min_distance)[:10]:
+                lines.append(f"{p.first + ' / ' + p.second:<60}{p.min_distance:>10.4f}"
+                             f"{p.time:>9.3f}  {p.contact_samples}")
+            if self.skipped_pairs:
+                lines.append(f"({len(self.skipped_pairs)} pairs that touch in almost every "
+                             "posture were skipped: " + ", ".join(" / ".join(p) for p in
+                                                                   self.skipped_pairs) + ")")
+        lines.append("")
+        lines.append(f"{self.samples} samples at {self.rate:g} Hz; tolerances: angle "
+                     f"{tol.angle:g} rad, velocity {tol.velocity:g} x, torque {tol.torque:g} x")
+        failures = self.failures()
+        lines.append("PASS" if not failures else f"FAIL: {len(failures)} limit(s) exceeded")
+        lines += [f"  {f}" for f in failures]
+        return "\n".join(lines)
+
+
+def robot_of(result: Result) -> Robot:
+    """The result's robot with its recorded joints, locked posture, limits and armature."""
+    robot = load_robot(result.robot, joints=result.joint_names,
+                       locked_values=dict(zip(result.locked_joint_names,
+                                              result.locked_joint_values, strict=True)))
+    robot.position_lower = np.asarray(result.position_lower, float)
+    robot.position_upper = np.asarray(result.position_upper, float)
+    robot.velocity_limit = np.asarray(result.velocity_limit, float)
+    robot.torque_limit = np.asarray(result.torque_limit, float)
+    robot.model.armature = np.asarray(result.armature, float)
+    return robot
+
+
+def sample_times(result: Result, rate: float) -> np.ndarray:
+    if not rate > 0:
+        raise UserError(f"--rate must be > 0 Hz, got {rate}")
+    spline = result.spline
+    count = int(np.ceil((spline.end_time - spline.start_time) * rate)) + 1
+    return np.linspace(spline.start_time, spline.end_time, max(count, 2))
+
+
+def torques(model: pin.Model, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Inverse dynamics (armature included) at every sample, (N, J), by ``pinocchio.rnea``."""
+    data = model.createData()
+    return np.array([pin.rnea(model, data, qi, vi, ai) for qi, vi, ai in zip(q, v, a)])
+
+
+def _extreme(values: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    i = values.argmax(axis=0)
+    return values[i, np.arange(values.shape[1])], times[i]
+
+
+def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
+           tolerances: Tolerances | None = None) -> Verification:
+    """Sample the curve at ``rate`` and check angle, velocity, torque (and mesh collisions)."""
+    tolerances = tolerances or Tolerances()
+    robot = robot_of(result)
+    t = sample_times(result, rate)
+    q, v, a = (result.spline.evaluate(t, d) for d in range(3))
+    tau = torques(robot.model, q, v, a)
+    excess = np.maximum(q - robot.position_upper, robot.position_lower - q)
+    angle_excess, angle_time = _extreme(excess, t)
+    vel_ratio, vel_time = _extreme(np.abs(v) / robot.velocity_limit, t)
+    tau_ratio, tau_time = _extreme(np.abs(tau) / robot.torque_limit, t)
+    joints = [JointCheck(name, float(q[:, j].min()), float(q[:, j].max()),
+                         float(robot.position_lower[j]), float(robot.position_upper[j]),
+                         float(angle_excess[j]), float(angle_time[j]), float(vel_ratio[j]),
+                         float(vel_time[j]), float(tau_ratio[j]), float(tau_time[j]))
+              for j, name in enumerate(robot.joint_names)]
+    check = Verification(rate, len(t), tolerances, joints)
+    if meshes:
+        check.pairs, check.skipped_pairs = mesh_distances(robot, q, t)
+    return check
+
+
+# --- self-collision on the URDF's collision meshes -------------------------------------------
+
+def _arm_roots(robot: Robot) -> list[int]:
+    """Per arm, the first joint on the path to its hand that the other arm does not share."""
+    model = robot.model
+
+    def path(frame: str) -> list[int]:
+        joint, chain = model.frames[robot.frame_id(frame)].parentJoint, []
+        while joint > 0:
+            chain.append(joint)
+            joint = model.parents[joint]
+        return chain[::-1]
+
+    left, right = (path(arm.hand) for arm in robot.spec.arms)
+    return [next(j for j in mine if j not in other) for mine, other in ((left, right),
+                                                                        (right, left))]
+
+
+def _subtree(model: pin.Model, root: int) -> set[int]:
+    out = {root}
+    for j in range(root + 1, model.njoints):
+        if model.parents[j] in out:
+            out.add(j)
+    return out
+
+
+def collision_model(robot: Robot) -> tuple[pin.GeometryModel, list[tuple[str, str]]]:
+    """Reduced collision model with the pairs worth checking: each arm's geometry against
+    everything not on that arm (body and other arm), minus the SRDF's disabled pairs, pairs
+    on adjacent links, and pairs that touch in almost every posture (returned)."""
+    spec, root = robot.spec, robots_directory()
+    full = robot.full_model
+    geom = pin.buildGeomFromUrdf(full, str(root / spec.urdf), pin.GeometryType.COLLISION,
+                                 package_dirs=[str(root.parent.parent)])
+    geom.addAllCollisionPairs()
+    if spec.srdf is not None:
+        pin.removeCollisionPairs(full, geom, str(root / spec.srdf), False)
+    locked = [full.getJointId(n) for n in robot.locked_joint_names]
+    _, geom = pin.buildReducedModel(full, geom, locked, robot.reference_configuration)
+    model = robot.model
+    arms = [_subtree(model, r) for r in _arm_roots(robot)]
+    objects = geom.geometryObjects
+    keep = []
+    for k, pair in enumerate(geom.collisionPairs):
+        a, b = objects[pair.first].parentJoint, objects[pair.second].parentJoint
+        adjacent = a == b or model.parents[a] == b or model.parents[b] == a
+        crosses_arm = any((a in arm) != (b in arm) for arm in arms)
+        if crosses_arm and not adjacent:
+            keep.append(k)
+    pairs = [geom.collisionPairs[k] for k in keep]
+    geom.removeAllCollisionPairs()
+    for pair in pairs:
+        geom.addCollisionPair(pair)
+    touching = _always_touching(robot, geom)
+    skipped = [(objects[geom.collisionPairs[k].first].name,
+                objects[geom.collisionPairs[k].second].name) for k in touching]
+    for k in reversed(touching):
+        geom.removeCollisionPair(geom.collisionPairs[k])
+    return geom, skipped
+
+
+def _always_touching(robot: Robot, geom: pin.GeometryModel, samples: int = 100,
+                     share: float = 0.95) -> list[int]:
+    """Pairs whose meshes intersect in at least ``share`` of random postures within the limits
+    (links that overlap by construction, the SRDF's "always" class)."""
+    model, data, gdata = robot.model, robot.model.createData(), pin.GeometryData(geom)
+    rng = np.random.default_rng(0)
+    counts = np.zeros(len(geom.collisionPairs))
+    for _ in range(samples):
+        q = rng.uniform(robot.position_lower, robot.position_upper)
+        pin.computeCollisions(model, data, geom, gdata, q, False)
+        counts += [r.isCollision() for r in gdata.collisionResults]
+    return [int(k) for k in np.flatnonzero(counts >= share * samples)]
+
+
+def _convex_hulls(geom: pin.GeometryModel) -> pin.GeometryModel:
+    """The same model with every mesh replaced by its convex hull (primitives kept)."""
+    hulls = geom.copy()
+    for obj in hulls.geometryObjects:
+        if hasattr(obj.geometry, "buildConvexHull"):
+            obj.geometry.buildConvexHull(True, "Qt")
+            obj.geometry = obj.geometry.convex
+    return hulls
+
+
+def mesh_distances(robot: Robot, q: np.ndarray, times: np.ndarray
+                   ) -> tuple[list[PairCheck], list[tuple[str, str]]]:
+    """Per pair: least convex-hull distance over the samples (fast, conservative) and, where
+    the hulls touch, the exact mesh-mesh intersection test."""
+    geom, skipped = collision_model(robot)
+    hulls = _convex_hulls(geom)
+    model, data = robot.model, robot.model.createData()
+    hull_data, mesh_data = pin.GeometryData(hulls), pin.GeometryData(geom)
+    n_pairs = len(geom.collisionPairs)
+    best = np.full(n_pairs, np.inf)
+    best_time = np.zeros(n_pairs)
+    contacts = np.zeros(n_pairs, dtype=int)
+    first_contact = np.full(n_pairs, np.nan)
+    for qi, ti in zip(q, times):
+        pin.computeDistances(model, data, hulls, hull_data, qi)
+        d = np.array([r.min_distance for r in hull_data.distanceResults])
+        closer = d < best
+        best[closer], best_time[closer] = d[closer], ti
+        touching = np.flatnonzero(d <= 0.0)
+        if touching.size:
+            pin.updateGeometryPlacements(model, data, geom, mesh_data)
+            for k in touching:
+                if pin.computeCollision(geom, mesh_data, int(k)):
+                    contacts[k] += 1
+                    if np.isnan(first_contact[k]):
+                        first_contact[k] = ti
+    objects = geom.geometryObjects
+    pairs = [PairCheck(objects[p.first].name, objects[p.second].name, float(best[k]),
+                       float(first_contact[k] if contacts[k] else best_time[k]),
+                       int(contacts[k]))
+             for k, p in enumerate(geom.collisionPairs)]
+    return pairs, skipped
