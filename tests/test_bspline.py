@@ -148,7 +148,8 @@ def test_choose_rate_meets_threshold_and_is_minimal():
 
 def test_choose_rate_impossible_threshold_is_a_user_error():
     t, theta = sine_data()
-    with pytest.raises(UserError, match="no control-point rate"):
+    with pytest.raises(UserError, match=r"no control-point rate up to 10/s keeps the "
+                       r"redundant decomposition within 0.0 rad for joint\(s\) 0, 1"):
         bspline.choose_rate(t, theta, 0.0, maximum=10)
 
 

@@ -246,7 +246,8 @@ def tracking_error(spline: Spline, times: np.ndarray, angles: np.ndarray) -> np.
 
 def choose_rate(times: np.ndarray, angles: np.ndarray, threshold: float,
                 method: str = "redundant", start: float = 2.0, step: float = 1.0,
-                maximum: float | None = None, per_joint: bool = False) -> float | np.ndarray:
+                maximum: float | None = None, per_joint: bool = False,
+                joint_names: list[str] | None = None) -> float | np.ndarray:
     """Raise the control-point rate until the error detector (eq. 11) finds no sample above
     ``threshold``: the lowest such rate for all joints, or (``per_joint``) one rate per joint.
 
@@ -265,8 +266,9 @@ def choose_rate(times: np.ndarray, angles: np.ndarray, threshold: float,
             return rates if per_joint else float(rates.max())
         rate += step
     bad = np.flatnonzero(np.isnan(rates))
-    raise UserError(f"no control-point rate up to {maximum:.4g}/s keeps the error below "
-                    f"{threshold} for joint(s) {bad.tolist()}")
+    names = [joint_names[j] if joint_names else str(j) for j in bad]
+    raise UserError(f"no control-point rate up to {maximum:.4g}/s keeps the {method} "
+                    f"decomposition within {threshold} rad for joint(s) {', '.join(names)}")
 
 
 # --- hierarchical decomposition (Section 4.2) ------------------------------------------------

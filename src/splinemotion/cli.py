@@ -74,7 +74,7 @@ def cmd_decompose(args: argparse.Namespace) -> int:
     rate = args.rate
     if args.threshold is not None:
         rate = bspline.choose_rate(motion.times, motion.angles, args.threshold,
-                                   method=args.method)
+                                   method=args.method, joint_names=motion.joint_names)
     spline = bspline.DECOMPOSITIONS[args.method](motion.times, motion.angles, rate)
     elapsed = time.perf_counter() - started
     result = Result.from_robot(robot, spline, motion.times, motion.angles, motion.hand_frames,
@@ -122,7 +122,7 @@ def parser() -> argparse.ArgumentParser:
     sub = commands.add_parser("retarget", help="BVH clip -> raw joint angles Theta(n) "
                               "(motion.npz)")
     sub.add_argument("bvh", nargs="?", help=f"BVH file (default: the bundled {DEFAULT_CLIP})")
-    sub.add_argument("--robot", default="talos", choices=sorted(ROBOTS))
+    sub.add_argument("--robot", default="talos", help="one of " + ", ".join(sorted(ROBOTS)))
     sub.add_argument("--joints", nargs="+", help="controlled joints (default: upper body)")
     sub.add_argument("--start", type=float, default=0.0, help="excerpt start (s)")
     sub.add_argument("--duration", type=float, help="excerpt length (s; default: to the end)")

@@ -1,0 +1,33 @@
+"""Shared fixtures: the CMU clips beside the repository and retargeted excerpts."""
+
+import os
+from functools import cache
+from pathlib import Path
+
+import pytest
+
+from splinemotion.cli import load_clip
+from splinemotion.retarget import retarget
+from splinemotion.robot import load_robot
+
+MOCAP = Path(os.environ.get("SPLINEMOTION_MOCAP",
+                            Path(__file__).resolve().parents[1].parent / "shared/data/mocap"))
+CLIPS = sorted(p.stem for p in MOCAP.glob("*.bvh"))
+
+
+def clip_path(name: str) -> Path:
+    path = MOCAP / f"{name}.bvh"
+    if not path.exists():
+        pytest.skip(f"mocap clips not found in {MOCAP} (set SPLINEMOTION_MOCAP)")
+    return path
+
+
+@cache
+def robot(name: str):
+    return load_robot(name)
+
+
+@cache
+def excerpt_motion(robot_name: str, duration: float = 2.0):
+    """The first ``duration`` seconds of the bundled clip, retargeted."""
+    return retarget(load_clip(None, 0.0, duration), robot(robot_name))

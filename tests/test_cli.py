@@ -1,0 +1,100 @@
+"""The splinemotion command line, run as a user would (subprocess)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from splinemotion.cli import bundled_clip
+from splinemotion.result import Result
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "splinemotion.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd)
+
+
+def test_help():
+    out = run("--help")
+    assert out.returncode == 0
+    for command in ("retarget", "decompose", "verify"):
+        assert command in out.stdout
+
+
+def test_retarget_decompose_verify_pipeline(tmp_path):
+    motion, trajectory = tmp_path / "motion.npz", tmp_path / "trajectory.npz"
+    out = run("retarget", "--robot", "talos", "--duration", "1.5", "-o", motion)
+    assert out.returncode == 0, out.stderr
+    assert "retargeted 181 frames" in out.stdout
+    out = run("decompose", motion, "--rate", "20", "-o", trajectory)
+    assert out.returncode == 0, out.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["approach"] == "decomposition" and report["settings"]["rate"] == 20
+    result = Result.load(trajectory)
+    assert result.spline.control_points.shape == (33, 18)
+    assert np.isclose(result.spline.end_time, 1.5)
+    # the raw motion exceeds Talos' limits: the verifier says where and exits 1
+    out = run("verify", trajectory, "--rate", "1000")
+    assert out.returncode == 1, out.stderr
+    assert "FAIL" in out.stdout and "arm_left_2_joint: angle" in out.stdout
+    assert "1501 samples at 1000 Hz" in out.stdout
+
+
+def test_auto_rate_meets_threshold(tmp_path):
+    motion = tmp_path / "motion.npz"
+    assert run("retarget", "--robot", "g1", "--duration", "1", "-o", motion).returncode == 0
+    out = run("decompose", motion, "--method", "least_squares", "--threshold", "0.1",
+              "-o", tmp_path / "t.npz")
+    assert out.returncode == 0, out.stderr
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["tracking_error"]["max"] <= 0.1
+    # samples used as control points smooth the fast wrist motion: no rate reaches 0.01 rad
+    out = run("decompose", motion, "--threshold", "0.01", "-o", tmp_path / "t.npz")
+    assert out.returncode == 2
+    assert "keeps the redundant decomposition within 0.01 rad for joint(s) " in out.stderr
+
+
+def truncated_bvh(tmp_path):
+    lines = bundled_clip().read_text().splitlines()
+    path = tmp_path / "short.bvh"
+    path.write_text("\n".join(lines[:-300]))
+    return path
+
+
+@pytest.mark.parametrize("make_args, message", [
+    (lambda d: ("retarget", d / "missing.bvh", "-o", d / "m.npz"),
+     "missing.bvh: cannot read BVH file"),
+    (lambda d: ("retarget", truncated_bvh(d), "-o", d / "m.npz"),
+     "short.bvh: truncated: header says 599 frames, file has 299"),
+    (lambda d: ("retarget", "--robot", "atlas", "-o", d / "m.npz"),
+     "unknown robot 'atlas'; valid robots: g1, romeo, talos"),
+    (lambda d: ("retarget", "--joints", "arm_left_1_joint", "elbow", "-o", d / "m.npz"),
+     "unknown joint 'elbow' for robot 'talos'; valid:"),
+    (lambda d: ("verify", d / "nothing.npz"), "nothing.npz: no such file"),
+    (lambda d: ("retarget", "--duration", "100", "--start", "10", "-o", d / "m.npz"),
+     "excerpt start=10.0 s, duration=100.0 s is outside the clip"),
+])
+def test_user_mistakes_are_one_line_no_traceback_no_output(tmp_path, make_args, message):
+    out = run(*make_args(tmp_path))
+    assert out.returncode == 2
+    assert "Traceback" not in out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("splinemotion: error: ")
+    assert message in lines[0]
+    assert not any(Path(tmp_path).glob("*.npz"))
+
+
+def test_nan_frame_is_reported_with_its_line(tmp_path):
+    lines = bundled_clip().read_text().splitlines()
+    motion_line = lines.index("MOTION")
+    fields = lines[motion_line + 10].split()
+    fields[5] = "nan"
+    lines[motion_line + 10] = " ".join(fields)
+    path = tmp_path / "nan.bvh"
+    path.write_text("\n".join(lines))
+    out = run("retarget", path, "-o", tmp_path / "m.npz")
+    assert out.returncode == 2
+    assert f"nan.bvh:{motion_line + 11}: frame 7 has nan in channel 5 (Hips)" in out.stderr

@@ -1,0 +1,118 @@
+"""Retargeting: fidelity to the performer, continuity, no clipping, hand positions."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from conftest import CLIPS, clip_path, excerpt_motion, robot
+from splinemotion.cli import load_clip
+from splinemotion.retarget import (
+    IkSettings,
+    RetargetedMotion,
+    _Ik,
+    human_features,
+    retarget,
+    step_bounds,
+)
+from splinemotion.robot import ROBOTS
+
+ROBOT_NAMES = sorted(ROBOTS)
+
+
+def robot_directions(r, angles):
+    """Robot arm-segment unit vectors, by Pinocchio's own forward kinematics."""
+    out = {}
+    for q in angles:
+        pin.framesForwardKinematics(r.model, r.data, q)
+        for arm in r.spec.arms:
+            p = [r.data.oMf[r.frame_id(f)].translation for f in (arm.shoulder, arm.elbow,
+                                                                 arm.wrist, arm.hand)]
+            for k, seg in enumerate(("upper_arm", "forearm", "hand")):
+                d = p[k + 1] - p[k]
+                out.setdefault(f"{arm.side}_{seg}", []).append(d / np.linalg.norm(d))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+@pytest.mark.parametrize("name", ROBOT_NAMES)
+def test_arm_segments_follow_the_performer(name):
+    motion = excerpt_motion(name)
+    human = human_features(load_clip(None, 0.0, 2.0))
+    directions = robot_directions(robot(name), motion.angles)
+    for key in ("left_upper_arm", "left_forearm", "right_upper_arm", "right_forearm"):
+        cos = np.einsum("ni,ni->n", directions[key], human.directions[key])
+        error = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+        assert np.sqrt((error**2).mean()) < 3.0, key
+        assert error.max() < 15.0, key
+
+
+@pytest.mark.parametrize("name", ROBOT_NAMES)
+def test_elbow_bends_like_the_performers(name):
+    """The elbow flexion axis matches the performer's: the robot's elbow bends to the side
+    its limits allow (no hyper-extension branch)."""
+    r, motion = robot(name), excerpt_motion(name)
+    for arm in r.spec.arms:
+        j = r.joint_names.index(arm.elbow_joint)
+        span = r.position_upper[j] - r.position_lower[j]
+        assert motion.angles[:, j].min() >= r.position_lower[j] - 0.05 * span
+        assert motion.angles[:, j].max() <= r.position_upper[j] + 0.05 * span
+
+
+def test_theta_is_not_clipped_to_the_limits():
+    """Talos' left shoulder cannot adduct (arm_left_2 >= 0); the dancer's arm hangs slightly
+    across the body, and Theta says so instead of clipping."""
+    r, motion = robot("talos"), excerpt_motion("talos")
+    j = r.joint_names.index("arm_left_2_joint")
+    assert motion.angles[:, j].min() < r.position_lower[j] - 0.01
+
+
+@pytest.mark.parametrize("name", ROBOT_NAMES)
+def test_hand_positions_are_the_scaled_performer_arm(name):
+    r, motion = robot(name), excerpt_motion(name)
+    clip = load_clip(None, 0.0, 2.0)
+    human = human_features(clip)
+    ik = _Ik(r, IkSettings())
+    assert motion.hand_positions.shape == (len(motion.times), 2, 3)
+    for h, arm in enumerate(r.spec.arms):
+        scale = sum(ik.lengths[arm.side][:2]) / human.arm_length[arm.side]
+        wrist = []
+        for i, q in enumerate(motion.angles):
+            pin.framesForwardKinematics(r.model, r.data, q)
+            shoulder = r.data.oMf[r.frame_id(arm.shoulder)].translation
+            expected = shoulder + scale * human.shoulder_to_wrist[arm.side][i]
+            assert np.allclose(motion.hand_positions[i, h], expected, atol=1e-12)
+            wrist.append(r.data.oMf[r.frame_id(arm.wrist)].translation.copy())
+        # the robot's wrist is near Pos(n); they differ by the arms' proportions (CMU's
+        # forearms are short) when the elbow bends
+        gap = np.linalg.norm(np.array(wrist) - motion.hand_positions[:, h], axis=1)
+        assert gap.max() < 0.25 * scale * human.arm_length[arm.side]
+        assert motion.hand_frames[h] == arm.wrist
+
+
+def test_motion_file_round_trip(tmp_path):
+    motion = excerpt_motion("g1")
+    motion.save(tmp_path / "motion.npz")
+    back = RetargetedMotion.load(tmp_path / "motion.npz")
+    assert back.robot == "g1" and back.joint_names == motion.joint_names
+    assert np.array_equal(back.angles, motion.angles)
+    assert np.array_equal(back.hand_positions, motion.hand_positions)
+
+
+@pytest.mark.parametrize("name", ROBOT_NAMES)
+@pytest.mark.parametrize("clip", CLIPS)
+def test_every_clip_is_continuous(clip, name):
+    """Acceptance: no frame-to-frame jump larger than the performer's.
+
+    Measure: the largest |Theta_j(n+1) - Theta_j(n)| over joints and frames never exceeds the
+    performer's largest per-frame turn (torso/head rotation angle, arm-segment direction and
+    elbow-axis turn) in the clip; and at every frame it stays within the performer's largest
+    turn in the surrounding 0.1 s plus 0.02 rad.
+    """
+    motion = load_clip(str(clip_path(clip)))
+    settings = IkSettings()
+    result = retarget(motion, robot(name), settings)
+    steps = np.abs(np.diff(result.angles, axis=0)).max(axis=1)
+    human = human_features(motion)
+    assert steps.max() <= result.stats["max_human_step"] + 1e-12
+    assert np.all(steps <= step_bounds(human, settings) + 1e-12)
+    assert result.stats["arm_direction_error_rms_deg"] < 10.0
+    assert np.all(np.isfinite(result.angles))

@@ -1,0 +1,116 @@
+"""The verifier against curves whose angle, velocity and torque are known in closed form."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from conftest import robot
+from splinemotion.bspline import Spline
+from splinemotion.result import Result
+from splinemotion.verify import collision_model, verify
+
+
+def constant_result(name, posture, duration=1.0, knot_period=0.1):
+    r = robot(name)
+    k = int(round(duration / knot_period)) + 3
+    spline = Spline(np.tile(posture, (k, 1)), knot_period)
+    t = np.linspace(0, spline.end_time, 11)
+    return Result.from_robot(r, spline, t, spline.evaluate(t))
+
+
+def safe_posture(name):
+    """Arms abducted away from the body, everything else mid-range."""
+    r = robot(name)
+    q = np.clip(np.zeros(r.n_joints), r.position_lower, r.position_upper)
+    for arm, sign in zip(r.spec.arms, (1, -1)):
+        abduct = {"talos": f"arm_{arm.side}_2_joint", "g1": f"{arm.side}_shoulder_roll_joint",
+                  "romeo": None}[name]
+        if abduct:
+            q[r.joint_names.index(abduct)] = sign * 0.6
+    return q
+
+
+def test_static_posture_torque_is_gravity():
+    r = robot("talos")
+    q = safe_posture("talos")
+    check = verify(constant_result("talos", q))
+    gravity = pin.computeGeneralizedGravity(r.model, r.model.createData(), q)
+    for j, joint in enumerate(check.joints):
+        assert joint.velocity_ratio == pytest.approx(0.0, abs=1e-12)
+        assert joint.torque_ratio == pytest.approx(abs(gravity[j]) / r.torque_limit[j],
+                                                   rel=1e-9, abs=1e-12)
+        assert joint.angle_excess <= 0
+    assert check.passed and check.samples == 1001
+
+
+def test_linear_motion_velocity_is_exact_and_fails_above_limit():
+    r = robot("talos")
+    j = r.joint_names.index("head_2_joint")
+    speed = 1.5 * r.velocity_limit[j]
+    period = 0.05
+    p = np.tile(safe_posture("talos"), (23, 1))
+    p[:, j] = -0.5 + speed * period * (np.arange(23) - 1)  # a B-spline reproduces lines
+    spline = Spline(p, period)
+    t = np.linspace(0, spline.end_time, 5)
+    result = Result.from_robot(r, spline, t, spline.evaluate(t))
+    check = verify(result, rate=200)
+    assert check.joints[j].velocity_ratio == pytest.approx(1.5, rel=1e-9)
+    assert not check.passed
+    assert any("head_2_joint: velocity 1.500 x limit" in f for f in check.failures())
+    # the torque includes the armature: a quadratic motion has constant acceleration
+    p[:, j] = 0.3 * ((np.arange(23) - 1) * period) ** 2
+    spline = Spline(p, period)
+    result = Result.from_robot(r, spline, t, spline.evaluate(t))
+    tq = [pin.rnea(r.model, r.model.createData(), q, v, a) for q, v, a in zip(
+        *(spline.evaluate(np.array([0.3]), d) for d in range(3)))]
+    assert np.allclose(spline.evaluate(np.array([0.3]), 2)[0, j], 0.6)
+    check = verify(result, rate=200)
+    assert check.joints[j].torque_ratio >= abs(tq[0][j]) / r.torque_limit[j] - 1e-12
+
+
+def test_angle_excess_and_tolerance():
+    r = robot("g1")
+    q = safe_posture("g1")
+    j = r.joint_names.index("left_elbow_joint")
+    q[j] = r.position_upper[j] + 0.01
+    result = constant_result("g1", q)
+    check = verify(result, rate=100)
+    assert check.joints[j].angle_excess == pytest.approx(0.01, abs=1e-12)
+    assert not check.passed
+    result.position_upper = result.position_upper.copy()
+    result.position_upper[j] += 0.02
+    assert verify(result, rate=100).passed
+
+
+INTO_THE_BODY = {  # postures that put the left arm into the body
+    "talos": {"arm_left_1_joint": -3.0},
+    "g1": {"left_shoulder_roll_joint": -0.95},
+    "romeo": {"LShoulderPitch": 1.5, "LElbowYaw": -1.3},
+}
+
+
+@pytest.mark.parametrize("name", sorted(INTO_THE_BODY))
+def test_mesh_check_finds_an_arm_in_the_body(name):
+    r = robot(name)
+    safe = safe_posture(name)
+    clear = verify(constant_result(name, safe, 0.2), rate=20, meshes=True)
+    assert all(p.contact_samples == 0 for p in clear.pairs), clear.table()
+    assert min(p.min_distance for p in clear.pairs) > 0
+    crossed = safe.copy()
+    for joint, value in INTO_THE_BODY[name].items():
+        crossed[r.joint_names.index(joint)] = value
+    bad = verify(constant_result(name, crossed, 0.2), rate=20, meshes=True)
+    hits = [p for p in bad.pairs if p.contact_samples]
+    assert hits, bad.table()
+    assert all(p.min_distance <= 0 and p.contact_samples == 5 for p in hits)
+    assert any(f.startswith("collision ") for f in bad.failures())
+
+
+def test_collision_pairs_cross_an_arm_only():
+    r = robot("talos")
+    geom, _ = collision_model(r)
+    names = [(geom.geometryObjects[p.first].name, geom.geometryObjects[p.second].name)
+             for p in geom.collisionPairs]
+    assert ("leg_left_3_link_0", "gripper_left_base_link_0") in names
+    assert not any("leg" in a and "leg" in b for a, b in names)
+    assert any("arm_left" in a + b and "arm_right" in a + b for a, b in names)
