@@ -33,6 +33,8 @@ def test_retarget_decompose_verify_pipeline(tmp_path):
     assert out.returncode == 0, out.stderr
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["approach"] == "decomposition" and report["settings"]["rate"] == 20
+    limits = report["limits_at_1kHz"]
+    assert not limits["passed"] and limits["per_joint"]["arm_left_2_joint"]["angle_excess"] > 0
     result = Result.load(trajectory)
     assert result.spline.control_points.shape == (33, 18)
     assert np.isclose(result.spline.end_time, 1.5)

@@ -92,6 +92,7 @@ def cmd_decompose(args: argparse.Namespace) -> int:
         "tracking_error": {"rms": float(np.sqrt((error**2).mean())), "max": float(error.max()),
                            "per_joint_max": dict(zip(robot.joint_names, error.max(0).tolist()))},
         "timings": {"decompose_s": elapsed},
+        "limits_at_1kHz": verify(result, 1000.0).summary(),
     }
     result.save(output)
     atomic_write_json(output.with_name("report.json"), report)

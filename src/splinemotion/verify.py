@@ -84,11 +84,15 @@ class Verification:
         return not self.failures()
 
     def summary(self) -> dict:
-        """Worst ratios for report.json."""
+        """Worst ratios and per-joint maxima for report.json."""
         out = {"rate": self.rate, "samples": self.samples, "passed": self.passed,
                "worst_angle_excess": max(j.angle_excess for j in self.joints),
                "worst_velocity_ratio": max(j.velocity_ratio for j in self.joints),
                "worst_torque_ratio": max(j.torque_ratio for j in self.joints),
+               "per_joint": {j.name: {"angle_min": j.angle_min, "angle_max": j.angle_max,
+                                      "angle_excess": j.angle_excess,
+                                      "velocity_ratio": j.velocity_ratio,
+                                      "torque_ratio": j.torque_ratio} for j in self.joints},
                "failures": self.failures()}
         if self.pairs is not None:
             out["min_mesh_distance"] = min((p.min_distance for p in self.pairs), default=None)
