@@ -1,0 +1,315 @@
+"""Self-collision model of Section 2.3: check points on the body against capsules along the arms.
+
+A *check point* is a point fixed in a robot frame with a radius (the body's half-thickness
+there); a *capsule* is the segment between two points fixed in robot frames, with a radius
+(the arm's). A pair is clear when
+
+    clearance = |point - closest point of the segment| - capsule radius - point radius >= 0,
+
+the critical distance of eq. (2) being ``capsule radius + point radius``. Check points also
+sit on each arm (elbow, forearm, wrist, hand tip) against the other arm's capsules, for
+dancers who cross their arms.
+
+The default model of a bundled robot is built from its URDF collision meshes: every body
+mesh that is not on an arm is covered by a few bounding spheres (sliced along its longest
+axis), and each arm segment by the capsule around it; pairs that overlap in almost every
+posture (links that touch by construction) are left out.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from functools import cache
+
+import numpy as np
+import pinocchio as pin
+
+from splinemotion.errors import UserError
+from splinemotion.robot import Robot
+
+
+#: Fraction of the upper arm, from the shoulder, left out of its capsule.
+SHOULDER_SKIP = 0.25
+
+
+@dataclass(frozen=True)
+class CheckPoint:
+    name: str
+    frame: str
+    offset: tuple[float, float, float]  # in the frame
+    radius: float  # m
+
+
+@dataclass(frozen=True)
+class Capsule:
+    name: str
+    side: str  # arm: "left" or "right"
+    frame_a: str
+    offset_a: tuple[float, float, float]
+    frame_b: str
+    offset_b: tuple[float, float, float]
+    radius: float  # m
+
+
+@dataclass(frozen=True)
+class CollisionModel:
+    points: tuple[CheckPoint, ...]
+    capsules: tuple[Capsule, ...]
+    pairs: tuple[tuple[int, int], ...]  # (point index, capsule index)
+
+    def to_dict(self) -> dict:
+        return {"points": [dict(name=p.name, frame=p.frame, offset=list(p.offset),
+                                radius=p.radius) for p in self.points],
+                "capsules": [dict(name=c.name, side=c.side, frame_a=c.frame_a,
+                                  offset_a=list(c.offset_a), frame_b=c.frame_b,
+                                  offset_b=list(c.offset_b), radius=c.radius)
+                             for c in self.capsules],
+                "pairs": [[self.points[i].name, self.capsules[j].name] for i, j in self.pairs]}
+
+    @classmethod
+    def from_dict(cls, content: dict, where: str = "collision") -> CollisionModel:
+        """From the ``to_dict`` layout (as found in a YAML config); errors name the field."""
+        try:
+            points = tuple(CheckPoint(str(p["name"]), str(p["frame"]),
+                                      _vector(p.get("offset", (0, 0, 0))), float(p["radius"]))
+                           for p in content["points"])
+            capsules = tuple(Capsule(str(c["name"]), str(c["side"]), str(c["frame_a"]),
+                                     _vector(c.get("offset_a", (0, 0, 0))), str(c["frame_b"]),
+                                     _vector(c.get("offset_b", (0, 0, 0))),
+                                     float(c["radius"])) for c in content["capsules"])
+        except KeyError as exc:
+            raise UserError(f"{where}: every point needs name, frame, radius and every "
+                            f"capsule name, side, frame_a, frame_b, radius (missing {exc})") \
+                from None
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"{where}: {exc}") from None
+        point_index = {p.name: i for i, p in enumerate(points)}
+        capsule_index = {c.name: j for j, c in enumerate(capsules)}
+        pairs = []
+        for pair in content["pairs"]:
+            if (len(pair) != 2 or pair[0] not in point_index
+                    or pair[1] not in capsule_index):
+                raise UserError(f"{where}.pairs: {pair!r} must be [point name, capsule name] "
+                                "of the points and capsules listed")
+            pairs.append((point_index[pair[0]], capsule_index[pair[1]]))
+        return cls(points, capsules, tuple(pairs))
+
+    def check_frames(self, robot: Robot) -> None:
+        for item in (*self.points, *self.capsules):
+            for frame in ((item.frame,) if isinstance(item, CheckPoint)
+                          else (item.frame_a, item.frame_b)):
+                if not robot.model.existFrame(frame):
+                    raise UserError(f"collision model: {item.name!r} uses frame {frame!r}, "
+                                    f"which robot {robot.spec.name!r} does not have")
+
+
+def _vector(value) -> tuple[float, float, float]:
+    out = tuple(float(v) for v in value)
+    if len(out) != 3:
+        raise ValueError(f"offset {value!r} must have 3 numbers")
+    return out
+
+
+def segment_clearance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from ``points`` to segments [a, b], all (..., 3), broadcast together."""
+    ab = b - a
+    s = np.clip(np.einsum("...i,...i->...", points - a, ab)
+                / np.maximum(np.einsum("...i,...i->...", ab, ab), 1e-18), 0.0, 1.0)
+    return np.linalg.norm(points - (a + s[..., None] * ab), axis=-1)
+
+
+class Evaluator:
+    """Numeric clearances of a collision model for one robot (Pinocchio kinematics)."""
+
+    def __init__(self, robot: Robot, model: CollisionModel):
+        model.check_frames(robot)
+        self.robot, self.model = robot, model
+        self.data = robot.model.createData()
+        frames = sorted({p.frame for p in model.points}
+                        | {f for c in model.capsules for f in (c.frame_a, c.frame_b)})
+        self.frame_ids = [robot.model.getFrameId(f) for f in frames]
+        column = {f: k for k, f in enumerate(frames)}
+        self.point_frame = np.array([column[p.frame] for p in model.points], dtype=int)
+        self.point_offset = np.array([p.offset for p in model.points]).reshape(-1, 3)
+        self.a_frame = np.array([column[c.frame_a] for c in model.capsules], dtype=int)
+        self.b_frame = np.array([column[c.frame_b] for c in model.capsules], dtype=int)
+        self.a_offset = np.array([c.offset_a for c in model.capsules]).reshape(-1, 3)
+        self.b_offset = np.array([c.offset_b for c in model.capsules]).reshape(-1, 3)
+        pairs = np.array(model.pairs, dtype=int).reshape(-1, 2)
+        self.pair_point, self.pair_capsule = pairs[:, 0], pairs[:, 1]
+        self.critical = (np.array([p.radius for p in model.points])[self.pair_point]
+                         + np.array([c.radius for c in model.capsules])[self.pair_capsule])
+
+    def placements(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Rotations (N, F, 3, 3) and positions (N, F, 3) of the frames the model uses."""
+        q = np.atleast_2d(q)
+        rotations = np.zeros((len(q), len(self.frame_ids), 3, 3))
+        positions = np.zeros((len(q), len(self.frame_ids), 3))
+        model, data = self.robot.model, self.data
+        for n, qn in enumerate(q):
+            pin.framesForwardKinematics(model, data, qn)
+            for k, f in enumerate(self.frame_ids):
+                rotations[n, k] = data.oMf[f].rotation
+                positions[n, k] = data.oMf[f].translation
+        return rotations, positions
+
+    def clearances(self, q: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
+        """Clearance (distance minus the critical distance) of the ``pairs`` (default all),
+        shape (N, pairs)."""
+        rot, pos = self.placements(q)
+        pairs = slice(None) if pairs is None else pairs
+        point, capsule = self.pair_point[pairs], self.pair_capsule[pairs]
+
+        def world(frame, offset):
+            return pos[:, frame] + np.einsum("nkij,kj->nki", rot[:, frame], offset)
+
+        points = world(self.point_frame, self.point_offset)
+        a, b = world(self.a_frame, self.a_offset), world(self.b_frame, self.b_offset)
+        distance = segment_clearance(points[:, point], a[:, capsule], b[:, capsule])
+        return distance - self.critical[pairs]
+
+    def pair_name(self, k: int) -> str:
+        return (f"{self.model.points[self.pair_point[k]].name} / "
+                f"{self.model.capsules[self.pair_capsule[k]].name}")
+
+
+# --- default models from the URDF collision meshes -------------------------------------------
+
+def _bounding_spheres(vertices: np.ndarray, max_radius: float = 0.04, depth: int = 6):
+    """Spheres (centre, radius) covering ``vertices`` (V, 3): the vertex set is halved along
+    its longest box axis until each part's bounding sphere is at most ``max_radius``."""
+    centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
+    radius = float(np.linalg.norm(vertices - centre, axis=1).max())
+    if radius <= max_radius or depth == 0 or len(vertices) < 8:
+        return [(centre, radius)]
+    axis = int(np.argmax(vertices.max(axis=0) - vertices.min(axis=0)))
+    cut = np.median(vertices[:, axis])
+    low, high = vertices[vertices[:, axis] <= cut], vertices[vertices[:, axis] > cut]
+    if len(low) == 0 or len(high) == 0:
+        return [(centre, radius)]
+    return (_bounding_spheres(low, max_radius, depth - 1)
+            + _bounding_spheres(high, max_radius, depth - 1))
+
+
+def _frame_name(model: pin.Model, joint: int) -> str:
+    """A frame attached to ``joint`` with the joint's placement (the joint's own frame)."""
+    for f, frame in enumerate(model.frames):
+        if frame.parentJoint == joint and frame.type in (pin.FrameType.JOINT,
+                                                         pin.FrameType.FIXED_JOINT) \
+                and frame.placement.isIdentity() or (joint == 0 and f == 0):
+            return frame.name
+    raise UserError(f"no frame for joint {model.names[joint]}")
+
+
+@cache
+def default_model(robot_name: str) -> CollisionModel:
+    """Check points and capsules fitted to a bundled robot's collision meshes (see module).
+
+    A (point, capsule) pair is kept when the mesh check of the verifier checks at least one
+    pair of their meshes (so the SRDF's disabled pairs and adjacent links stay out) and
+    the two do not overlap in almost every posture.
+    """
+    from splinemotion.robot import load_robot
+    from splinemotion.verify import _arm_roots, _subtree, collision_model
+
+    robot = load_robot(robot_name)
+    geom, _ = collision_model(robot)
+    objects = geom.geometryObjects
+    checked = {frozenset((objects[p.first].name, objects[p.second].name))
+               for p in geom.collisionPairs}
+    model, data = robot.model, robot.model.createData()
+    pin.framesForwardKinematics(model, data, np.zeros(robot.n_joints))
+    arm_joints = [_subtree(model, root) for root in _arm_roots(robot)]
+
+    points: list[tuple[CheckPoint, set[str]]] = []  # with the meshes each one stands for
+    arm_meshes: dict[str, list[tuple[str, np.ndarray]]] = {a.side: [] for a in robot.spec.arms}
+    for obj in objects:
+        if not hasattr(obj.geometry, "vertices"):
+            continue
+        in_joint = (np.array(obj.geometry.vertices()) @ obj.placement.rotation.T
+                    + obj.placement.translation)
+        side = next((arm.side for arm, joints in zip(robot.spec.arms, arm_joints)
+                     if obj.parentJoint in joints), None)
+        if side is None:
+            frame = _frame_name(model, obj.parentJoint)
+            for k, (centre, radius) in enumerate(_bounding_spheres(in_joint)):
+                points.append((CheckPoint(f"{obj.name}_{k}", frame, tuple(centre), radius),
+                               {obj.name}))
+        else:
+            pose = data.oMi[obj.parentJoint]
+            arm_meshes[side].append((obj.name, in_joint @ pose.rotation.T + pose.translation))
+
+    capsules: list[tuple[Capsule, set[str]]] = []
+    for arm in robot.spec.arms:
+        made, arm_points = _arm_capsules(robot, data, arm, arm_meshes[arm.side])
+        capsules += made
+        points += arm_points
+    pairs = []
+    for i, (point, point_meshes) in enumerate(points):
+        for j, (capsule, capsule_meshes) in enumerate(capsules):
+            on_arm = next((a.side for a in robot.spec.arms
+                           if point.name.startswith(f"{a.side}_")), None)
+            if on_arm == capsule.side:
+                continue
+            if any(frozenset((a, b)) in checked for a in point_meshes for b in capsule_meshes):
+                pairs.append((i, j))
+    candidate = CollisionModel(tuple(p for p, _ in points), tuple(c for c, _ in capsules),
+                               tuple(pairs))
+    structural = _always_overlapping(robot, candidate)
+    return replace(candidate, pairs=tuple(p for k, p in enumerate(pairs)
+                                          if k not in structural))
+
+
+def _arm_capsules(robot: Robot, data: pin.Data, arm, meshes: list[tuple[str, np.ndarray]]):
+    """Upper-arm, forearm and hand capsules of one arm, and check points on that arm (elbow,
+    mid-forearm, wrist, hand tip), each with the meshes it covers."""
+    model = robot.model
+    ends = [data.oMf[robot.frame_id(f)] for f in (arm.shoulder, arm.elbow, arm.wrist,
+                                                  arm.hand)]
+    p = [e.translation for e in ends]
+    vertices = np.vstack([v for _, v in meshes])
+    direction = (p[3] - p[2]) / np.linalg.norm(p[3] - p[2])
+    tip = p[2] + direction * max(((vertices - p[2]) @ direction).max(),
+                                 np.linalg.norm(p[3] - p[2]))
+    # the upper arm's capsule starts a quarter down the arm, in the upper-arm body (the
+    # elbow joint's parent): the shoulder housing overlaps the torso by construction
+    segments = [(p[0] + SHOULDER_SKIP * (p[1] - p[0]), p[1]), (p[1], p[2]), (p[2], tip)]
+    upper = model.parents[model.getJointId(arm.elbow_joint)]
+    anchors = [((_frame_name(model, upper), data.oMi[upper]),) * 2,
+               ((arm.elbow, ends[1]), (arm.wrist, ends[2])),
+               ((arm.wrist, ends[2]), (arm.hand, ends[3]))]
+    owner = [int(np.argmin([np.median(segment_clearance(v, a, b)) for a, b in segments]))
+             for _, v in meshes]
+    capsules = []
+    for k, name in enumerate(("upper_arm", "forearm", "hand")):
+        mine = [v for (_, v), o in zip(meshes, owner) if o == k]
+        a, b = segments[k]
+        radius = 0.03
+        if mine:
+            mine = np.vstack(mine)
+            inside = (mine - a) @ (b - a) > 0.0  # the shoulder housing is not the arm's
+            radius = float(np.percentile(segment_clearance(mine[inside], a, b), 95))
+        (frame_a, pose_a), (frame_b, pose_b) = anchors[k]
+        capsules.append((Capsule(f"{arm.side}_{name}", arm.side, frame_a,
+                                 tuple(pose_a.rotation.T @ (a - pose_a.translation)), frame_b,
+                                 tuple(pose_b.rotation.T @ (b - pose_b.translation)), radius),
+                         {n for (n, _), o in zip(meshes, owner) if o == k}))
+    (_, fore_meshes), (hand, hand_meshes) = capsules[1], capsules[2]
+    mid = ends[1].rotation.T @ (0.5 * (p[1] + p[2]) - p[1])
+    points = [(CheckPoint(f"{arm.side}_{name}_point", frame, tuple(float(v) for v in offset),
+                          radius), covered)
+              for name, frame, offset, radius, covered in (
+                  ("elbow", arm.elbow, (0, 0, 0), capsules[1][0].radius, fore_meshes),
+                  ("forearm", arm.elbow, mid, capsules[1][0].radius, fore_meshes),
+                  ("wrist", arm.wrist, (0, 0, 0), hand.radius, hand_meshes),
+                  ("hand", arm.hand, hand.offset_b, hand.radius, hand_meshes))]
+    return capsules, points
+
+
+def _always_overlapping(robot: Robot, model: CollisionModel, samples: int = 200,
+                        share: float = 0.9) -> set[int]:
+    """Pairs in collision in at least ``share`` of random postures within the limits."""
+    rng = np.random.default_rng(0)
+    q = rng.uniform(robot.position_lower, robot.position_upper, (samples, robot.n_joints))
+    clear = Evaluator(robot, model).clearances(q)
+    return set(np.flatnonzero((clear < 0).mean(axis=0) >= share).tolist())

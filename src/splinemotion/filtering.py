@@ -1,0 +1,164 @@
+"""The filtering approach (Section 3): decompose, then filter the control points.
+
+Order (Section 3.2): angle, then collision, then velocity and torque together under the
+iterative soft limits (Section 2.6): each pass removes ``fraction`` of every remaining excess,
+knot by knot, alternately forward and backward. Angle and collision win over a fixed end.
+Collisions that survive (between the checked samples, or created by the velocity/torque
+passes) raise the critical distance of their periods and the filter runs again.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from splinemotion import bspline
+from splinemotion.bspline import Spline
+from splinemotion.collision import CollisionModel
+from splinemotion.errors import UserError
+from splinemotion.limits import AngleLimit, CollisionLimit, TorqueLimit, VelocityLimit
+from splinemotion.robot import Robot
+
+
+@dataclass
+class FilterSettings:
+    decomposition: str = "redundant"  # "redundant" (Fig. 2) or "conventional" (Fig. 3a)
+    rate: float | None = 20.0  # control points per second; None: chosen by eq. (11)
+    threshold: float = 0.02  # thErr of eq. (11) when the rate is chosen
+    fixed_end: bool = False  # pin the first and last three control points (Fig. 4)
+    velocity_check: str = "peak"  # "peak" (eq. 5, all t) or "mid" (eq. 4, the paper's)
+    fraction: float = 0.5  # x of eq. (9)
+    passes: int = 46
+    tolerance: float = 1e-4  # stop the passes once every relative excess is below this
+    collision: bool = True
+    velocity: bool = True
+    torque: bool = True
+    samples_per_period: int = 4  # collision checks inside each period
+    collision_rounds: int = 4  # critical-distance raises for periods that still collide
+    dense_rate: float = 1000.0  # Hz of the collision re-check that drives the raises
+
+
+@dataclass
+class FilterReport:
+    rate: float
+    control_points: int
+    passes_run: int = 0
+    collision_rounds: int = 0
+    unresolved_collisions: int = 0
+    timings: dict = field(default_factory=dict)
+    holds: dict = field(default_factory=dict)
+
+
+def decompose(times, angles, settings: FilterSettings) -> tuple[Spline, float]:
+    if settings.decomposition not in ("redundant", "conventional"):
+        raise UserError("filter.decomposition must be 'redundant' or 'conventional', got "
+                        f"{settings.decomposition!r}")
+    method = bspline.DECOMPOSITIONS[settings.decomposition]
+    rate = settings.rate
+    if rate is None:
+        rate = bspline.choose_rate(times, angles, settings.threshold, settings.decomposition)
+    return method(times, angles, rate), rate
+
+
+def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
+                  collision_model: CollisionModel | None,
+                  settings: FilterSettings | None = None) -> tuple[Spline, FilterReport]:
+    """Decompose Theta(n) and apply the paper's constraint functions as filters."""
+    settings = settings or FilterSettings()
+    started = time.perf_counter()
+    spline, rate = decompose(times, angles, settings)
+    p = spline.control_points.copy()
+    T = spline.knot_period
+    report = FilterReport(rate, p.shape[0])
+    report.timings["decompose_s"] = time.perf_counter() - started
+
+    free = np.ones(p.shape[0], dtype=bool)
+    if settings.fixed_end:
+        free[:3] = free[-3:] = False
+    angle = AngleLimit(robot.position_lower, robot.position_upper)
+    velocity = VelocityLimit(robot.velocity_limit, T, angle, settings.velocity_check)
+    torque = TorqueLimit(robot, T, angle)
+    collision = None
+    if settings.collision and collision_model is not None:
+        collision = CollisionLimit(robot, collision_model, T, angle,
+                                   settings.samples_per_period, np.zeros(p.shape[0] - 3))
+    report.holds = {"angle": angle.holds, "velocity": velocity.holds, "torque": torque.holds,
+                    **({"collision": collision.holds} if collision else {})}
+
+    p[:] = angle.clamp(p)  # angle wins over the fixed end
+    for round_ in range(settings.collision_rounds + 1):
+        if collision is not None:
+            tick = time.perf_counter()
+            _collision_pass(collision, p)
+            report.timings["collision_s"] = report.timings.get("collision_s", 0.0) + (
+                time.perf_counter() - tick)
+        tick = time.perf_counter()
+        report.passes_run += _soft_passes(p, free, settings,
+                                          velocity if settings.velocity else None,
+                                          torque if settings.torque else None)
+        report.timings["velocity_torque_s"] = report.timings.get("velocity_torque_s", 0.0) + (
+            time.perf_counter() - tick)
+        if collision is None:
+            break
+        tick = time.perf_counter()
+        colliding = _dense_collisions(collision, p, settings.dense_rate * T)
+        report.timings["collision_s"] += time.perf_counter() - tick
+        report.unresolved_collisions = int(colliding.sum())
+        if not colliding.any() or round_ == settings.collision_rounds:
+            break
+        report.collision_rounds += 1
+        collision.margin[colliding] += 0.01  # raise the critical distance of those periods
+    report.timings["total_s"] = time.perf_counter() - started
+    return Spline(p, T, spline.start_time), report
+
+
+def _collision_pass(collision: CollisionLimit, p: np.ndarray) -> None:
+    """Clear every colliding checked sample (angle and collision win over a fixed end)."""
+    at = collision.sample_times(p.shape[0] - 3)
+    for t in at[collision.clearances(p, at).min(axis=1) < 0]:
+        collision.filter_sample(p, t)
+
+
+def _dense_collisions(collision: CollisionLimit, p: np.ndarray, per_period: float):
+    """Segments with a capsule-model collision at the dense re-check rate."""
+    segments = p.shape[0] - 3
+    at = np.linspace(0.0, segments, int(np.ceil(segments * per_period)) + 1)
+    bad = collision.clearances(p, at).min(axis=1) < -collision.margin[
+        np.minimum(np.floor(at).astype(int), segments - 1)]
+    out = np.zeros(segments, dtype=bool)
+    out[np.minimum(np.floor(at[bad]).astype(int), segments - 1)] = True
+    return out
+
+
+def _soft_passes(p, free, settings: FilterSettings, velocity, torque) -> int:
+    """Eqs. (9)-(10): passes removing ``fraction`` of the excess, alternately forward and
+    backward, for velocity and torque together. Returns the number of passes run."""
+    if velocity is None and torque is None:
+        return 0
+    knots = p.shape[0] - 2
+    for n in range(settings.passes):
+        if torque is not None:
+            torque.hold(p)
+        relative = []
+        if velocity is not None:
+            relative.append((velocity.excess(p) / velocity.limit).max())
+        if torque is not None:
+            relative.append(((np.abs(torque.torques(p)) - torque.robot.torque_limit)
+                             / torque.robot.torque_limit).max())
+        if max(relative) <= settings.tolerance:
+            return n
+        forward = n % 2 == 0
+        if forward:
+            order, q, mask = range(knots), p, free
+        else:  # the same rule on the time-reversed curve
+            order, q, mask = range(knots), p[::-1], free[::-1]
+            if torque is not None:
+                torque._held = {key: value[::-1] for key, value in torque._held.items()}
+        for k in order:
+            if velocity is not None:
+                velocity.filter_knot(q, k, settings.fraction, mask)
+            if torque is not None:
+                torque.filter_knot(q, k, settings.fraction, mask)
+    return settings.passes
