@@ -140,6 +140,8 @@ def _soft_passes(p, free, settings: FilterSettings, velocity, torque) -> int:
     knots = p.shape[0] - 2
     for n in range(settings.passes):
         if torque is not None:
+            if n % 4 == 0:
+                torque.filter_posture(p, free)
             torque.hold(p)
         relative = []
         if velocity is not None:

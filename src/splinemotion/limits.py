@@ -98,6 +98,21 @@ class VelocityLimit:
                 p[k + 1] = self.angle.clamp(p[k + 1] + change)
 
 
+def _envelope(values: np.ndarray, slope: np.ndarray) -> np.ndarray:
+    """Per column, the smallest-magnitude curve that covers ``values`` (same sign, at least
+    as large) and changes by at most ``slope`` per row: a slope-limited dilation, run
+    separately on the positive and the negative parts."""
+    out = np.zeros_like(values)
+    for sign in (1.0, -1.0):
+        env = np.maximum(sign * values, 0.0)
+        for k in range(1, len(env)):
+            env[k] = np.maximum(env[k], env[k - 1] - slope)
+        for k in range(len(env) - 2, -1, -1):
+            env[k] = np.maximum(env[k], env[k + 1] - slope)
+        out += sign * env
+    return out
+
+
 def _peak_and_parameter(p: np.ndarray, knot_period: float):
     """Eq. (5) on one period (4 control points): signed peak velocity and its parameter u."""
     peak = bspline.peak_velocities(p, knot_period)[0]
@@ -113,8 +128,8 @@ def _peak_and_parameter(p: np.ndarray, knot_period: float):
 @dataclass
 class TorqueLimit:
     """Section 2.5: eq. (7) at every knot with M (armature included), C and G evaluated by
-    Pinocchio at the knot and held constant; each violating joint's p1 is solved for (eq. 8,
-    linear in p1 once M, C, G are held: solved exactly instead of by hill climbing)."""
+    Pinocchio at the knot and held constant; p1 is solved for (eq. 8 is linear in p1 once
+    M, C, G are held: solved exactly instead of by hill climbing)."""
 
     robot: Robot
     knot_period: float
@@ -140,6 +155,40 @@ class TorqueLimit:
             biases.append(pin.nonLinearEffects(model, data, qk, vk).copy())
         self._held = {"mass": np.array(masses), "bias": np.array(biases)}
 
+    def filter_posture(self, control_points: np.ndarray, free=None,
+                       margin: float = 0.9) -> int:
+        """Beyond the paper: where gravity alone needs more than ``margin`` x the limit at a
+        knot, no acceleration (p1) can help; the posture must change. The least-norm change
+        of the knot posture that brings |G(q)| within the margin (Gauss-Newton on dG/dq) is
+        computed at every such knot and covered by an envelope that changes no faster than
+        half the velocity limit, then added to the control points: a slow posture shift.
+        Returns the number of knots that needed it."""
+        model, data = self.robot.model, self.robot.data
+        limit = margin * self.robot.torque_limit
+        q = bspline.knot_angles(control_points)
+        shift = np.zeros_like(q)
+        for k, qk in enumerate(q):
+            target = qk.copy()
+            for _ in range(8):
+                gravity = pin.computeGeneralizedGravity(model, data, target)
+                over = np.abs(gravity) > limit
+                if not over.any():
+                    break
+                jac = pin.computeGeneralizedGravityDerivatives(model, data, target)[over]
+                goal = np.clip(gravity, -limit, limit)[over] - gravity[over]
+                step = jac.T @ np.linalg.lstsq(jac @ jac.T, goal, rcond=None)[0]
+                target = np.clip(target + step, self.angle.lower, self.angle.upper)
+            shift[k] = target - qk
+        needed = int((np.abs(shift) > 1e-9).any(axis=1).sum())
+        if needed:
+            # at most half the velocity limit: the shift itself must stay executable
+            spread = _envelope(shift, 0.5 * self.robot.velocity_limit * self.knot_period)
+            change = np.vstack([spread[:1], spread, spread[-1:]])  # control point k+1: knot k
+            if free is not None:
+                change[~free] = 0.0
+            control_points[:] = self.angle.clamp(control_points + change)
+        return needed
+
     def torques(self, control_points: np.ndarray) -> np.ndarray:
         """tau at every knot with the held M and h, shape (K-2, J)."""
         _, _, a = self.knot_state(control_points)
@@ -150,6 +199,10 @@ class TorqueLimit:
         return np.abs(self.torques(control_points)) - self.robot.torque_limit
 
     def filter_knot(self, control_points, k, fraction=1.0, free=None) -> None:
+        """Eq. (8): each violating joint's p1, most violating first, solved for with M held
+        (the torques of the other joints follow through M's column). A joint whose gravity
+        and Coriolis load alone exceed the limit is left alone: no acceleration fixes a
+        static overload (see ``filter_posture``)."""
         if free is not None and not free[k + 1]:
             return
         p, T = control_points, self.knot_period
@@ -160,10 +213,23 @@ class TorqueLimit:
             over = abs(tau[j]) - limit[j]
             if over <= 0:
                 break
+            if abs(bias[j]) >= limit[j]:
+                continue
             step = fraction * np.sign(tau[j]) * over * T**2 / (2.0 * mass[j, j])
             new = float(np.clip(p[k + 1, j] + step, self.angle.lower[j], self.angle.upper[j]))
+            clamped = abs(new - (p[k + 1, j] + step)) > 1e-12
             tau -= mass[:, j] * (-2.0 / T**2) * (new - p[k + 1, j])
             p[k + 1, j] = new
+            outer = [i for i in (k, k + 2) if free is None or free[i]]
+            if not clamped or not outer:
+                continue
+            rest = np.sign(tau[j]) * max(abs(tau[j]) - (1.0 - fraction) * over - limit[j], 0.0)
+            # p1 is at its angle limit: p0 and p2 act on the acceleration with weight 1/T^2
+            for i in outer:
+                moved = float(np.clip(p[i, j] - rest * T**2 / (len(outer) * mass[j, j]),
+                                      self.angle.lower[j], self.angle.upper[j]))
+                tau += mass[:, j] * (moved - p[i, j]) / T**2
+                p[i, j] = moved
 
 
 @dataclass
@@ -221,50 +287,49 @@ class CollisionLimit:
     def filter_sample(self, control_points, at: float, free=None) -> bool:
         """Clear every colliding pair at local time ``at``; False if some pair cannot be."""
         k = min(int(np.floor(at)), control_points.shape[0] - 4)
-        weights = bspline._power_row(np.array([at - k]), 0) @ bspline.BASIS
+        weights = (bspline._power_row(np.array([at - k]), 0) @ bspline.BASIS)[0]
         n = k + int(np.argmax(weights))
         if free is not None and not free[n]:
             return False
-        cleared = True
         here = np.array([at])
+        cleared = True
         for pair in np.flatnonzero(self.clearances(control_points, here)[0] < 0):
-            if self.clearances(control_points, here)[0, pair] >= 0:
-                continue
-            cleared &= self._clear_pair(control_points, here, n, pair)
+            cleared &= self._clear_pair(control_points, here, n, weights.max(), pair)
         return cleared
 
-    def _clear_pair(self, p, here, n, pair) -> bool:
+    def _clear_pair(self, p, here, n, weight, pair) -> bool:
+        """Eq. (2): the joint whose control point changes the clearance most is moved, by
+        Newton steps on the clearance, until the pair clears or the joint reaches its angle
+        limit; then the next most sensitive joint."""
         one = np.array([pair])
 
         def clearance():
             return self.clearances(p, here, one)[0, 0]
 
-        base = clearance()
-        sensitivity = []
-        for j in self._movers[pair]:
+        current = clearance()
+        movers = self._movers[pair]
+        slopes = []
+        for j in movers:
             keep = p[n, j]
-            p[n, j] = keep + 1e-3
-            sensitivity.append((clearance() - base) / 1e-3)
+            p[n, j] = keep + 1e-4
+            slopes.append((clearance() - current) / 1e-4)
             p[n, j] = keep
-        for idx in np.argsort(-np.abs(sensitivity)):  # eq. (2): largest d per change first
-            j, slope = self._movers[pair][idx], sensitivity[idx]
-            if abs(slope) < 1e-9:
+        for idx in np.argsort(-np.abs(slopes)):
+            j, slope = movers[idx], slopes[idx]
+            if abs(slope) < 1e-6:
                 break
-            bound = self.angle.upper[j] if slope > 0 else self.angle.lower[j]
-            start, best, best_clear = p[n, j], p[n, j], clearance()
-            previous = start
-            for value in np.linspace(start, bound, 17)[1:]:  # search towards the limit
-                p[n, j] = value
-                c = clearance()
-                if c >= 0:
-                    lo, hi = previous, value  # least change that clears: bisection
-                    for _ in range(20):
-                        p[n, j] = 0.5 * (lo + hi)
-                        lo, hi = (lo, p[n, j]) if clearance() >= 0 else (p[n, j], hi)
-                    p[n, j] = hi
+            for _ in range(6):
+                target = p[n, j] - 1.05 * current / slope  # 5 % past the linear estimate
+                p[n, j] = np.clip(target, self.angle.lower[j], self.angle.upper[j])
+                new = clearance()
+                if new >= 0:
                     return True
-                if c > best_clear:
-                    best, best_clear = value, c
-                previous = value
-            p[n, j] = best  # the joint alone cannot clear it: keep its best, try the next
+                if p[n, j] != target:  # at its angle limit: next joint
+                    current = new
+                    break
+                moved = p[n, j] - (target + 1.05 * current / slope)
+                slope = (new - current) / moved if abs(moved) > 1e-9 else slope
+                current = new
+                if abs(slope) < 1e-6:
+                    break
         return clearance() >= 0
