@@ -1,4 +1,4 @@
-"""The ``splinemotion`` command line: ``retarget``, ``decompose``, ``verify``.
+"""The ``splinemotion`` command line: ``retarget``, ``decompose``, ``run``, ``verify``.
 
 User mistakes print one line ``splinemotion: error: ...`` and exit 2; a verification that
 finds a limit exceeded exits 1.
@@ -102,6 +102,14 @@ def cmd_decompose(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from splinemotion.config import load_config
+    from splinemotion.runs import run
+
+    code, _ = run(load_config(args.config))
+    return code
+
+
 def cmd_verify(args: argparse.Namespace) -> int:
     result = Result.load(args.result)
     tolerances = Tolerances(args.angle_tolerance, args.velocity_tolerance,
@@ -145,6 +153,12 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--torque-scale", type=float, default=1.0)
     sub.add_argument("-o", "--output", default="out/trajectory.npz")
     sub.set_defaults(run=cmd_decompose)
+
+    sub = commands.add_parser("run", help="run a YAML configuration (robot, motion, limits, "
+                              "approach) -> trajectory.npz + report.json; exit 1 when a "
+                              "limit is not met")
+    sub.add_argument("config", help="YAML file, see configs/")
+    sub.set_defaults(run=cmd_run)
 
     sub = commands.add_parser("verify", help="re-check a trajectory.npz densely; exit 1 when "
                               "a limit is exceeded")

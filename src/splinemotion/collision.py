@@ -27,7 +27,6 @@ import pinocchio as pin
 from splinemotion.errors import UserError
 from splinemotion.robot import Robot
 
-
 #: Fraction of the upper arm, from the shoulder, left out of its capsule.
 SHOULDER_SKIP = 0.25
 
@@ -163,10 +162,15 @@ class Evaluator:
         def world(frame, offset):
             return pos[:, frame] + np.einsum("nkij,kj->nki", rot[:, frame], offset)
 
-        points = world(self.point_frame, self.point_offset)
-        a, b = world(self.a_frame, self.a_offset), world(self.b_frame, self.b_offset)
-        distance = segment_clearance(points[:, point], a[:, capsule], b[:, capsule])
-        return distance - self.critical[pairs]
+        if isinstance(pairs, slice):  # every point and capsule, then pick the pairs
+            points = world(self.point_frame, self.point_offset)[:, point]
+            a = world(self.a_frame, self.a_offset)[:, capsule]
+            b = world(self.b_frame, self.b_offset)[:, capsule]
+        else:  # only those of the requested pairs
+            points = world(self.point_frame[point], self.point_offset[point])
+            a = world(self.a_frame[capsule], self.a_offset[capsule])
+            b = world(self.b_frame[capsule], self.b_offset[capsule])
+        return segment_clearance(points, a, b) - self.critical[pairs]
 
     def pair_name(self, k: int) -> str:
         return (f"{self.model.points[self.pair_point[k]].name} / "
@@ -255,9 +259,8 @@ def default_model(robot_name: str) -> CollisionModel:
                 pairs.append((i, j))
     candidate = CollisionModel(tuple(p for p, _ in points), tuple(c for c, _ in capsules),
                                tuple(pairs))
-    structural = _always_overlapping(robot, candidate)
-    return replace(candidate, pairs=tuple(p for k, p in enumerate(pairs)
-                                          if k not in structural))
+    dropped = _structural_or_remote(robot, candidate)
+    return replace(candidate, pairs=tuple(p for k, p in enumerate(pairs) if k not in dropped))
 
 
 def _arm_capsules(robot: Robot, data: pin.Data, arm, meshes: list[tuple[str, np.ndarray]]):
@@ -306,10 +309,14 @@ def _arm_capsules(robot: Robot, data: pin.Data, arm, meshes: list[tuple[str, np.
     return capsules, points
 
 
-def _always_overlapping(robot: Robot, model: CollisionModel, samples: int = 200,
-                        share: float = 0.9) -> set[int]:
-    """Pairs in collision in at least ``share`` of random postures within the limits."""
+def _structural_or_remote(robot: Robot, model: CollisionModel, samples: int = 1500,
+                          share: float = 0.9, remote: float = 0.15) -> set[int]:
+    """Pairs left out of a default model: those in collision in at least ``share`` of random
+    postures within the limits (overlapping by construction), and those never closer than
+    ``remote`` m in any of them (out of the arm's reach: a generous margin, since the
+    sampled minimum slightly overestimates the true one)."""
     rng = np.random.default_rng(0)
     q = rng.uniform(robot.position_lower, robot.position_upper, (samples, robot.n_joints))
     clear = Evaluator(robot, model).clearances(q)
-    return set(np.flatnonzero((clear < 0).mean(axis=0) >= share).tolist())
+    overlapping = (clear < 0).mean(axis=0) >= share
+    return set(np.flatnonzero(overlapping | (clear.min(axis=0) > remote)).tolist())

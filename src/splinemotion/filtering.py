@@ -24,6 +24,7 @@ from splinemotion.robot import Robot
 
 @dataclass
 class FilterSettings:
+    mode: str = "paper"  # "paper" filters, or "pollard": the Pollard et al. 2002 baseline
     decomposition: str = "redundant"  # "redundant" (Fig. 2) or "conventional" (Fig. 3a)
     rate: float | None = 20.0  # control points per second; None: chosen by eq. (11)
     threshold: float = 0.02  # thErr of eq. (11) when the rate is chosen
@@ -68,6 +69,8 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
     """Decompose Theta(n) and apply the paper's constraint functions as filters."""
     settings = settings or FilterSettings()
     started = time.perf_counter()
+    if settings.mode == "pollard":
+        angles = pollard_baseline(times, angles, robot)
     spline, rate = decompose(times, angles, settings)
     p = spline.control_points.copy()
     T = spline.knot_period
@@ -88,6 +91,9 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
                     **({"collision": collision.holds} if collision else {})}
 
     p[:] = angle.clamp(p)  # angle wins over the fixed end
+    if settings.mode == "pollard":
+        report.timings["total_s"] = time.perf_counter() - started
+        return Spline(p, T, spline.start_time), report
     for round_ in range(settings.collision_rounds + 1):
         if collision is not None:
             tick = time.perf_counter()
@@ -112,6 +118,24 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
         collision.margin[colliding] += 0.01  # raise the critical distance of those periods
     report.timings["total_s"] = time.perf_counter() - started
     return Spline(p, T, spline.start_time), report
+
+
+def pollard_baseline(times: np.ndarray, angles: np.ndarray, robot: Robot) -> np.ndarray:
+    """The comparison baseline of Pollard et al. (2002), on the raw samples: each joint's
+    trajectory is scaled about the middle of its range to fit the angle limits, then its
+    velocity is clipped sample by sample (forward, then backward for symmetry)."""
+    angles = np.array(angles, float)
+    low, high = angles.min(axis=0), angles.max(axis=0)
+    centre = np.clip(0.5 * (low + high), robot.position_lower, robot.position_upper)
+    room = np.minimum(robot.position_upper - centre, centre - robot.position_lower)
+    half = np.maximum(0.5 * (high - low), 1e-12)
+    scaled = centre + np.minimum(1.0, room / half) * (angles - 0.5 * (low + high))
+    step = robot.velocity_limit * np.diff(times)[:, None]
+    for order in (slice(None), slice(None, None, -1)):
+        x, limit = scaled[order], step[order] if order.step is None else step[::-1]
+        for n in range(1, len(x)):
+            x[n] = x[n - 1] + np.clip(x[n] - x[n - 1], -limit[n - 1], limit[n - 1])
+    return scaled
 
 
 def _collision_pass(collision: CollisionLimit, p: np.ndarray) -> None:

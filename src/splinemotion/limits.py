@@ -200,21 +200,20 @@ class TorqueLimit:
 
     def filter_knot(self, control_points, k, fraction=1.0, free=None) -> None:
         """Eq. (8): each violating joint's p1, most violating first, solved for with M held
-        (the torques of the other joints follow through M's column). A joint whose gravity
-        and Coriolis load alone exceed the limit is left alone: no acceleration fixes a
-        static overload (see ``filter_posture``)."""
+        (the torques of the other joints follow through M's column); when p1 reaches its
+        angle limit, p0 and p2 take the rest."""
         if free is not None and not free[k + 1]:
             return
         p, T = control_points, self.knot_period
         mass, bias = self._held["mass"][k], self._held["bias"][k]
         tau = mass @ ((p[k + 2] - 2.0 * p[k + 1] + p[k]) / T**2) + bias
-        limit = self.robot.torque_limit
+        # a static overload (gravity and Coriolis alone above the limit) cannot be fixed by
+        # acceleration: there the target is the static load, i.e. no dynamic part on top
+        limit = np.maximum(self.robot.torque_limit, np.abs(bias))
         for j in np.argsort(-(np.abs(tau) - limit)):
             over = abs(tau[j]) - limit[j]
             if over <= 0:
                 break
-            if abs(bias[j]) >= limit[j]:
-                continue
             step = fraction * np.sign(tau[j]) * over * T**2 / (2.0 * mass[j, j])
             new = float(np.clip(p[k + 1, j] + step, self.angle.lower[j], self.angle.upper[j]))
             clamped = abs(new - (p[k + 1, j] + step)) > 1e-12

@@ -21,6 +21,8 @@ reference_time            (N,)      times of the retargeted reference samples (s
 reference_angles          (N, J)    Theta(n), the reference the approach tracked
 reference_hand_positions  (N, H, 3) Pos(n) in the base frame (m), when used
 hand_frames               (H,)      robot frames those positions are for, when used
+collision_model           ()        JSON of the check points, capsules and pairs the run
+                                    enforced (see ``collision.CollisionModel``), when used
 ========================= ========= ===========================================================
 
 Writes are atomic: a temporary file in the same folder, then a rename.
@@ -38,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from splinemotion.bspline import Spline
+from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
 from splinemotion.robot import Robot
 
@@ -103,16 +106,18 @@ class Result:
     reference_angles: np.ndarray
     reference_hand_positions: np.ndarray | None = None
     hand_frames: list[str] | None = None
+    collision_model: CollisionModel | None = None
 
     @classmethod
     def from_robot(cls, robot: Robot, spline: Spline, reference_time: np.ndarray,
                    reference_angles: np.ndarray, hand_frames: list[str] | None = None,
-                   reference_hand_positions: np.ndarray | None = None) -> Result:
+                   reference_hand_positions: np.ndarray | None = None,
+                   collision_model: CollisionModel | None = None) -> Result:
         return cls(robot.spec.name, list(robot.joint_names), list(robot.locked_joint_names),
                    robot.locked_joint_values, spline, robot.position_lower,
                    robot.position_upper, robot.velocity_limit, robot.torque_limit,
                    robot.armature, reference_time, reference_angles,
-                   reference_hand_positions, hand_frames)
+                   reference_hand_positions, hand_frames, collision_model)
 
     def save(self, path: str | Path) -> None:
         arrays = dict(robot=self.robot, joint_names=np.array(self.joint_names),
@@ -127,6 +132,8 @@ class Result:
         if self.reference_hand_positions is not None:
             arrays["reference_hand_positions"] = self.reference_hand_positions
             arrays["hand_frames"] = np.array(self.hand_frames)
+        if self.collision_model is not None:
+            arrays["collision_model"] = json.dumps(self.collision_model.to_dict())
         atomic_savez(path, **arrays)
 
     @classmethod
@@ -145,10 +152,17 @@ class Result:
         if not float(d["knot_period"]) > 0:
             raise UserError(f"{path}: knot_period must be > 0")
         hands = d.get("reference_hand_positions")
+        collision = None
+        if "collision_model" in d:
+            try:
+                content = json.loads(str(d["collision_model"]))
+            except json.JSONDecodeError:
+                raise UserError(f"{path}: collision_model is not valid JSON") from None
+            collision = CollisionModel.from_dict(content, f"{path}: collision_model")
         return cls(str(d["robot"]), joints, [str(n) for n in d["locked_joint_names"]],
                    d["locked_joint_values"],
                    Spline(cp, float(d["knot_period"]), float(d["start_time"])),
                    d["position_lower"], d["position_upper"], d["velocity_limit"],
                    d["torque_limit"], d["armature"], d["reference_time"],
                    d["reference_angles"], hands,
-                   None if hands is None else [str(n) for n in d["hand_frames"]])
+                   None if hands is None else [str(n) for n in d["hand_frames"]], collision)

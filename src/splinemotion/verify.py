@@ -52,6 +52,13 @@ class PairCheck:
 
 
 @dataclass
+class CapsuleCheck:
+    pair: str  # "check point / capsule"
+    min_clearance: float  # m: distance minus critical distance (< 0: collision)
+    time: float
+
+
+@dataclass
 class Verification:
     rate: float
     samples: int
@@ -59,6 +66,7 @@ class Verification:
     joints: list[JointCheck]
     pairs: list[PairCheck] | None = None
     skipped_pairs: list[tuple[str, str]] = field(default_factory=list)
+    capsules: list[CapsuleCheck] | None = None
 
     def failures(self) -> list[str]:
         """One line per exceeded limit (empty when everything holds)."""
@@ -73,6 +81,10 @@ class Verification:
             if j.torque_ratio > tol.torque:
                 out.append(f"{j.name}: torque {j.torque_ratio:.3f} x limit at "
                            f"t={j.torque_time:.3f} s")
+        for c in self.capsules or []:
+            if c.min_clearance < -tol.distance:
+                out.append(f"capsule model: {c.pair} {-c.min_clearance:.4f} m too close at "
+                           f"t={c.time:.3f} s")
         for p in self.pairs or []:
             if p.contact_samples and p.min_distance <= tol.distance:
                 out.append(f"collision {p.first} / {p.second}: meshes intersect in "
@@ -96,6 +108,10 @@ class Verification:
                "failures": self.failures()}
         if self.pairs is not None:
             out["min_mesh_distance"] = min((p.min_distance for p in self.pairs), default=None)
+            out["mesh_contacts"] = sum(p.contact_samples > 0 for p in self.pairs)
+        if self.capsules is not None:
+            out["min_capsule_clearance"] = min((c.min_clearance for c in self.capsules),
+                                               default=None)
         return out
 
     def table(self) -> str:
@@ -109,6 +125,11 @@ class Verification:
                          f"{j.lower:>8.3f}..{j.upper:<7.3f}{max(j.angle_excess, 0):>10.2e}"
                          f"{j.velocity_ratio:>10.3f}{j.torque_ratio:>11.3f}  "
                          f"{'FAIL' if bad else 'ok'}")
+        if self.capsules is not None:
+            lines.append("")
+            lines.append(f"{'closest capsule-model pairs (clearance)':<60}{'m':>10}{'t [s]':>9}")
+            for c in sorted(self.capsules, key=lambda c: c.min_clearance)[:5]:
+                lines.append(f"{c.pair:<60}{c.min_clearance:>10.4f}{c.time:>9.3f}")
         if self.pairs is not None:
             lines.append("")
             lines.append(f"{'closest mesh pairs (convex-hull distance, a lower bound)':<60}"
@@ -179,6 +200,14 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
                          float(vel_time[j]), float(tau_ratio[j]), float(tau_time[j]))
               for j, name in enumerate(robot.joint_names)]
     check = Verification(rate, len(t), tolerances, joints)
+    if result.collision_model is not None and result.collision_model.pairs:
+        from splinemotion.collision import Evaluator
+
+        evaluator = Evaluator(robot, result.collision_model)
+        clear = evaluator.clearances(q)
+        worst = clear.argmin(axis=0)
+        check.capsules = [CapsuleCheck(evaluator.pair_name(k), float(clear[worst[k], k]),
+                                       float(t[worst[k]])) for k in range(clear.shape[1])]
     if meshes:
         check.pairs, check.skipped_pairs = mesh_distances(robot, q, t)
     return check

@@ -1,0 +1,16 @@
+# Talos, the bundled CMU 05_01 clip, the paper's filtering approach with half the torque
+# limits (the paper's Fig. 6 setting). Run: splinemotion run configs/talos_filter.yaml
+robot: talos
+motion:
+  bvh: bundled
+limits:
+  torque_scale: 0.5
+collision: default
+approach: filter
+filter:
+  rate: 20              # control points per second (null: chosen by the error detector)
+  fixed_end: false      # open end (Fig. 5); true pins the first/last three control points
+  velocity_check: peak  # eq. (5): holds for all t; "mid" is the paper's eq. (4)
+  fraction: 0.5         # iterative soft limits, eq. (9)
+  passes: 46
+output: ../out/talos_filter

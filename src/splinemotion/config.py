@@ -1,0 +1,171 @@
+"""Run configurations (``splinemotion run CONFIG.yaml``), schema-checked.
+
+Every mistake names the file, the key and what is allowed. Relative paths are relative to
+the config file's folder. The layout::
+
+    robot: talos                      # talos | romeo | g1
+    motion:                           # exactly one of bvh / file
+      bvh: bundled                    # a BVH path, or "bundled" for the embedded CMU clip
+      start: 0.0                      # excerpt (s)
+      duration: null
+      keep_first_frame: false
+    joints: null                      # controlled joints (default: the upper body)
+    limits:
+      velocity_scale: 1.0
+      torque_scale: 1.0
+      overrides: {}                   # joint -> {lower, upper, velocity, effort, armature}
+    collision: default                # "default", "none", or {points, capsules, pairs}
+    approach: filter
+    filter: {...}                     # FilterSettings fields
+    output: out/run                   # folder for trajectory.npz, report.json
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from splinemotion.collision import CollisionModel
+from splinemotion.errors import UserError
+from splinemotion.filtering import FilterSettings
+from splinemotion.robot import ROBOTS
+
+APPROACHES = ("filter",)
+
+
+@dataclass
+class MotionSource:
+    bvh: str | None = None
+    file: str | None = None
+    start: float = 0.0
+    duration: float | None = None
+    keep_first_frame: bool = False
+
+
+@dataclass
+class LimitSettings:
+    velocity_scale: float = 1.0
+    torque_scale: float = 1.0
+    overrides: dict = field(default_factory=dict)
+
+
+@dataclass
+class RunConfig:
+    path: str
+    robot: str
+    motion: MotionSource
+    output: str
+    joints: list[str] | None = None
+    limits: LimitSettings = field(default_factory=LimitSettings)
+    collision: str | CollisionModel = "default"
+    approach: str = "filter"
+    filter: FilterSettings = field(default_factory=FilterSettings)
+
+
+def _check_type(where: str, value, annotation):
+    """``value`` converted to the dataclass field's type, or a UserError naming ``where``."""
+    options = (typing.get_args(annotation)
+               if typing.get_origin(annotation) in (typing.Union, types.UnionType)
+               else (annotation,))
+    if value is None and type(None) in options:
+        return None
+    for option in options:
+        base = typing.get_origin(option) or option
+        if base is bool and isinstance(value, bool):
+            return value
+        if base in (int, float) and isinstance(value, (int, float)) \
+                and not isinstance(value, bool):
+            if base is int and float(value) != int(value):
+                continue
+            return base(value)
+        if base is str and isinstance(value, str):
+            return value
+        if base is list and isinstance(value, list) and all(isinstance(v, str) for v in value):
+            return value
+        if base is dict and isinstance(value, dict):
+            return value
+    names = " or ".join("null" if o is type(None) else getattr(o, "__name__", str(o))
+                        for o in options)
+    raise UserError(f"{where}: expected {names}, got {value!r}")
+
+
+def _fill(cls, content, where: str):
+    """A ``cls`` dataclass from a mapping; unknown keys and bad types name the key."""
+    if content is None:
+        content = {}
+    if not isinstance(content, dict):
+        raise UserError(f"{where}: expected a mapping of {', '.join(_fields(cls))}")
+    allowed = _fields(cls)
+    unknown = [k for k in content if k not in allowed]
+    if unknown:
+        raise UserError(f"{where}.{unknown[0]}: unknown key; allowed: {', '.join(allowed)}")
+    hints = typing.get_type_hints(cls)
+    return cls(**{k: _check_type(f"{where}.{k}", v, hints[k]) for k, v in content.items()})
+
+
+def _fields(cls) -> list[str]:
+    return [f.name for f in dataclasses.fields(cls) if f.name != "path"]
+
+
+def load_config(path: str | Path) -> RunConfig:
+    path = Path(path)
+    try:
+        content = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read config ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        line = f":{mark.line + 1}" if mark is not None else ""
+        raise UserError(f"{path}{line}: not valid YAML ({getattr(exc, 'problem', exc)})") \
+            from None
+    where = str(path)
+    if not isinstance(content, dict):
+        raise UserError(f"{where}: expected a mapping with robot, motion, approach, output")
+    allowed = _fields(RunConfig)
+    unknown = [k for k in content if k not in allowed]
+    if unknown:
+        raise UserError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
+    for key in ("robot", "motion", "output"):
+        if key not in content:
+            raise UserError(f"{where}: missing key {key!r}")
+    robot = _check_type(f"{where}: robot", content["robot"], str)
+    if robot not in ROBOTS:
+        raise UserError(f"{where}: robot {robot!r} unknown; allowed: {', '.join(sorted(ROBOTS))}")
+    approach = _check_type(f"{where}: approach", content.get("approach", "filter"), str)
+    if approach not in APPROACHES:
+        raise UserError(f"{where}: approach {approach!r} unknown; allowed: "
+                        f"{', '.join(APPROACHES)}")
+    motion = _fill(MotionSource, content["motion"], f"{where}: motion")
+    if (motion.bvh is None) == (motion.file is None):
+        raise UserError(f"{where}: motion needs exactly one of 'bvh' (a BVH file or "
+                        "'bundled') and 'file' (a motion.npz from 'retarget')")
+    base = path.parent
+    if motion.bvh not in (None, "bundled"):
+        motion.bvh = os.path.normpath(base / motion.bvh)
+    if motion.file is not None:
+        motion.file = os.path.normpath(base / motion.file)
+    collision = content.get("collision", "default")
+    if isinstance(collision, dict):
+        collision = CollisionModel.from_dict(collision, f"{where}: collision")
+    elif collision not in ("default", "none"):
+        raise UserError(f"{where}: collision must be 'default', 'none' or a mapping of "
+                        "points, capsules and pairs")
+    settings = _fill(FilterSettings, content.get("filter"), f"{where}: filter")
+    for key, allowed_values in (("decomposition", ("redundant", "conventional")),
+                                ("velocity_check", ("peak", "mid")),
+                                ("mode", ("paper", "pollard"))):
+        if getattr(settings, key) not in allowed_values:
+            raise UserError(f"{where}: filter.{key} must be one of "
+                            f"{', '.join(allowed_values)}, got {getattr(settings, key)!r}")
+    joints = content.get("joints")
+    return RunConfig(str(path), robot, motion, os.path.normpath(base / _check_type(
+        f"{where}: output", content["output"], str)),
+        None if joints is None else _check_type(f"{where}: joints", joints, list[str]),
+        _fill(LimitSettings, content.get("limits"), f"{where}: limits"), collision, approach,
+        settings)

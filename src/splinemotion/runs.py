@@ -1,0 +1,98 @@
+"""Executing a run configuration: motion -> approach -> trajectory.npz + report.json.
+
+The run re-checks its own result with the verifier at 1 kHz and says honestly which limit is
+not met, where and by how much; ``run`` returns 1 then (0 when every limit holds).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from splinemotion import bspline
+from splinemotion.collision import default_model
+from splinemotion.config import RunConfig
+from splinemotion.filtering import filter_motion
+from splinemotion.result import Result, atomic_write_json
+from splinemotion.retarget import RetargetedMotion, retarget
+from splinemotion.robot import Robot, load_robot
+from splinemotion.verify import verify
+
+
+def load_motion(config: RunConfig, robot: Robot) -> RetargetedMotion:
+    source = config.motion
+    if source.file is not None:
+        motion = RetargetedMotion.load(source.file)
+        if motion.robot != robot.spec.name or motion.joint_names != robot.joint_names:
+            from splinemotion.errors import UserError
+
+            raise UserError(f"{source.file}: retargeted for {motion.robot} "
+                            f"({len(motion.joint_names)} joints), the config asks for "
+                            f"{robot.spec.name} ({robot.n_joints} joints): retarget again")
+        return motion
+    from splinemotion.cli import load_clip
+
+    clip = load_clip(None if source.bvh == "bundled" else source.bvh, source.start,
+                     source.duration, source.keep_first_frame)
+    return retarget(clip, robot)
+
+
+def run(config: RunConfig, echo=print) -> tuple[int, dict]:
+    """Run ``config``; returns (exit code, report)."""
+    started = time.perf_counter()
+    robot = load_robot(config.robot, config.joints, config.limits.overrides,
+                       config.limits.velocity_scale, config.limits.torque_scale)
+    echo(f"[1/4] {robot.spec.name}: {robot.n_joints} joints, torque x "
+         f"{config.limits.torque_scale:g}, velocity x {config.limits.velocity_scale:g}")
+    motion = load_motion(config, robot)
+    retarget_s = time.perf_counter() - started
+    echo(f"[2/4] motion: {len(motion.times)} samples over {motion.times[-1]:.2f} s")
+    collision = {"default": lambda: default_model(robot.spec.name),
+                 "none": lambda: None}.get(config.collision, lambda: config.collision)()
+    if collision is not None:
+        collision.check_frames(robot)
+    tick = time.perf_counter()
+    spline, filter_report = filter_motion(motion.times, motion.angles, robot, collision,
+                                          config.filter)
+    approach_s = time.perf_counter() - tick
+    echo(f"[3/4] filter: {filter_report.control_points} control points, "
+         f"{filter_report.passes_run} soft-limit passes, {filter_report.collision_rounds} "
+         f"critical-distance raises, {approach_s:.2f} s")
+    result = Result.from_robot(robot, spline, motion.times, motion.angles, motion.hand_frames,
+                               motion.hand_positions, collision)
+    check = verify(result, 1000.0)
+    error = bspline.tracking_error(spline, motion.times, motion.angles)
+    output = Path(config.output)
+    report = {
+        "approach": config.approach,
+        "config": config.path,
+        "settings": {"filter": vars(config.filter), "limits": vars(config.limits),
+                     "collision": "custom" if not isinstance(config.collision, str)
+                     else config.collision},
+        "guarantees": filter_report.holds,
+        "filter": {"rate": filter_report.rate, "control_points": filter_report.control_points,
+                   "knot_period": spline.knot_period, "passes": filter_report.passes_run,
+                   "collision_rounds": filter_report.collision_rounds,
+                   "unresolved_collision_periods": filter_report.unresolved_collisions},
+        "tracking_error": {"rms": float(np.sqrt((error**2).mean())), "max": float(error.max()),
+                           "per_joint_rms": dict(zip(robot.joint_names,
+                                                     np.sqrt((error**2).mean(0)).tolist()))},
+        "timings": {"retarget_s": retarget_s, "approach_s": approach_s,
+                    **{f"filter_{k}": v for k, v in filter_report.timings.items()},
+                    "total_s": time.perf_counter() - started},
+        "limits_at_1kHz": check.summary(),
+    }
+    result.save(output / "trajectory.npz")
+    atomic_write_json(output / "report.json", report)
+    failures = check.failures()
+    echo(f"[4/4] wrote {output / 'trajectory.npz'} and report.json; tracking error "
+         f"{report['tracking_error']['rms']:.4f} rad RMS")
+    if failures:
+        echo(f"limits NOT met ({len(failures)}), worst first:")
+        for line in failures[:10]:
+            echo(f"  {line}")
+        return 1, report
+    echo("every limit holds at 1 kHz")
+    return 0, report
