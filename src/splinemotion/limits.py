@@ -231,6 +231,11 @@ class TorqueLimit:
                 p[i, j] = moved
 
 
+#: Largest change (rad) of one control point per step of the collision filter (a trust region:
+#: the clearances are linearized).
+MAX_COLLISION_STEP = 0.1
+
+
 @dataclass
 class CollisionLimit:
     """Section 2.3: check points against arm capsules, clearance >= margin. A colliding knot
@@ -284,51 +289,36 @@ class CollisionLimit:
         return -self.clearances(control_points, at).min(axis=1)
 
     def filter_sample(self, control_points, at: float, free=None) -> bool:
-        """Clear every colliding pair at local time ``at``; False if some pair cannot be."""
+        """Clear every colliding pair at local time ``at`` by moving the control point that
+        weighs most there; False if they cannot all be cleared.
+
+        Eq. (2) ranks the joints by d(clearance)/d(p): for all colliding pairs at once, the
+        least change of that control point which clears them (to first order) moves each
+        joint in proportion to those sensitivities; a few such steps, each within the angle
+        limits, replace the paper's one-joint-at-a-time search, which can push a joint to
+        its limit for one pair and collide another."""
         k = min(int(np.floor(at)), control_points.shape[0] - 4)
         weights = (bspline._power_row(np.array([at - k]), 0) @ bspline.BASIS)[0]
         n = k + int(np.argmax(weights))
         if free is not None and not free[n]:
             return False
-        here = np.array([at])
-        cleared = True
-        for pair in np.flatnonzero(self.clearances(control_points, here)[0] < 0):
-            cleared &= self._clear_pair(control_points, here, n, weights.max(), pair)
-        return cleared
-
-    def _clear_pair(self, p, here, n, weight, pair) -> bool:
-        """Eq. (2): the joint whose control point changes the clearance most is moved, by
-        Newton steps on the clearance, until the pair clears or the joint reaches its angle
-        limit; then the next most sensitive joint."""
-        one = np.array([pair])
-
-        def clearance():
-            return self.clearances(p, here, one)[0, 0]
-
-        current = clearance()
-        movers = self._movers[pair]
-        slopes = []
-        for j in movers:
-            keep = p[n, j]
-            p[n, j] = keep + 1e-4
-            slopes.append((clearance() - current) / 1e-4)
-            p[n, j] = keep
-        for idx in np.argsort(-np.abs(slopes)):
-            j, slope = movers[idx], slopes[idx]
-            if abs(slope) < 1e-6:
-                break
-            for _ in range(6):
-                target = p[n, j] - 1.05 * current / slope  # 5 % past the linear estimate
-                p[n, j] = np.clip(target, self.angle.lower[j], self.angle.upper[j])
-                new = clearance()
-                if new >= 0:
-                    return True
-                if p[n, j] != target:  # at its angle limit: next joint
-                    current = new
-                    break
-                moved = p[n, j] - (target + 1.05 * current / slope)
-                slope = (new - current) / moved if abs(moved) > 1e-9 else slope
-                current = new
-                if abs(slope) < 1e-6:
-                    break
-        return clearance() >= 0
+        p, here = control_points, np.array([at])
+        for _ in range(20):
+            clear = self.clearances(p, here)[0]
+            active = np.flatnonzero(clear < 0)
+            if active.size == 0:
+                return True
+            joints = sorted({j for pair in active for j in self._movers[pair]})
+            gradient = np.zeros((active.size, len(joints)))
+            for c, j in enumerate(joints):
+                keep = p[n, j]
+                p[n, j] = keep + 1e-4
+                gradient[:, c] = (self.clearances(p, here, active)[0] - clear[active]) / 1e-4
+                p[n, j] = keep
+            goal = -1.05 * clear[active] + 1e-3  # a little past zero
+            step = gradient.T @ np.linalg.solve(gradient @ gradient.T
+                                                + 1e-8 * np.eye(active.size), goal)
+            step *= min(1.0, MAX_COLLISION_STEP / max(np.abs(step).max(), 1e-12))
+            p[n, joints] = self.angle.clamp(p[n] + np.bincount(
+                joints, step, minlength=p.shape[1]))[joints]
+        return bool(self.clearances(p, here)[0].min() >= 0)

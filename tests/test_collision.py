@@ -1,0 +1,95 @@
+"""The capsule collision model: geometry, evaluation against Pinocchio FK, mesh-fitted defaults."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from conftest import robot
+from splinemotion.collision import (
+    Capsule,
+    CheckPoint,
+    CollisionModel,
+    Evaluator,
+    default_model,
+    segment_clearance,
+)
+from splinemotion.errors import UserError
+from splinemotion.robot import ROBOTS
+from splinemotion.verify import _arm_roots, _subtree, collision_model
+
+
+def test_segment_distance_matches_brute_force():
+    rng = np.random.default_rng(0)
+    p, a, b = rng.normal(size=(3, 200, 3))
+    s = np.linspace(0, 1, 20001)
+    brute = np.linalg.norm(p[:, None] - (a[:, None] + s[None, :, None] * (b - a)[:, None]),
+                           axis=2).min(axis=1)
+    assert np.allclose(segment_clearance(p, a, b), brute, atol=1e-6)
+
+
+def test_evaluator_matches_forward_kinematics():
+    r = robot("talos")
+    model = CollisionModel(
+        (CheckPoint("head", "head_2_link", (0.02, 0.0, 0.1), 0.1),),
+        (Capsule("fore", "left", "arm_left_4_link", (0, 0, 0), "arm_left_7_link",
+                 (0, 0, 0.01), 0.05),), ((0, 0),))
+    q = np.random.default_rng(1).uniform(r.position_lower, r.position_upper, (5, r.n_joints))
+    clear = Evaluator(r, model).clearances(q)
+    for n, qn in enumerate(q):
+        pin.framesForwardKinematics(r.model, r.data, qn)
+        head = r.data.oMf[r.frame_id("head_2_link")].act(np.array([0.02, 0.0, 0.1]))
+        a = r.data.oMf[r.frame_id("arm_left_4_link")].translation
+        b = r.data.oMf[r.frame_id("arm_left_7_link")].act(np.array([0, 0, 0.01]))
+        s = np.clip((head - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+        expected = np.linalg.norm(head - (a + s * (b - a))) - 0.15
+        assert clear[n, 0] == pytest.approx(expected, abs=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_default_capsules_cover_the_arm_meshes(name):
+    """At rest, most mesh vertices of each arm (all but the shoulder housing) lie inside one
+    of that arm's capsules."""
+    r = robot(name)
+    model = default_model(name)
+    assert len(model.capsules) == 6 and len(model.pairs) > 50
+    geom, _ = collision_model(r)
+    data = r.model.createData()
+    q = np.zeros(r.n_joints)
+    pin.framesForwardKinematics(r.model, data, q)
+    evaluator = Evaluator(r, model)
+    rot, pos = evaluator.placements(q)
+    ends = [(pos[0, evaluator.a_frame[k]] + rot[0, evaluator.a_frame[k]] @ c.offset_a,
+             pos[0, evaluator.b_frame[k]] + rot[0, evaluator.b_frame[k]] @ c.offset_b)
+            for k, c in enumerate(model.capsules)]
+    for root, side in zip(_arm_roots(r), ("left", "right")):
+        joints = _subtree(r.model, root)
+        vertices = np.vstack([
+            np.array(o.geometry.vertices()) @ (data.oMi[o.parentJoint] * o.placement).rotation.T
+            + (data.oMi[o.parentJoint] * o.placement).translation
+            for o in geom.geometryObjects
+            if o.parentJoint in joints and hasattr(o.geometry, "vertices")])
+        inside = np.zeros(len(vertices), dtype=bool)
+        for (a, b), capsule in zip(ends, model.capsules):
+            if capsule.side == side:
+                inside |= segment_clearance(vertices, a, b) <= capsule.radius + 1e-9
+        assert inside.mean() > 0.75, (side, inside.mean())
+    # arm-vs-arm: points of one arm are checked against the other arm's capsules only
+    for i, j in model.pairs:
+        point, capsule = model.points[i], model.capsules[j]
+        assert not point.name.startswith(capsule.side + "_")
+
+
+def test_round_trip_and_errors():
+    model = default_model("g1")
+    back = CollisionModel.from_dict(model.to_dict())
+    assert back == model
+    content = model.to_dict()
+    content["pairs"].append(["nope", "left_hand"])
+    with pytest.raises(UserError, match=r"collision.pairs: \['nope', 'left_hand'\] must be"):
+        CollisionModel.from_dict(content)
+    bad = {"points": [{"name": "x", "frame": "f"}], "capsules": [], "pairs": []}
+    with pytest.raises(UserError, match="missing 'radius'"):
+        CollisionModel.from_dict(bad)
+    model = CollisionModel((CheckPoint("x", "no_such_frame", (0, 0, 0), 0.1),), (), ())
+    with pytest.raises(UserError, match="'x' uses frame 'no_such_frame'"):
+        model.check_frames(robot("g1"))

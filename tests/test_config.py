@@ -1,0 +1,78 @@
+"""Run configurations: schema errors name the key; the shipped configs run."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from splinemotion.config import load_config
+from splinemotion.errors import UserError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def write(tmp_path, text):
+    path = tmp_path / "run.yaml"
+    path.write_text(text)
+    return path
+
+
+GOOD = "robot: g1\nmotion: {bvh: bundled, duration: 1.0}\ncollision: none\noutput: out\n"
+
+
+def test_paths_are_relative_to_the_config(tmp_path):
+    config = load_config(write(tmp_path, GOOD + "filter: {rate: 10, fixed_end: true}\n"))
+    assert config.output == str(tmp_path / "out")
+    assert config.filter.rate == 10.0 and config.filter.fixed_end is True
+    assert config.motion.bvh == "bundled" and config.collision == "none"
+
+
+@pytest.mark.parametrize("text, message", [
+    ("robot: g1\nmotion: {bvh: bundled}\n", "missing key 'output'"),
+    ("robot: atlas\nmotion: {bvh: bundled}\noutput: o\n",
+     "robot 'atlas' unknown; allowed: g1, romeo, talos"),
+    (GOOD + "filter: {fractoin: 0.5}\n", r"filter.fractoin: unknown key; allowed: mode"),
+    (GOOD + "filter: {passes: many}\n", r"filter.passes: expected int, got 'many'"),
+    (GOOD + "filter: {velocity_check: exact}\n", "filter.velocity_check must be one of peak, mid"),
+    (GOOD + "approach: magic\n", "approach 'magic' unknown; allowed: filter"),
+    (GOOD + "limits: {torque_scale: half}\n", "limits.torque_scale: expected float"),
+    ("robot: g1\nmotion: {bvh: a.bvh, file: m.npz}\noutput: o\n", "exactly one of 'bvh'"),
+    (GOOD + "colour: red\n", "unknown key 'colour'; allowed: robot, motion"),
+    ("robot: [g1\n", r"run.yaml:2: not valid YAML \(expected .,. or .\]."),
+])
+def test_schema_errors_name_the_key(tmp_path, text, message):
+    with pytest.raises(UserError, match=message):
+        load_config(write(tmp_path, text))
+
+
+def test_shipped_configs_load():
+    for path in sorted((ROOT / "configs").glob("*.yaml")):
+        assert load_config(path).approach == "filter"
+
+
+def test_run_writes_result_and_report(tmp_path):
+    config = write(tmp_path, GOOD)
+    out = subprocess.run([sys.executable, "-m", "splinemotion.cli", "run", str(config)],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "every limit holds at 1 kHz" in out.stdout
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["approach"] == "filter" and report["limits_at_1kHz"]["passed"]
+    check = subprocess.run([sys.executable, "-m", "splinemotion.cli", "verify",
+                            str(tmp_path / "out" / "trajectory.npz")], capture_output=True,
+                           text=True)
+    assert check.returncode == 0, check.stdout
+
+
+def test_run_says_when_limits_are_not_met(tmp_path):
+    """Half the torque on Talos holding the dancer's arms: the filter cannot meet it
+    everywhere and says which limit, where, with exit code 1."""
+    config = write(tmp_path, "robot: talos\nmotion: {bvh: bundled, duration: 1.5}\n"
+                             "limits: {torque_scale: 0.3}\ncollision: none\noutput: out\n")
+    out = subprocess.run([sys.executable, "-m", "splinemotion.cli", "run", str(config)],
+                         capture_output=True, text=True)
+    assert out.returncode == 1, out.stdout + out.stderr
+    assert "limits NOT met" in out.stdout and "torque" in out.stdout
+    assert (tmp_path / "out" / "trajectory.npz").exists()

@@ -1,0 +1,80 @@
+"""The filtering approach on a real clip, checked by the 1 kHz verifier."""
+
+import numpy as np
+import pytest
+
+from conftest import excerpt_motion, robot
+from splinemotion import bspline
+from splinemotion.filtering import FilterSettings, filter_motion, pollard_baseline
+from splinemotion.result import Result
+from splinemotion.verify import verify
+
+
+def run_filter(name="talos", **settings):
+    r, motion = robot(name), excerpt_motion(name)
+    spline, report = filter_motion(motion.times, motion.angles, r, None,
+                                   FilterSettings(collision=False, **settings))
+    result = Result.from_robot(r, spline, motion.times, motion.angles)
+    return spline, report, verify(result, 1000.0), motion
+
+
+def test_angle_and_velocity_hold_at_1khz_on_a_real_clip():
+    raw = excerpt_motion("talos")
+    r = robot("talos")
+    plain = bspline.decompose_redundant(raw.times, raw.angles, 20)
+    raw_check = verify(Result.from_robot(r, plain, raw.times, raw.angles), 1000.0)
+    assert raw_check.summary()["worst_velocity_ratio"] > 1.5  # the raw motion is too fast
+    spline, report, check, _ = run_filter()
+    summary = check.summary()
+    assert summary["worst_angle_excess"] <= 1e-9
+    assert summary["worst_velocity_ratio"] <= 1.005
+    assert summary["worst_torque_ratio"] <= 1.05
+    assert "for all t" in report.holds["velocity"] and "for all t" in report.holds["angle"]
+
+
+def test_the_paper_mid_period_check_leaves_between_knot_overshoot():
+    _, report, check, _ = run_filter(velocity_check="mid")
+    assert report.holds["velocity"] == "at knots (eq. 3) and mid-periods (eq. 4) only"
+    assert 1.0 < check.summary()["worst_velocity_ratio"] < 1.3
+
+
+def test_fixed_end_pins_three_control_points_unless_angle_wins():
+    r, motion = robot("talos"), excerpt_motion("talos")
+    spline, _ = filter_motion(motion.times, motion.angles, r, None,
+                              FilterSettings(collision=False, fixed_end=True))
+    plain = bspline.decompose_redundant(motion.times, motion.angles, 20).control_points
+    expected = np.clip(plain, r.position_lower, r.position_upper)
+    assert np.array_equal(spline.control_points[:3], expected[:3])
+    assert np.array_equal(spline.control_points[-3:], expected[-3:])
+
+
+def test_redundant_decomposition_fixes_the_end_point_error():
+    """Fig. 3 in numbers: the end-point error of the conventional decomposition."""
+    motion = excerpt_motion("talos")
+    ends = []
+    for method in ("conventional", "redundant"):
+        spline = bspline.DECOMPOSITIONS[method](motion.times, motion.angles, 20)
+        error = bspline.tracking_error(spline, motion.times, motion.angles)
+        ends.append(error[[0, -1]].max())
+    assert ends[1] < 1e-12 < 0.01 < ends[0]
+
+
+def test_pollard_baseline_scales_and_clips():
+    r, motion = robot("talos"), excerpt_motion("talos")
+    out = pollard_baseline(motion.times, motion.angles, r)
+    assert np.all(out >= r.position_lower - 1e-12) and np.all(out <= r.position_upper + 1e-12)
+    speed = np.abs(np.diff(out, axis=0)) / np.diff(motion.times)[:, None]
+    assert np.all(speed <= r.velocity_limit * (1 + 1e-9))
+    _, report, baseline, _ = run_filter(mode="pollard")
+    assert baseline.summary()["worst_angle_excess"] <= 1e-9
+    assert report.passes_run == 0  # none of the paper's filters ran
+
+
+@pytest.mark.parametrize("settings, message", [
+    (dict(decomposition="wavelet"), "filter.decomposition must be 'redundant' or"),
+])
+def test_bad_settings(settings, message):
+    from splinemotion.errors import UserError
+
+    with pytest.raises(UserError, match=message):
+        run_filter(**settings)
