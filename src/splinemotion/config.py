@@ -15,8 +15,9 @@ the config file's folder. The layout::
       torque_scale: 1.0
       overrides: {}                   # joint -> {lower, upper, velocity, effort, armature}
     collision: default                # "default", "none", or {points, capsules, pairs}
-    approach: filter
+    approach: filter                  # filter | optimization
     filter: {...}                     # FilterSettings fields
+    optimization: {...}               # OptimizationSettings fields
     output: out/run                   # folder for trajectory.npz, report.json
 """
 
@@ -34,9 +35,10 @@ import yaml
 from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
 from splinemotion.filtering import FilterSettings
+from splinemotion.optimization import OptimizationSettings
 from splinemotion.robot import ROBOTS
 
-APPROACHES = ("filter",)
+APPROACHES = ("filter", "optimization")
 
 
 @dataclass
@@ -66,6 +68,7 @@ class RunConfig:
     collision: str | CollisionModel = "default"
     approach: str = "filter"
     filter: FilterSettings = field(default_factory=FilterSettings)
+    optimization: OptimizationSettings = field(default_factory=OptimizationSettings)
 
 
 def _check_type(where: str, value, annotation):
@@ -163,9 +166,14 @@ def load_config(path: str | Path) -> RunConfig:
         if getattr(settings, key) not in allowed_values:
             raise UserError(f"{where}: filter.{key} must be one of "
                             f"{', '.join(allowed_values)}, got {getattr(settings, key)!r}")
+    optimization = _fill(OptimizationSettings, content.get("optimization"),
+                         f"{where}: optimization")
+    if optimization.velocity_mode not in ("guaranteed", "knots"):
+        raise UserError(f"{where}: optimization.velocity_mode must be one of guaranteed, "
+                        f"knots, got {optimization.velocity_mode!r}")
     joints = content.get("joints")
     return RunConfig(str(path), robot, motion, os.path.normpath(base / _check_type(
         f"{where}: output", content["output"], str)),
         None if joints is None else _check_type(f"{where}: joints", joints, list[str]),
         _fill(LimitSettings, content.get("limits"), f"{where}: limits"), collision, approach,
-        settings)
+        settings, optimization)

@@ -148,12 +148,32 @@ class TorqueLimit:
         """Evaluate M(q) and h(q, qd) = C qd + G at every knot and keep them for the pass."""
         model, data = self.robot.model, self.robot.data
         q, v, _ = self.knot_state(control_points)
-        masses, biases = [], []
+        masses, biases, gravities = [], [], []
         for qk, vk in zip(q, v):
             mass = pin.crba(model, data, qk)
             masses.append(np.triu(mass) + np.triu(mass, 1).T)
             biases.append(pin.nonLinearEffects(model, data, qk, vk).copy())
-        self._held = {"mass": np.array(masses), "bias": np.array(biases)}
+            gravities.append(pin.computeGeneralizedGravity(model, data, qk).copy())
+        self._held = {"mass": np.array(masses), "bias": np.array(biases),
+                      "gravity": np.array(gravities)}
+
+    def _slow_down(self, p, k, fraction, free, limit) -> None:
+        """Beyond the paper: where the velocity terms C(q, qd) qd push a joint over its limit
+        on their own (gravity within it), the knot velocity (eq. 3) is scaled down, like the
+        velocity filter, by altering p2: the Coriolis and centrifugal load scales with the
+        square of the velocity."""
+        if free is not None and not free[k + 2]:
+            return
+        bias, gravity = self._held["bias"][k], self._held["gravity"][k]
+        coriolis = bias - gravity
+        over = (np.abs(bias) > limit) & (np.abs(gravity) < limit) & (bias * coriolis > 0)
+        if not over.any():
+            return
+        squared = (np.sign(bias[over]) * limit[over] - gravity[over]) / coriolis[over]
+        scale = float(np.sqrt(np.clip(squared.min(), 0.25, 1.0)))
+        scale = 1.0 - fraction * (1.0 - scale)
+        p[k + 2] = self.angle.clamp(p[k] + scale * (p[k + 2] - p[k]))
+        self._held["bias"][k] = gravity + scale**2 * coriolis
 
     def filter_posture(self, control_points: np.ndarray, free=None,
                        margin: float = 0.9) -> int:
@@ -206,10 +226,12 @@ class TorqueLimit:
             return
         p, T = control_points, self.knot_period
         mass, bias = self._held["mass"][k], self._held["bias"][k]
+        limit = self.robot.torque_limit
+        self._slow_down(p, k, fraction, free, limit)
         tau = mass @ ((p[k + 2] - 2.0 * p[k + 1] + p[k]) / T**2) + bias
         # a static overload (gravity and Coriolis alone above the limit) cannot be fixed by
         # acceleration: there the target is the static load, i.e. no dynamic part on top
-        limit = np.maximum(self.robot.torque_limit, np.abs(bias))
+        limit = np.maximum(limit, np.abs(bias))
         for j in np.argsort(-(np.abs(tau) - limit)):
             over = abs(tau[j]) - limit[j]
             if over <= 0:

@@ -15,6 +15,7 @@ from splinemotion import bspline
 from splinemotion.collision import default_model
 from splinemotion.config import RunConfig
 from splinemotion.filtering import filter_motion
+from splinemotion.optimization import optimize
 from splinemotion.result import Result, atomic_write_json
 from splinemotion.retarget import RetargetedMotion, retarget
 from splinemotion.robot import Robot, load_robot
@@ -54,12 +55,31 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
     if collision is not None:
         collision.check_frames(robot)
     tick = time.perf_counter()
-    spline, filter_report = filter_motion(motion.times, motion.angles, robot, collision,
-                                          config.filter)
+    if config.approach == "filter":
+        spline, approach_report = filter_motion(motion.times, motion.angles, robot, collision,
+                                                config.filter)
+        details = {"rate": approach_report.rate,
+                   "control_points": approach_report.control_points,
+                   "passes": approach_report.passes_run,
+                   "collision_rounds": approach_report.collision_rounds,
+                   "unresolved_collision_periods": approach_report.unresolved_collisions}
+        summary = (f"{approach_report.control_points} control points, "
+                   f"{approach_report.passes_run} soft-limit passes, "
+                   f"{approach_report.collision_rounds} critical-distance raises")
+        settings = vars(config.filter)
+    else:
+        collision = None  # not a constraint of the optimization yet
+        spline, approach_report = optimize(robot, motion.times, motion.angles,
+                                           config.optimization, motion.hand_frames,
+                                           motion.hand_positions)
+        details = {"status": approach_report.status, "success": approach_report.success,
+                   "rounds": approach_report.rounds,
+                   "control_points": int(spline.control_points.shape[0])}
+        summary = (f"IPOPT {approach_report.status}, {len(approach_report.rounds)} round(s), "
+                   f"{sum(r['iterations'] for r in approach_report.rounds)} iterations")
+        settings = vars(config.optimization)
     approach_s = time.perf_counter() - tick
-    echo(f"[3/4] filter: {filter_report.control_points} control points, "
-         f"{filter_report.passes_run} soft-limit passes, {filter_report.collision_rounds} "
-         f"critical-distance raises, {approach_s:.2f} s")
+    echo(f"[3/4] {config.approach}: {summary}, {approach_s:.2f} s")
     result = Result.from_robot(robot, spline, motion.times, motion.angles, motion.hand_frames,
                                motion.hand_positions, collision)
     check = verify(result, 1000.0)
@@ -68,25 +88,25 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
     report = {
         "approach": config.approach,
         "config": config.path,
-        "settings": {"filter": vars(config.filter), "limits": vars(config.limits),
+        "settings": {config.approach: settings, "limits": vars(config.limits),
                      "collision": "custom" if not isinstance(config.collision, str)
                      else config.collision},
-        "guarantees": filter_report.holds,
-        "filter": {"rate": filter_report.rate, "control_points": filter_report.control_points,
-                   "knot_period": spline.knot_period, "passes": filter_report.passes_run,
-                   "collision_rounds": filter_report.collision_rounds,
-                   "unresolved_collision_periods": filter_report.unresolved_collisions},
+        "guarantees": approach_report.holds,
+        config.approach: {**details, "knot_period": spline.knot_period},
         "tracking_error": {"rms": float(np.sqrt((error**2).mean())), "max": float(error.max()),
                            "per_joint_rms": dict(zip(robot.joint_names,
                                                      np.sqrt((error**2).mean(0)).tolist()))},
         "timings": {"retarget_s": retarget_s, "approach_s": approach_s,
-                    **{f"filter_{k}": v for k, v in filter_report.timings.items()},
+                    **{f"{config.approach}_{k}": v for k, v in approach_report.timings.items()},
                     "total_s": time.perf_counter() - started},
         "limits_at_1kHz": check.summary(),
     }
     result.save(output / "trajectory.npz")
     atomic_write_json(output / "report.json", report)
     failures = check.failures()
+    if config.approach == "optimization" and not approach_report.success:
+        failures.insert(0, f"IPOPT did not solve the problem: {approach_report.status} (the "
+                           "limits may be infeasible; see the worst limits below)")
     echo(f"[4/4] wrote {output / 'trajectory.npz'} and report.json; tracking error "
          f"{report['tracking_error']['rms']:.4f} rad RMS")
     if failures:

@@ -163,10 +163,10 @@ def robot_of(result: Result) -> Robot:
     return robot
 
 
-def sample_times(result: Result, rate: float) -> np.ndarray:
+def sample_times(spline, rate: float) -> np.ndarray:
+    """Evenly spaced times over the spline's domain, ``rate`` per second, both ends included."""
     if not rate > 0:
         raise UserError(f"--rate must be > 0 Hz, got {rate}")
-    spline = result.spline
     count = int(np.ceil((spline.end_time - spline.start_time) * rate)) + 1
     return np.linspace(spline.start_time, spline.end_time, max(count, 2))
 
@@ -187,7 +187,7 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
     """Sample the curve at ``rate`` and check angle, velocity, torque (and mesh collisions)."""
     tolerances = tolerances or Tolerances()
     robot = robot_of(result)
-    t = sample_times(result, rate)
+    t = sample_times(result.spline, rate)
     q, v, a = (result.spline.evaluate(t, d) for d in range(3))
     tau = torques(robot.model, q, v, a)
     excess = np.maximum(q - robot.position_upper, robot.position_lower - q)

@@ -1,0 +1,16 @@
+# Talos, the first 3 s of the bundled clip, the optimization approach (CasADi + IPOPT) with
+# half the torque limits. Run: splinemotion run configs/talos_optimization.yaml
+robot: talos
+motion:
+  bvh: bundled
+  duration: 3.0
+limits:
+  torque_scale: 0.5
+approach: optimization
+optimization:
+  rate: 20                  # control points per second
+  velocity_mode: guaranteed # bounds on the derivative control points: holds for all t
+  torque_points: 2          # torque constrained at each knot and mid-period ...
+  lazy_rounds: 3            # ... plus where the 1 kHz re-check finds a violation
+  weight: 0.0               # w of objective (13): hand-position term
+output: ../out/talos_optimization

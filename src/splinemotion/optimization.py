@@ -1,0 +1,201 @@
+"""The optimization approach (Section 4.1): control points as CasADi decision variables,
+the limits as hard constraints, solved by IPOPT.
+
+- angle: bounds on every control point (holds for all t: convex hull);
+- velocity: ``guaranteed`` bounds the derivative control points (p[k+1] - p[k]) / T, which
+  holds for all t; ``knots`` is the paper's eqs. (3) and (4), at knots and mid-periods only;
+- torque: the symbolic inverse dynamics of ``dynamics`` (RNEA + armature) at every knot and
+  at ``torque_points - 1`` more points per period, |tau| <= limit there; points where the
+  1 kHz re-check still finds a violation are added and the problem re-solved (warm start);
+- objective (12): the *squared* angle error at every reference sample (the paper's plain
+  norm is not differentiable at zero error; the square keeps the kinematic part a convex QP
+  and has the same minimizer when the limits are inactive), plus ``weight`` w times the
+  squared hand-position error of objective (13) (forward kinematics at every
+  ``hand_stride``-th sample).
+
+Self-collision is not a constraint here yet; the filter's capsule model is.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from splinemotion import bspline
+from splinemotion.bspline import Spline
+from splinemotion.dynamics import frame_placements, inverse_dynamics
+from splinemotion.errors import UserError
+from splinemotion.robot import Robot
+from splinemotion.verify import sample_times, torques
+
+GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass
+class OptimizationSettings:
+    rate: float = 20.0  # control points per second
+    velocity_mode: str = "guaranteed"  # "guaranteed" (all t) or "knots" (eqs. 3-4)
+    torque: bool = True
+    torque_points: int = 2  # per period: the knot and evenly spaced points after it
+    weight: float = 0.0  # w of objective (13)
+    hand_stride: int = 4
+    fixed_end: bool = False
+    lazy_rounds: int = 3  # re-solves adding the torque points the 1 kHz check flags
+    lazy_tolerance: float = 1.005  # torque ratio that triggers adding a point
+    max_iter: int = 500
+    tolerance: float = 1e-6
+    print_level: int = 0
+
+
+@dataclass
+class OptimizationReport:
+    status: str = ""
+    success: bool = False
+    rounds: list[dict] = field(default_factory=list)
+    holds: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+
+class Problem:
+    """One NLP over the control points of a uniform cubic B-spline (K x J)."""
+
+    def __init__(self, robot: Robot, times: np.ndarray, angles: np.ndarray,
+                 settings: OptimizationSettings, hand_frames=None, hand_positions=None):
+        if settings.velocity_mode not in ("guaranteed", "knots"):
+            raise UserError("optimization.velocity_mode must be 'guaranteed' or 'knots', got "
+                            f"{settings.velocity_mode!r}")
+        self.robot, self.settings = robot, settings
+        self.times, self.angles = np.asarray(times, float), np.asarray(angles, float)
+        self.initial = bspline.decompose_redundant(self.times, self.angles, settings.rate)
+        self.K, self.J = self.initial.control_points.shape
+        self.T, self.start = self.initial.knot_period, self.initial.start_time
+        self.hand_frames, self.hand_positions = hand_frames, hand_positions
+        self.tau = inverse_dynamics(robot.model)
+        self.extra_times = np.zeros(0)  # torque points added lazily (absolute times)
+
+    def torque_times(self) -> np.ndarray:
+        segments = self.K - 3
+        per = np.arange(self.settings.torque_points) / self.settings.torque_points
+        local = np.concatenate([(np.arange(segments)[:, None] + per).ravel(), [segments]])
+        return np.unique(np.concatenate([self.start + local * self.T, self.extra_times]))
+
+    def _matrix(self, at: np.ndarray, derivative: int) -> ca.DM:
+        return ca.DM(bspline.collocation_matrix(at, self.start, self.T, self.K, derivative))
+
+    def build(self):
+        s, robot = self.settings, self.robot
+        P = ca.MX.sym("P", self.K, self.J)
+        residual = self._matrix(self.times, 0) @ P - ca.DM(self.angles)
+        objective = ca.sumsqr(residual) / len(self.times)
+        if s.weight > 0 and self.hand_positions is not None:
+            stride = slice(None, None, s.hand_stride)
+            at, goal = self.times[stride], self.hand_positions[stride]
+            fk = frame_placements(robot.model, self.hand_frames).map(len(at))
+            positions, _ = fk((self._matrix(at, 0) @ P).T)
+            for h in range(len(self.hand_frames)):
+                error = positions[:, h::len(self.hand_frames)] - ca.DM(goal[:, h].T)
+                objective += s.weight * ca.sumsqr(error) / len(at)
+        g, lbg, ubg = [], [], []
+
+        def bound(expression, low, high):
+            g.append(ca.vec(expression))
+            lbg.append(np.broadcast_to(low, expression.shape).ravel(order="F"))
+            ubg.append(np.broadcast_to(high, expression.shape).ravel(order="F"))
+
+        v = robot.velocity_limit
+        if s.velocity_mode == "guaranteed":
+            bound((P[1:, :] - P[:-1, :]) / self.T, -v, v)
+        else:
+            bound((P[2:, :] - P[:-2, :]) / (2 * self.T), -v, v)
+            bound((P[3:, :] + 5 * P[2:-1, :] - 5 * P[1:-2, :] - P[:-3, :]) / (8 * self.T),
+                  -v, v)
+        if s.torque:
+            at = self.torque_times()
+            state = [(self._matrix(at, d) @ P).T for d in range(3)]
+            tau = self.tau.map(len(at))(*state)  # (J, points)
+            bound(tau.T, -robot.torque_limit, robot.torque_limit)
+        lbx = np.tile(robot.position_lower, (self.K, 1))
+        ubx = np.tile(robot.position_upper, (self.K, 1))
+        if s.fixed_end:
+            pinned = np.clip(self.initial.control_points, robot.position_lower,
+                             robot.position_upper)
+            for rows in (slice(0, 3), slice(-3, None)):
+                lbx[rows] = ubx[rows] = pinned[rows]
+        nlp = {"x": ca.vec(P), "f": objective, "g": ca.vertcat(*g)}
+        options = {"ipopt.print_level": s.print_level, "print_time": False,
+                   "ipopt.max_iter": s.max_iter, "ipopt.tol": s.tolerance,
+                   "ipopt.acceptable_tol": 1e-4, "ipopt.sb": "yes"}
+        solver = ca.nlpsol("splinemotion", "ipopt", nlp, options)
+        bounds = dict(lbx=lbx.ravel(order="F"), ubx=ubx.ravel(order="F"),
+                      lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+        return solver, bounds
+
+    def solve(self, warm: np.ndarray | None, multipliers=None):
+        solver, bounds = self.build()
+        if warm is None:
+            warm = np.clip(self.initial.control_points, self.robot.position_lower,
+                           self.robot.position_upper)
+        args = dict(x0=warm.ravel(order="F"), **bounds)
+        if multipliers is not None and multipliers[1].shape[0] == bounds["lbg"].shape[0]:
+            args.update(lam_x0=multipliers[0], lam_g0=multipliers[1])
+        started = time.perf_counter()
+        out = solver(**args)
+        stats = solver.stats()
+        x = np.array(out["x"]).reshape(self.K, self.J, order="F")
+        return x, stats, time.perf_counter() - started, (out["lam_x"], out["lam_g"])
+
+
+def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
+             settings: OptimizationSettings | None = None, hand_frames=None,
+             hand_positions=None) -> tuple[Spline, OptimizationReport]:
+    """Solve, re-check at 1 kHz, add the flagged torque points, re-solve (warm start)."""
+    settings = settings or OptimizationSettings()
+    started = time.perf_counter()
+    problem = Problem(robot, times, angles, settings, hand_frames, hand_positions)
+    report = OptimizationReport()
+    report.holds = {
+        "angle": "for all t (control-point bounds, convex hull)",
+        "velocity": ("for all t (derivative control points)" if settings.velocity_mode ==
+                     "guaranteed" else "at knots (eq. 3) and mid-periods (eq. 4) only"),
+    }
+    if settings.torque:
+        report.holds["torque"] = (f"at knots and {settings.torque_points - 1} more point(s) "
+                                  "per period, plus the points the 1 kHz re-check added")
+    warm, multipliers = None, None
+    for round_ in range(settings.lazy_rounds + 1):
+        x, stats, elapsed, multipliers = problem.solve(warm, multipliers)
+        spline = Spline(x, problem.T, problem.start)
+        worst, flagged = _torque_check(robot, spline, settings.lazy_tolerance)
+        report.rounds.append({
+            "round": round_, "status": stats["return_status"], "iterations":
+            stats["iter_count"], "solve_s": elapsed,
+            "function_evaluations_s": float(sum(stats.get(f"t_wall_{k}", 0.0) for k in
+                                                ("nlp_f", "nlp_g", "nlp_grad_f",
+                                                 "nlp_jac_g", "nlp_hess_l"))),
+            "torque_points": int(len(problem.torque_times())) if settings.torque else 0,
+            "worst_torque_ratio_1kHz": worst})
+        report.status = stats["return_status"]
+        report.success = stats["return_status"] in GOOD_STATUS
+        if not settings.torque or not flagged.size or not report.success:
+            break
+        if round_ == settings.lazy_rounds:  # the solver used gaps the rounds did not close
+            report.success = False
+            report.status = (f"{stats['return_status']}, but the torque reaches {worst:.3f} x "
+                             "its limit between the constrained points")
+        problem.extra_times = np.unique(np.concatenate([problem.extra_times, flagged]))
+        warm = x
+    report.timings["total_s"] = time.perf_counter() - started
+    return spline, report
+
+
+def _torque_check(robot: Robot, spline: Spline, tolerance: float):
+    """Worst |tau| / limit at 1 kHz and the times of local maxima above ``tolerance``."""
+    at = sample_times(spline, 1000.0)
+    tau = torques(robot.model, *(spline.evaluate(at, d) for d in range(3)))
+    ratio = (np.abs(tau) / robot.torque_limit).max(axis=1)
+    over = ratio > tolerance
+    peaks = over & (ratio >= np.roll(ratio, 1)) & (ratio >= np.roll(ratio, -1))
+    return float(ratio.max()), at[peaks]
