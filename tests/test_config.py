@@ -49,7 +49,7 @@ def test_schema_errors_name_the_key(tmp_path, text, message):
 
 def test_shipped_configs_load():
     for path in sorted((ROOT / "configs").glob("*.yaml")):
-        assert load_config(path).approach == "filter"
+        assert load_config(path).approach in ("filter", "optimization")
 
 
 def test_run_writes_result_and_report(tmp_path):

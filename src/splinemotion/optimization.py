@@ -77,9 +77,13 @@ class Problem:
         self.extra_times = np.zeros(0)  # torque points added lazily (absolute times)
 
     def torque_times(self) -> np.ndarray:
-        segments = self.K - 3
-        per = np.arange(self.settings.torque_points) / self.settings.torque_points
-        local = np.concatenate([(np.arange(segments)[:, None] + per).ravel(), [segments]])
+        """Knots and ``torque_points - 1`` more points per period (none when 0: lazy only),
+        plus the points added from the 1 kHz re-check."""
+        segments, count = self.K - 3, self.settings.torque_points
+        local = np.zeros(0)
+        if count > 0:
+            per = np.arange(count) / count
+            local = np.concatenate([(np.arange(segments)[:, None] + per).ravel(), [segments]])
         return np.unique(np.concatenate([self.start + local * self.T, self.extra_times]))
 
     def _matrix(self, at: np.ndarray, derivative: int) -> ca.DM:
@@ -112,7 +116,7 @@ class Problem:
             bound((P[2:, :] - P[:-2, :]) / (2 * self.T), -v, v)
             bound((P[3:, :] + 5 * P[2:-1, :] - 5 * P[1:-2, :] - P[:-3, :]) / (8 * self.T),
                   -v, v)
-        if s.torque:
+        if s.torque and len(self.torque_times()):
             at = self.torque_times()
             state = [(self._matrix(at, d) @ P).T for d in range(3)]
             tau = self.tau.map(len(at))(*state)  # (J, points)
