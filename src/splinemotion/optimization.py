@@ -43,6 +43,7 @@ class OptimizationSettings:
     weight: float = 0.0  # w of objective (13)
     hand_stride: int = 4
     fixed_end: bool = False
+    hessian: str = "objective"  # "objective" (constraint curvature left out) or "exact"
     lazy_rounds: int = 3  # re-solves adding the torque points the 1 kHz check flags
     lazy_tolerance: float = 1.005  # torque ratio that triggers adding a point
     max_iter: int = 500
@@ -128,10 +129,18 @@ class Problem:
                              robot.position_upper)
             for rows in (slice(0, 3), slice(-3, None)):
                 lbx[rows] = ubx[rows] = pinned[rows]
-        nlp = {"x": ca.vec(P), "f": objective, "g": ca.vertcat(*g)}
+        x = ca.vec(P)
+        nlp = {"x": x, "f": objective, "g": ca.vertcat(*g)}
         options = {"ipopt.print_level": s.print_level, "print_time": False,
                    "ipopt.max_iter": s.max_iter, "ipopt.tol": s.tolerance,
                    "ipopt.acceptable_tol": 1e-4, "ipopt.sb": "yes"}
+        if s.hessian == "objective":
+            # the objective's Hessian only (exact for objective 12, a quadratic): IPOPT then
+            # never differentiates the dynamics twice, the bulk of an exact Hessian's cost
+            lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", nlp["g"].shape[0])
+            hessian = ca.triu(ca.hessian(objective, x)[0])
+            options["hess_lag"] = ca.Function("nlp_hess_l", [x, ca.MX.sym("p", 0), lam_f,
+                                                              lam_g], [lam_f * hessian])
         solver = ca.nlpsol("splinemotion", "ipopt", nlp, options)
         bounds = dict(lbx=lbx.ravel(order="F"), ubx=ubx.ravel(order="F"),
                       lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
