@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+import scipy.sparse
 
 from splinemotion import bspline
 from splinemotion.bspline import Spline
@@ -75,6 +76,7 @@ class Problem:
         self.T, self.start = self.initial.knot_period, self.initial.start_time
         self.hand_frames, self.hand_positions = hand_frames, hand_positions
         self.tau = inverse_dynamics(robot.model)
+        self.tau_jacobian = _state_jacobian(self.tau, self.J)
         self.extra_times = np.zeros(0)  # torque points added lazily (absolute times)
 
     def torque_times(self) -> np.ndarray:
@@ -103,10 +105,12 @@ class Problem:
             for h in range(len(self.hand_frames)):
                 error = positions[:, h::len(self.hand_frames)] - ca.DM(goal[:, h].T)
                 objective += s.weight * ca.sumsqr(error) / len(at)
-        g, lbg, ubg = [], [], []
+        x = ca.vec(P)
+        g, jacobian, lbg, ubg = [], [], [], []
 
-        def bound(expression, low, high):
+        def bound(expression, low, high, jac=None):
             g.append(ca.vec(expression))
+            jacobian.append(ca.jacobian(g[-1], x) if jac is None else jac)
             lbg.append(np.broadcast_to(low, expression.shape).ravel(order="F"))
             ubg.append(np.broadcast_to(high, expression.shape).ravel(order="F"))
 
@@ -121,7 +125,8 @@ class Problem:
             at = self.torque_times()
             state = [(self._matrix(at, d) @ P).T for d in range(3)]
             tau = self.tau.map(len(at))(*state)  # (J, points)
-            bound(tau.T, -robot.torque_limit, robot.torque_limit)
+            bound(tau.T, -robot.torque_limit, robot.torque_limit,
+                  self._torque_jacobian(at, state))
         lbx = np.tile(robot.position_lower, (self.K, 1))
         ubx = np.tile(robot.position_upper, (self.K, 1))
         if s.fixed_end:
@@ -129,11 +134,12 @@ class Problem:
                              robot.position_upper)
             for rows in (slice(0, 3), slice(-3, None)):
                 lbx[rows] = ubx[rows] = pinned[rows]
-        x = ca.vec(P)
         nlp = {"x": x, "f": objective, "g": ca.vertcat(*g)}
         options = {"ipopt.print_level": s.print_level, "print_time": False,
                    "ipopt.max_iter": s.max_iter, "ipopt.tol": s.tolerance,
-                   "ipopt.acceptable_tol": 1e-4, "ipopt.sb": "yes"}
+                   "ipopt.acceptable_tol": 1e-4, "ipopt.sb": "yes",
+                   "jac_g": ca.Function("nlp_jac_g", [x, ca.MX.sym("p", 0)],
+                                        [nlp["g"], ca.vertcat(*jacobian)])}
         if s.hessian == "objective":
             # the objective's Hessian only (exact for objective 12, a quadratic): IPOPT then
             # never differentiates the dynamics twice, the bulk of an exact Hessian's cost
@@ -145,6 +151,29 @@ class Problem:
         bounds = dict(lbx=lbx.ravel(order="F"), ubx=ubx.ravel(order="F"),
                       lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
         return solver, bounds
+
+    def _torque_jacobian(self, at: np.ndarray, state) -> ca.MX:
+        """d tau / d vec(P) at the points ``at``, assembled from the per-point Jacobians
+        d tau / d(q, qd, qdd) (one small SX function, mapped) and the constant B-spline
+        weights: each point depends on 4 control-point rows only. Rows follow
+        ``vec(tau.T)`` (joint-major), columns ``vec(P)``."""
+        n, J, K = len(at), self.J, self.K
+        parts = self.tau_jacobian.map(n)(*state)  # 3 x (J, J n)
+        flat = ca.vertcat(*[ca.vec(part) for part in parts])
+        k, u = bspline.locate(at, self.start, self.T, K - 3)
+        weights = np.stack([bspline._power_row(u, d) @ bspline.BASIS / self.T**d
+                            for d in range(3)])  # (3, n, 4)
+        d, i, j, jp, r = np.meshgrid(np.arange(3), np.arange(n), np.arange(J), np.arange(J),
+                                     np.arange(4), indexing="ij")
+        row = (j * n + i).ravel()
+        col = (jp * K + k[i] + r).ravel()
+        source = (d * J * J * n + (i * J + jp) * J + j).ravel()
+        value = weights[d, i, r].ravel()
+        keys, nz = np.unique(col * (n * J) + row, return_inverse=True)
+        mix = scipy.sparse.csc_matrix((value, (nz, source)), shape=(len(keys), 3 * J * J * n))
+        pattern = ca.Sparsity.triplet(n * J, K * J, (keys % (n * J)).tolist(),
+                                      (keys // (n * J)).tolist())
+        return ca.MX(pattern, _dm(mix) @ flat)
 
     def solve(self, warm: np.ndarray | None, multipliers=None):
         solver, bounds = self.build()
@@ -202,6 +231,21 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         warm = x
     report.timings["total_s"] = time.perf_counter() - started
     return spline, report
+
+
+def _state_jacobian(tau: ca.Function, J: int) -> ca.Function:
+    """(q, qd, qdd) -> (d tau/dq, d tau/dqd, d tau/dqdd), one SX function."""
+    q, v, a = (ca.SX.sym(n, J) for n in ("q", "qd", "qdd"))
+    out = tau(q, v, a)
+    return ca.Function("tau_jacobian", [q, v, a],
+                       [ca.densify(ca.jacobian(out, z)) for z in (q, v, a)])
+
+
+def _dm(matrix: scipy.sparse.csc_matrix) -> ca.DM:
+    matrix = matrix.tocsc()
+    matrix.sort_indices()
+    return ca.DM(ca.Sparsity(matrix.shape[0], matrix.shape[1], matrix.indptr.tolist(),
+                             matrix.indices.tolist()), matrix.data)
 
 
 def _torque_check(robot: Robot, spline: Spline, tolerance: float):
