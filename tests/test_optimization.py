@@ -104,3 +104,35 @@ def test_other_robots(name):
     summary = verify(Result.from_robot(r, spline, motion.times, motion.angles),
                      1000.0).summary()
     assert summary["passed"], summary["failures"]
+
+
+def test_collision_constraint_is_active():
+    """A check point placed where the reference puts the left wrist at t = 0.5 s: the
+    unconstrained solution passes through it, the constrained one keeps clear at 1 kHz."""
+    import pinocchio as pin
+
+    from splinemotion.collision import CheckPoint, CollisionModel, default_model
+
+    r = load_robot("talos")
+    motion = excerpt_motion("talos", DURATION)
+    q = np.clip(motion.angles[len(motion.times) // 2], r.position_lower, r.position_upper)
+    pin.framesForwardKinematics(r.model, r.data, q)
+    torso, wrist = (r.data.oMf[r.frame_id(f)] for f in ("torso_2_link", "arm_left_7_link"))
+    hand = next(c for c in default_model("talos").capsules if c.name == "left_hand")
+    model = CollisionModel((CheckPoint("probe", "torso_2_link",
+                                       tuple(torso.actInv(wrist.translation)), 0.05),),
+                           (hand,), ((0, 0),))
+    settings = dict(torque=False, lazy_rounds=6)
+    free, _ = optimize(r, motion.times, motion.angles, OptimizationSettings(**settings))
+    held, report = optimize(r, motion.times, motion.angles,
+                            OptimizationSettings(collision=True, **settings), collision=model)
+    assert report.success, report.status
+    assert "collision" in report.holds
+
+    def worst(spline):
+        return verify(Result.from_robot(r, spline, motion.times, motion.angles,
+                                        collision_model=model), 1000.0).summary()[
+            "min_capsule_clearance"]
+
+    assert worst(free) < -0.02
+    assert worst(held) >= -1e-4

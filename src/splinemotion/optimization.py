@@ -13,7 +13,8 @@ the limits as hard constraints, solved by IPOPT.
   squared hand-position error of objective (13) (forward kinematics at every
   ``hand_stride``-th sample).
 
-Self-collision is not a constraint here yet; the filter's capsule model is.
+- self-collision: the capsule model's clearance >= 0 at every (pair, time) where the 1 kHz
+  re-check found a contact, added round after round (only those pairs and times).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import scipy.sparse
 
 from splinemotion import bspline
 from splinemotion.bspline import Spline
+from splinemotion.collision import CollisionModel, Evaluator
 from splinemotion.dynamics import frame_placements, inverse_dynamics
 from splinemotion.errors import UserError
 from splinemotion.robot import Robot
@@ -41,6 +43,8 @@ class OptimizationSettings:
     velocity_mode: str = "guaranteed"  # "guaranteed" (all t) or "knots" (eqs. 3-4)
     torque: bool = True
     torque_points: int = 2  # per period: the knot and evenly spaced points after it
+    collision: bool = False  # the capsule model's contacts as constraints, added lazily
+    collision_margin: float = 0.002  # m of clearance asked at those constraint points
     weight: float = 0.0  # w of objective (13)
     hand_stride: int = 4
     fixed_end: bool = False
@@ -65,7 +69,8 @@ class Problem:
     """One NLP over the control points of a uniform cubic B-spline (K x J)."""
 
     def __init__(self, robot: Robot, times: np.ndarray, angles: np.ndarray,
-                 settings: OptimizationSettings, hand_frames=None, hand_positions=None):
+                 settings: OptimizationSettings, hand_frames=None, hand_positions=None,
+                 collision: CollisionModel | None = None):
         if settings.velocity_mode not in ("guaranteed", "knots"):
             raise UserError("optimization.velocity_mode must be 'guaranteed' or 'knots', got "
                             f"{settings.velocity_mode!r}")
@@ -78,6 +83,9 @@ class Problem:
         self.tau = inverse_dynamics(robot.model)
         self.tau_jacobian = _state_jacobian(self.tau, self.J)
         self.extra_times = np.zeros(0)  # torque points added lazily (absolute times)
+        self.collision = collision
+        self.contacts: dict[int, np.ndarray] = {}  # pair -> times, added lazily
+        self._clearance_functions: dict[int, ca.Function] = {}
 
     def torque_times(self) -> np.ndarray:
         """Knots and ``torque_points - 1`` more points per period (none when 0: lazy only),
@@ -127,6 +135,9 @@ class Problem:
             tau = self.tau.map(len(at))(*state)  # (J, points)
             bound(tau.T, -robot.torque_limit, robot.torque_limit,
                   self._torque_jacobian(at, state))
+        for pair, at in sorted(self.contacts.items()):
+            clearance = self._clearance(pair).map(len(at))((self._matrix(at, 0) @ P).T)
+            bound(clearance.T, s.collision_margin, np.inf)
         lbx = np.tile(robot.position_lower, (self.K, 1))
         ubx = np.tile(robot.position_upper, (self.K, 1))
         if s.fixed_end:
@@ -175,6 +186,27 @@ class Problem:
                                       (keys // (n * J)).tolist())
         return ca.MX(pattern, _dm(mix) @ flat)
 
+    def _clearance(self, pair: int) -> ca.Function:
+        """q -> clearance of one (check point, capsule) pair, an SX function."""
+        if pair not in self._clearance_functions:
+            model = self.collision
+            i, j = model.pairs[pair]
+            point, capsule = model.points[i], model.capsules[j]
+            frames = [point.frame, capsule.frame_a, capsule.frame_b]
+            q = ca.SX.sym("q", self.J)
+            positions, rotations = frame_placements(self.robot.model, frames)(q)
+
+            def world(k, offset):
+                return positions[:, k] + rotations[:, 3 * k : 3 * k + 3] @ ca.DM(offset)
+
+            c, a, b = world(0, point.offset), world(1, capsule.offset_a), world(2,
+                                                                             capsule.offset_b)
+            s = ca.fmin(ca.fmax(ca.dot(c - a, b - a) / ca.dot(b - a, b - a), 0.0), 1.0)
+            distance = ca.sqrt(ca.sumsqr(c - (a + s * (b - a))) + 1e-12)
+            self._clearance_functions[pair] = ca.Function(
+                "clearance", [q], [distance - point.radius - capsule.radius])
+        return self._clearance_functions[pair]
+
     def solve(self, warm: np.ndarray | None, multipliers=None):
         solver, bounds = self.build()
         if warm is None:
@@ -192,11 +224,14 @@ class Problem:
 
 def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
              settings: OptimizationSettings | None = None, hand_frames=None,
-             hand_positions=None) -> tuple[Spline, OptimizationReport]:
-    """Solve, re-check at 1 kHz, add the flagged torque points, re-solve (warm start)."""
+             hand_positions=None, collision: CollisionModel | None = None
+             ) -> tuple[Spline, OptimizationReport]:
+    """Solve, re-check at 1 kHz, add the flagged torque points and contacts, re-solve (warm
+    start), until the re-check finds nothing or the rounds run out."""
     settings = settings or OptimizationSettings()
     started = time.perf_counter()
-    problem = Problem(robot, times, angles, settings, hand_frames, hand_positions)
+    problem = Problem(robot, times, angles, settings, hand_frames, hand_positions, collision)
+    evaluator = Evaluator(robot, collision) if collision is not None else None
     report = OptimizationReport()
     report.holds = {
         "angle": "for all t (control-point bounds, convex hull)",
@@ -206,11 +241,16 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     if settings.torque:
         report.holds["torque"] = (f"at knots and {settings.torque_points - 1} more point(s) "
                                   "per period, plus the points the 1 kHz re-check added")
+    if collision is not None:
+        report.holds["collision"] = ("at the (pair, time) contacts the 1 kHz re-check found, "
+                                     "added round by round")
     warm, multipliers = None, None
     for round_ in range(settings.lazy_rounds + 1):
         x, stats, elapsed, multipliers = problem.solve(warm, multipliers)
         spline = Spline(x, problem.T, problem.start)
-        worst, flagged = _torque_check(robot, spline, settings.lazy_tolerance)
+        worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance)
+                          if settings.torque else (0.0, np.zeros(0)))
+        contacts = _contact_check(evaluator, spline) if evaluator is not None else {}
         report.rounds.append({
             "round": round_, "status": stats["return_status"], "iterations":
             stats["iter_count"], "solve_s": elapsed,
@@ -218,19 +258,45 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
                                                 ("nlp_f", "nlp_g", "nlp_grad_f",
                                                  "nlp_jac_g", "nlp_hess_l"))),
             "torque_points": int(len(problem.torque_times())) if settings.torque else 0,
-            "worst_torque_ratio_1kHz": worst})
+            "worst_torque_ratio_1kHz": worst,
+            "contact_constraints": int(sum(len(t) for t in problem.contacts.values())),
+            "contacts_found_1kHz": int(sum(len(t) for t in contacts.values()))})
         report.status = stats["return_status"]
         report.success = stats["return_status"] in GOOD_STATUS
-        if not settings.torque or not flagged.size or not report.success:
+        if (not flagged.size and not contacts) or not report.success:
             break
         if round_ == settings.lazy_rounds:  # the solver used gaps the rounds did not close
             report.success = False
-            report.status = (f"{stats['return_status']}, but the torque reaches {worst:.3f} x "
-                             "its limit between the constrained points")
+            report.status = (f"{stats['return_status']}, but the 1 kHz re-check still finds "
+                             f"torque up to {worst:.3f} x its limit and "
+                             f"{sum(len(t) for t in contacts.values())} contact(s) between "
+                             "the constrained points")
+            break
         problem.extra_times = np.unique(np.concatenate([problem.extra_times, flagged]))
+        for pair, at in contacts.items():
+            known = problem.contacts.get(pair, np.zeros(0))
+            merged = np.unique(np.concatenate([known, at]))
+            if len(merged) == len(known):  # contacts between the points already there
+                merged = np.unique(np.concatenate([known, 0.5 * (known[1:] + known[:-1])]))
+            problem.contacts[pair] = merged
         warm = x
     report.timings["total_s"] = time.perf_counter() - started
     return spline, report
+
+
+def _contact_check(evaluator: Evaluator, spline: Spline) -> dict[int, np.ndarray]:
+    """Per pair in contact at 1 kHz, constraint times covering each contact interval and a
+    quarter period around it, a quarter period apart (the optimizer would otherwise slide
+    the contact to the next unconstrained instant)."""
+    at = sample_times(spline, 1000.0)
+    clear = evaluator.clearances(spline.evaluate(at))
+    step = spline.knot_period / 4.0
+    out = {}
+    for pair in np.flatnonzero(clear.min(axis=0) < 0):
+        grid = np.unique(np.round(at[clear[:, pair] < 0] / step))
+        grid = np.unique(np.concatenate([grid - 1, grid, grid + 1])) * step
+        out[int(pair)] = np.clip(grid, spline.start_time, spline.end_time)
+    return out
 
 
 def _state_jacobian(tau: ca.Function, J: int) -> ca.Function:

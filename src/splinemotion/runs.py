@@ -68,10 +68,11 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
                    f"{approach_report.collision_rounds} critical-distance raises")
         settings = vars(config.filter)
     else:
-        collision = None  # not a constraint of the optimization yet
+        if not config.optimization.collision:
+            collision = None
         spline, approach_report = optimize(robot, motion.times, motion.angles,
                                            config.optimization, motion.hand_frames,
-                                           motion.hand_positions)
+                                           motion.hand_positions, collision)
         details = {"status": approach_report.status, "success": approach_report.success,
                    "rounds": approach_report.rounds,
                    "control_points": int(spline.control_points.shape[0])}
