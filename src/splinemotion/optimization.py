@@ -207,19 +207,18 @@ class Problem:
                 "clearance", [q], [distance - point.radius - capsule.radius])
         return self._clearance_functions[pair]
 
-    def solve(self, warm: np.ndarray | None, multipliers=None):
+    def solve(self, warm: np.ndarray | None):
+        """Solve from ``warm`` (a previous round's control points) or from the clipped
+        decomposition."""
         solver, bounds = self.build()
         if warm is None:
             warm = np.clip(self.initial.control_points, self.robot.position_lower,
                            self.robot.position_upper)
-        args = dict(x0=warm.ravel(order="F"), **bounds)
-        if multipliers is not None and multipliers[1].shape[0] == bounds["lbg"].shape[0]:
-            args.update(lam_x0=multipliers[0], lam_g0=multipliers[1])
         started = time.perf_counter()
-        out = solver(**args)
+        out = solver(x0=warm.ravel(order="F"), **bounds)
         stats = solver.stats()
         x = np.array(out["x"]).reshape(self.K, self.J, order="F")
-        return x, stats, time.perf_counter() - started, (out["lam_x"], out["lam_g"])
+        return x, stats, time.perf_counter() - started
 
 
 def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
@@ -244,9 +243,9 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     if collision is not None:
         report.holds["collision"] = ("at the (pair, time) contacts the 1 kHz re-check found, "
                                      "added round by round")
-    warm, multipliers = None, None
+    warm = None
     for round_ in range(settings.lazy_rounds + 1):
-        x, stats, elapsed, multipliers = problem.solve(warm, multipliers)
+        x, stats, elapsed = problem.solve(warm)
         spline = Spline(x, problem.T, problem.start)
         worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance)
                           if settings.torque else (0.0, np.zeros(0)))
