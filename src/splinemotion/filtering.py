@@ -10,7 +10,7 @@ passes) raise the critical distance of their periods and the filter runs again.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -104,6 +104,8 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
         report.passes_run += _soft_passes(p, free, settings,
                                           velocity if settings.velocity else None,
                                           torque if settings.torque else None)
+        if settings.velocity:  # what the soft passes left of the velocity excess, in full
+            _soft_passes(p, free, replace(settings, fraction=1.0, passes=4), velocity, None)
         report.timings["velocity_torque_s"] = report.timings.get("velocity_torque_s", 0.0) + (
             time.perf_counter() - tick)
         if collision is None:
