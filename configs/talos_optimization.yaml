@@ -14,3 +14,8 @@ optimization:
   lazy_rounds: 3            # ... plus where the 1 kHz re-check finds a violation
   weight: 0.0               # w of objective (13): hand-position term
 output: ../out/talos_optimization
+hierarchy:
+  levels: 1                 # one refinement: marked periods get twice the control points
+  error_threshold: 0.05     # eq. (11) on the reference clipped to the angle limits, rad
+  fir_taps: 9               # linear-phase FIR of the knot-density detector (eqs. 14-15)
+  fir_cutoff: 6.0           # Hz

@@ -18,6 +18,7 @@ the config file's folder. The layout::
     approach: filter                  # filter | optimization
     filter: {...}                     # FilterSettings fields
     optimization: {...}               # OptimizationSettings fields
+    hierarchy: {levels: 0, ...}       # HierarchySettings: refinement of the optimization
     output: out/run                   # folder for trajectory.npz, report.json
 """
 
@@ -35,6 +36,7 @@ import yaml
 from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
 from splinemotion.filtering import FilterSettings
+from splinemotion.hierarchy import HierarchySettings
 from splinemotion.optimization import OptimizationSettings
 from splinemotion.robot import ROBOTS
 
@@ -69,6 +71,7 @@ class RunConfig:
     approach: str = "filter"
     filter: FilterSettings = field(default_factory=FilterSettings)
     optimization: OptimizationSettings = field(default_factory=OptimizationSettings)
+    hierarchy: HierarchySettings = field(default_factory=HierarchySettings)
 
 
 def _check_type(where: str, value, annotation):
@@ -171,9 +174,10 @@ def load_config(path: str | Path) -> RunConfig:
     if optimization.velocity_mode not in ("guaranteed", "knots"):
         raise UserError(f"{where}: optimization.velocity_mode must be one of guaranteed, "
                         f"knots, got {optimization.velocity_mode!r}")
+    hierarchy = _fill(HierarchySettings, content.get("hierarchy"), f"{where}: hierarchy")
     joints = content.get("joints")
     return RunConfig(str(path), robot, motion, os.path.normpath(base / _check_type(
         f"{where}: output", content["output"], str)),
         None if joints is None else _check_type(f"{where}: joints", joints, list[str]),
         _fill(LimitSettings, content.get("limits"), f"{where}: limits"), collision, approach,
-        settings, optimization)
+        settings, optimization, hierarchy)

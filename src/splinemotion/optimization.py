@@ -70,13 +70,16 @@ class Problem:
 
     def __init__(self, robot: Robot, times: np.ndarray, angles: np.ndarray,
                  settings: OptimizationSettings, hand_frames=None, hand_positions=None,
-                 collision: CollisionModel | None = None):
+                 collision: CollisionModel | None = None, initial: Spline | None = None,
+                 frozen: np.ndarray | None = None):
         if settings.velocity_mode not in ("guaranteed", "knots"):
             raise UserError("optimization.velocity_mode must be 'guaranteed' or 'knots', got "
                             f"{settings.velocity_mode!r}")
         self.robot, self.settings = robot, settings
         self.times, self.angles = np.asarray(times, float), np.asarray(angles, float)
-        self.initial = bspline.decompose_redundant(self.times, self.angles, settings.rate)
+        self.initial = initial or bspline.decompose_redundant(self.times, self.angles,
+                                                              settings.rate)
+        self.frozen = frozen  # rows of control points held at their initial values
         self.K, self.J = self.initial.control_points.shape
         self.T, self.start = self.initial.knot_period, self.initial.start_time
         self.hand_frames, self.hand_positions = hand_frames, hand_positions
@@ -140,6 +143,8 @@ class Problem:
             bound(clearance.T, s.collision_margin, np.inf)
         lbx = np.tile(robot.position_lower, (self.K, 1))
         ubx = np.tile(robot.position_upper, (self.K, 1))
+        if self.frozen is not None:
+            lbx[self.frozen] = ubx[self.frozen] = self.initial.control_points[self.frozen]
         if s.fixed_end:
             pinned = np.clip(self.initial.control_points, robot.position_lower,
                              robot.position_upper)
@@ -214,6 +219,8 @@ class Problem:
         if warm is None:
             warm = np.clip(self.initial.control_points, self.robot.position_lower,
                            self.robot.position_upper)
+            if self.frozen is not None:
+                warm[self.frozen] = self.initial.control_points[self.frozen]
         started = time.perf_counter()
         out = solver(x0=warm.ravel(order="F"), **bounds)
         stats = solver.stats()
@@ -223,13 +230,15 @@ class Problem:
 
 def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
              settings: OptimizationSettings | None = None, hand_frames=None,
-             hand_positions=None, collision: CollisionModel | None = None
+             hand_positions=None, collision: CollisionModel | None = None,
+             initial: Spline | None = None, frozen: np.ndarray | None = None
              ) -> tuple[Spline, OptimizationReport]:
     """Solve, re-check at 1 kHz, add the flagged torque points and contacts, re-solve (warm
     start), until the re-check finds nothing or the rounds run out."""
     settings = settings or OptimizationSettings()
     started = time.perf_counter()
-    problem = Problem(robot, times, angles, settings, hand_frames, hand_positions, collision)
+    problem = Problem(robot, times, angles, settings, hand_frames, hand_positions, collision,
+                      initial, frozen)
     evaluator = Evaluator(robot, collision) if collision is not None else None
     report = OptimizationReport()
     report.holds = {

@@ -15,7 +15,7 @@ from splinemotion import bspline
 from splinemotion.collision import default_model
 from splinemotion.config import RunConfig
 from splinemotion.filtering import filter_motion
-from splinemotion.optimization import optimize
+from splinemotion.hierarchy import refine
 from splinemotion.result import Result, atomic_write_json
 from splinemotion.retarget import RetargetedMotion, retarget
 from splinemotion.robot import Robot, load_robot
@@ -70,15 +70,20 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
     else:
         if not config.optimization.collision:
             collision = None
-        spline, approach_report = optimize(robot, motion.times, motion.angles,
-                                           config.optimization, motion.hand_frames,
-                                           motion.hand_positions, collision)
+        spline, approach_report, levels = refine(
+            robot, motion.times, motion.angles, config.optimization, config.hierarchy,
+            hand_frames=motion.hand_frames, hand_positions=motion.hand_positions,
+            collision=collision)
         details = {"status": approach_report.status, "success": approach_report.success,
-                   "rounds": approach_report.rounds,
+                   "rounds": approach_report.rounds, "levels": levels,
                    "control_points": int(spline.control_points.shape[0])}
+        for level in levels:
+            echo(f"      level {level['level']}: {level['control_points']} control points, "
+                 f"{level['marked_periods']} periods marked, RMS error "
+                 f"{level['rms_error']:.4f} rad, {level['elapsed_s']:.1f} s")
         summary = (f"IPOPT {approach_report.status}, {len(approach_report.rounds)} round(s), "
                    f"{sum(r['iterations'] for r in approach_report.rounds)} iterations")
-        settings = vars(config.optimization)
+        settings = {**vars(config.optimization), "hierarchy": vars(config.hierarchy)}
     approach_s = time.perf_counter() - tick
     echo(f"[3/4] {config.approach}: {summary}, {approach_s:.2f} s")
     result = Result.from_robot(robot, spline, motion.times, motion.angles, motion.hand_frames,
