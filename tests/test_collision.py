@@ -15,7 +15,7 @@ from splinemotion.collision import (
 )
 from splinemotion.errors import UserError
 from splinemotion.robot import ROBOTS
-from splinemotion.verify import _arm_roots, _subtree, collision_model
+from splinemotion.verify import arm_roots, collision_model, subtree
 
 
 def test_segment_distance_matches_brute_force():
@@ -61,8 +61,8 @@ def test_default_capsules_cover_the_arm_meshes(name):
     ends = [(pos[0, evaluator.a_frame[k]] + rot[0, evaluator.a_frame[k]] @ c.offset_a,
              pos[0, evaluator.b_frame[k]] + rot[0, evaluator.b_frame[k]] @ c.offset_b)
             for k, c in enumerate(model.capsules)]
-    for root, side in zip(_arm_roots(r), ("left", "right")):
-        joints = _subtree(r.model, root)
+    for root, side in zip(arm_roots(r), ("left", "right")):
+        joints = subtree(r.model, root)
         vertices = np.vstack([
             np.array(o.geometry.vertices()) @ (data.oMi[o.parentJoint] * o.placement).rotation.T
             + (data.oMi[o.parentJoint] * o.placement).translation

@@ -69,7 +69,7 @@ class Spline:
         return evaluate(self.control_points, self.knot_period, times, self.start_time, derivative)
 
 
-def _power_row(u: np.ndarray, derivative: int) -> np.ndarray:
+def power_row(u: np.ndarray, derivative: int) -> np.ndarray:
     """``d^n/du^n [1, u, u^2, u^3]`` at each ``u``, shape (N, 4)."""
     coeff = np.array([[1, 1, 1, 1], [0, 1, 2, 3], [0, 0, 2, 6], [0, 0, 0, 6]], dtype=float)
     if not 0 <= derivative <= 3:
@@ -93,7 +93,7 @@ def evaluate(control_points: np.ndarray, knot_period: float, times: np.ndarray,
     """Eq. (1) and its time derivatives at ``times`` (clipped to the domain), shape (N, J)."""
     cp = np.asarray(control_points, float)
     k, u = locate(np.atleast_1d(times), start_time, knot_period, cp.shape[0] - 3)
-    weights = _power_row(u, derivative) @ BASIS / knot_period**derivative  # (N, 4)
+    weights = power_row(u, derivative) @ BASIS / knot_period**derivative  # (N, 4)
     gathered = cp[k[:, None] + np.arange(4)]  # (N, 4, J)
     return np.einsum("ni,nij->nj", weights, gathered)
 
@@ -102,7 +102,7 @@ def collocation_matrix(times: np.ndarray, start_time: float, knot_period: float,
                        n_control_points: int, derivative: int = 0) -> scipy.sparse.csr_matrix:
     """Sparse ``B`` with ``B @ control_points == evaluate(control_points, ..., times)``."""
     k, u = locate(np.atleast_1d(times), start_time, knot_period, n_control_points - 3)
-    weights = _power_row(u, derivative) @ BASIS / knot_period**derivative
+    weights = power_row(u, derivative) @ BASIS / knot_period**derivative
     rows = np.repeat(np.arange(len(k)), 4)
     cols = (k[:, None] + np.arange(4)).ravel()
     return scipy.sparse.csr_matrix((weights.ravel(), (rows, cols)),

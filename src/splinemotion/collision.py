@@ -214,7 +214,7 @@ def default_model(robot_name: str) -> CollisionModel:
     the two do not overlap in almost every posture.
     """
     from splinemotion.robot import load_robot
-    from splinemotion.verify import _arm_roots, _subtree, collision_model
+    from splinemotion.verify import arm_roots, collision_model, subtree
 
     robot = load_robot(robot_name)
     geom, _ = collision_model(robot)
@@ -223,7 +223,7 @@ def default_model(robot_name: str) -> CollisionModel:
                for p in geom.collisionPairs}
     model, data = robot.model, robot.model.createData()
     pin.framesForwardKinematics(model, data, np.zeros(robot.n_joints))
-    arm_joints = [_subtree(model, root) for root in _arm_roots(robot)]
+    arm_joints = [subtree(model, root) for root in arm_roots(robot)]
 
     points: list[tuple[CheckPoint, set[str]]] = []  # with the meshes each one stands for
     arm_meshes: dict[str, list[tuple[str, np.ndarray]]] = {a.side: [] for a in robot.spec.arms}

@@ -177,7 +177,7 @@ class Problem:
         parts = self.tau_jacobian.map(n)(*state)  # 3 x (J, J n)
         flat = ca.vertcat(*[ca.vec(part) for part in parts])
         k, u = bspline.locate(at, self.start, self.T, K - 3)
-        weights = np.stack([bspline._power_row(u, d) @ bspline.BASIS / self.T**d
+        weights = np.stack([bspline.power_row(u, d) @ bspline.BASIS / self.T**d
                             for d in range(3)])  # (3, n, 4)
         d, i, j, jp, r = np.meshgrid(np.arange(3), np.arange(n), np.arange(J), np.arange(J),
                                      np.arange(4), indexing="ij")

@@ -215,7 +215,7 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
 
 # --- self-collision on the URDF's collision meshes -------------------------------------------
 
-def _arm_roots(robot: Robot) -> list[int]:
+def arm_roots(robot: Robot) -> list[int]:
     """Per arm, the first joint on the path to its hand that the other arm does not share."""
     model = robot.model
 
@@ -231,7 +231,7 @@ def _arm_roots(robot: Robot) -> list[int]:
                                                                         (right, left))]
 
 
-def _subtree(model: pin.Model, root: int) -> set[int]:
+def subtree(model: pin.Model, root: int) -> set[int]:
     out = {root}
     for j in range(root + 1, model.njoints):
         if model.parents[j] in out:
@@ -253,7 +253,7 @@ def collision_model(robot: Robot) -> tuple[pin.GeometryModel, list[tuple[str, st
     locked = [full.getJointId(n) for n in robot.locked_joint_names]
     _, geom = pin.buildReducedModel(full, geom, locked, robot.reference_configuration)
     model = robot.model
-    arms = [_subtree(model, r) for r in _arm_roots(robot)]
+    arms = [subtree(model, r) for r in arm_roots(robot)]
     objects = geom.geometryObjects
     keep = []
     for k, pair in enumerate(geom.collisionPairs):
