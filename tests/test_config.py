@@ -60,6 +60,7 @@ def test_run_writes_result_and_report(tmp_path):
     assert "every limit holds at 1 kHz" in out.stdout
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["approach"] == "filter" and report["limits_at_1kHz"]["passed"]
+    assert (tmp_path / "out" / "figures" / "summary.png").exists()
     check = subprocess.run([sys.executable, "-m", "splinemotion.cli", "verify",
                             str(tmp_path / "out" / "trajectory.npz")], capture_output=True,
                            text=True)
@@ -70,7 +71,8 @@ def test_run_says_when_limits_are_not_met(tmp_path):
     """Half the torque on Talos holding the dancer's arms: the filter cannot meet it
     everywhere and says which limit, where, with exit code 1."""
     config = write(tmp_path, "robot: talos\nmotion: {bvh: bundled, duration: 1.5}\n"
-                             "limits: {torque_scale: 0.3}\ncollision: none\noutput: out\n")
+                             "limits: {torque_scale: 0.3}\ncollision: none\noutput: out\n"
+                             "plots: false\n")
     out = subprocess.run([sys.executable, "-m", "splinemotion.cli", "run", str(config)],
                          capture_output=True, text=True)
     assert out.returncode == 1, out.stdout + out.stderr

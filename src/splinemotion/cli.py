@@ -1,4 +1,4 @@
-"""The ``splinemotion`` command line: ``retarget``, ``decompose``, ``run``, ``verify``.
+"""The ``splinemotion`` command line: ``retarget``, ``decompose``, ``run``, ``plot``, ``verify``.
 
 User mistakes print one line ``splinemotion: error: ...`` and exit 2; a verification that
 finds a limit exceeded exits 1.
@@ -110,6 +110,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_plot(args: argparse.Namespace) -> int:
+    from splinemotion.plot import plot_result
+
+    result = Result.load(args.result)
+    folder = Path(args.output) if args.output else Path(args.result).parent / "figures"
+    for path in plot_result(result, folder, tuple(args.format)):
+        print(path)
+    return 0
+
+
 def cmd_verify(args: argparse.Namespace) -> int:
     result = Result.load(args.result)
     tolerances = Tolerances(args.angle_tolerance, args.velocity_tolerance,
@@ -159,6 +169,14 @@ def parser() -> argparse.ArgumentParser:
                               "limit is not met")
     sub.add_argument("config", help="YAML file, see configs/")
     sub.set_defaults(run=cmd_run)
+
+    sub = commands.add_parser("plot", help="figures of a trajectory.npz: angle, velocity, "
+                              "torque per joint (original red, generated blue, limits "
+                              "black) and a summary page")
+    sub.add_argument("result", help="trajectory.npz")
+    sub.add_argument("-o", "--output", help="folder (default: figures/ beside the result)")
+    sub.add_argument("--format", nargs="+", default=["png"], choices=["png", "pdf", "svg"])
+    sub.set_defaults(run=cmd_plot)
 
     sub = commands.add_parser("verify", help="re-check a trajectory.npz densely; exit 1 when "
                               "a limit is exceeded")

@@ -19,7 +19,8 @@ the config file's folder. The layout::
     filter: {...}                     # FilterSettings fields
     optimization: {...}               # OptimizationSettings fields
     hierarchy: {levels: 0, ...}       # HierarchySettings: refinement of the optimization
-    output: out/run                   # folder for trajectory.npz, report.json
+    output: out/run                   # folder for trajectory.npz, report.json, figures/
+    plots: true
 """
 
 from __future__ import annotations
@@ -72,6 +73,7 @@ class RunConfig:
     filter: FilterSettings = field(default_factory=FilterSettings)
     optimization: OptimizationSettings = field(default_factory=OptimizationSettings)
     hierarchy: HierarchySettings = field(default_factory=HierarchySettings)
+    plots: bool = True  # figures/ beside the result (angle, velocity, torque, summary)
 
 
 def _check_type(where: str, value, annotation):
@@ -175,9 +177,10 @@ def load_config(path: str | Path) -> RunConfig:
         raise UserError(f"{where}: optimization.velocity_mode must be one of guaranteed, "
                         f"knots, got {optimization.velocity_mode!r}")
     hierarchy = _fill(HierarchySettings, content.get("hierarchy"), f"{where}: hierarchy")
+    plots = _check_type(f"{where}: plots", content.get("plots", True), bool)
     joints = content.get("joints")
     return RunConfig(str(path), robot, motion, os.path.normpath(base / _check_type(
         f"{where}: output", content["output"], str)),
         None if joints is None else _check_type(f"{where}: joints", joints, list[str]),
         _fill(LimitSettings, content.get("limits"), f"{where}: limits"), collision, approach,
-        settings, optimization, hierarchy)
+        settings, optimization, hierarchy, plots)

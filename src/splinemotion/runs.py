@@ -109,11 +109,16 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
     }
     result.save(output / "trajectory.npz")
     atomic_write_json(output / "report.json", report)
+    if config.plots:
+        from splinemotion.plot import plot_result
+
+        plot_result(result, output / "figures")
     failures = check.failures()
     if config.approach == "optimization" and not approach_report.success:
         failures.insert(0, f"IPOPT did not solve the problem: {approach_report.status} (the "
                            "limits may be infeasible; see the worst limits below)")
-    echo(f"[4/4] wrote {output / 'trajectory.npz'} and report.json; tracking error "
+    echo(f"[4/4] wrote {output / 'trajectory.npz'}, report.json"
+         f"{' and figures/' if config.plots else ''}; tracking error "
          f"{report['tracking_error']['rms']:.4f} rad RMS")
     if failures:
         echo(f"limits NOT met ({len(failures)}), worst first:")
