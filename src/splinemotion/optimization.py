@@ -35,6 +35,7 @@ from splinemotion.robot import Robot
 from splinemotion.verify import sample_times, torques
 
 GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+AUTO_OBJECTIVE_ITERATIONS = 150  # "auto" Hessian: switch to the exact one after these
 
 
 @dataclass
@@ -48,7 +49,9 @@ class OptimizationSettings:
     weight: float = 0.0  # w of objective (13)
     hand_stride: int = 4
     fixed_end: bool = False
-    hessian: str = "objective"  # "objective" (constraint curvature left out) or "exact"
+    # "objective": the objective's Hessian only (cheap iterations); "exact": with the
+    # dynamics' curvature; "auto": objective first, exact from there if it stalls
+    hessian: str = "auto"
     lazy_rounds: int = 3  # re-solves adding the torque points the 1 kHz check flags
     lazy_tolerance: float = 1.005  # torque ratio that triggers adding a point
     max_iter: int = 500
@@ -72,6 +75,9 @@ class Problem:
                  settings: OptimizationSettings, hand_frames=None, hand_positions=None,
                  collision: CollisionModel | None = None, initial: Spline | None = None,
                  frozen: np.ndarray | None = None):
+        if settings.hessian not in ("auto", "objective", "exact"):
+            raise UserError("optimization.hessian must be 'auto', 'objective' or 'exact', got "
+                            f"{settings.hessian!r}")
         if settings.velocity_mode not in ("guaranteed", "knots"):
             raise UserError("optimization.velocity_mode must be 'guaranteed' or 'knots', got "
                             f"{settings.velocity_mode!r}")
@@ -103,7 +109,7 @@ class Problem:
     def _matrix(self, at: np.ndarray, derivative: int) -> ca.DM:
         return ca.DM(bspline.collocation_matrix(at, self.start, self.T, self.K, derivative))
 
-    def build(self):
+    def build(self, hessian: str = "exact", max_iter: int | None = None):
         s, robot = self.settings, self.robot
         P = ca.MX.sym("P", self.K, self.J)
         residual = self._matrix(self.times, 0) @ P - ca.DM(self.angles)
@@ -152,11 +158,11 @@ class Problem:
                 lbx[rows] = ubx[rows] = pinned[rows]
         nlp = {"x": x, "f": objective, "g": ca.vertcat(*g)}
         options = {"ipopt.print_level": s.print_level, "print_time": False,
-                   "ipopt.max_iter": s.max_iter, "ipopt.tol": s.tolerance,
+                   "ipopt.max_iter": max_iter or s.max_iter, "ipopt.tol": s.tolerance,
                    "ipopt.acceptable_tol": 1e-4, "ipopt.sb": "yes",
                    "jac_g": ca.Function("nlp_jac_g", [x, ca.MX.sym("p", 0)],
                                         [nlp["g"], ca.vertcat(*jacobian)])}
-        if s.hessian == "objective":
+        if hessian == "objective":
             # the objective's Hessian only (exact for objective 12, a quadratic): IPOPT then
             # never differentiates the dynamics twice, the bulk of an exact Hessian's cost
             lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", nlp["g"].shape[0])
@@ -212,10 +218,10 @@ class Problem:
                 "clearance", [q], [distance - point.radius - capsule.radius])
         return self._clearance_functions[pair]
 
-    def solve(self, warm: np.ndarray | None):
+    def solve(self, warm: np.ndarray | None, hessian: str, max_iter: int | None = None):
         """Solve from ``warm`` (a previous round's control points) or from the clipped
         decomposition."""
-        solver, bounds = self.build()
+        solver, bounds = self.build(hessian, max_iter)
         if warm is None:
             warm = np.clip(self.initial.control_points, self.robot.position_lower,
                            self.robot.position_upper)
@@ -254,7 +260,13 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
                                      "added round by round")
     warm = None
     for round_ in range(settings.lazy_rounds + 1):
-        x, stats, elapsed = problem.solve(warm)
+        if settings.hessian == "auto":
+            x, stats, elapsed = problem.solve(warm, "objective", AUTO_OBJECTIVE_ITERATIONS)
+            if stats["return_status"] not in GOOD_STATUS:
+                x, stats, more = problem.solve(x, "exact")
+                elapsed += more
+        else:
+            x, stats, elapsed = problem.solve(warm, settings.hessian)
         spline = Spline(x, problem.T, problem.start)
         worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance)
                           if settings.torque else (0.0, np.zeros(0)))
@@ -323,10 +335,14 @@ def _dm(matrix: scipy.sparse.csc_matrix) -> ca.DM:
 
 
 def _torque_check(robot: Robot, spline: Spline, tolerance: float):
-    """Worst |tau| / limit at 1 kHz and the times of local maxima above ``tolerance``."""
+    """Worst |tau| / limit at 1 kHz, and the times to constrain next: each local maximum
+    above ``tolerance`` and the points an eighth of a period either side of it (a lone
+    point lets the solver move the peak next to it)."""
     at = sample_times(spline, 1000.0)
     tau = torques(robot.model, *(spline.evaluate(at, d) for d in range(3)))
     ratio = (np.abs(tau) / robot.torque_limit).max(axis=1)
     over = ratio > tolerance
-    peaks = over & (ratio >= np.roll(ratio, 1)) & (ratio >= np.roll(ratio, -1))
-    return float(ratio.max()), at[peaks]
+    peaks = at[over & (ratio >= np.roll(ratio, 1)) & (ratio >= np.roll(ratio, -1))]
+    side = spline.knot_period / 8.0
+    flagged = np.concatenate([peaks - side, peaks, peaks + side])
+    return float(ratio.max()), np.clip(flagged, spline.start_time, spline.end_time)
