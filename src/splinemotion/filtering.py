@@ -143,7 +143,7 @@ def pollard_baseline(times: np.ndarray, angles: np.ndarray, robot: Robot) -> np.
 def _collision_pass(collision: CollisionLimit, p: np.ndarray) -> None:
     """Clear every colliding checked sample (angle and collision win over a fixed end)."""
     at = collision.sample_times(p.shape[0] - 3)
-    for t in at[collision.clearances(p, at).min(axis=1) < 0]:
+    for t in at[collision.excess(p) > 0]:
         collision.filter_sample(p, t)
 
 
@@ -173,8 +173,7 @@ def _soft_passes(p, free, settings: FilterSettings, velocity, torque) -> int:
         if velocity is not None:
             relative.append((velocity.excess(p) / velocity.limit).max())
         if torque is not None:
-            relative.append(((np.abs(torque.torques(p)) - torque.robot.torque_limit)
-                             / torque.robot.torque_limit).max())
+            relative.append((torque.excess(p) / torque.robot.torque_limit).max())
         if max(relative) <= settings.tolerance:
             return n
         forward = n % 2 == 0

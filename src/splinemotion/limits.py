@@ -215,7 +215,7 @@ class TorqueLimit:
         return np.einsum("kij,kj->ki", self._held["mass"], a) + self._held["bias"]
 
     def excess(self, control_points: np.ndarray) -> np.ndarray:
-        self.hold(control_points)
+        """|tau| - limit at every knot, with the model held by the last ``hold``."""
         return np.abs(self.torques(control_points)) - self.robot.torque_limit
 
     def filter_knot(self, control_points, k, fraction=1.0, free=None) -> None:
