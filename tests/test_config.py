@@ -33,7 +33,7 @@ def test_paths_are_relative_to_the_config(tmp_path):
     ("robot: g1\nmotion: {bvh: bundled}\n", "missing key 'output'"),
     ("robot: atlas\nmotion: {bvh: bundled}\noutput: o\n",
      "robot 'atlas' unknown; allowed: g1, romeo, talos"),
-    (GOOD + "filter: {fractoin: 0.5}\n", r"filter.fractoin: unknown key; allowed: mode"),
+    (GOOD + "filter: {fractoin: 0.5}\n", r"filter: unknown key 'fractoin'; allowed: mode"),
     (GOOD + "filter: {passes: many}\n", r"filter.passes: expected int, got 'many'"),
     (GOOD + "filter: {velocity_check: exact}\n", "filter.velocity_check must be one of peak, mid"),
     (GOOD + "approach: magic\n", "approach 'magic' unknown; allowed: filter"),

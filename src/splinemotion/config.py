@@ -109,12 +109,15 @@ def _fill(cls, content, where: str):
         content = {}
     if not isinstance(content, dict):
         raise UserError(f"{where}: expected a mapping of {', '.join(_fields(cls))}")
-    allowed = _fields(cls)
-    unknown = [k for k in content if k not in allowed]
-    if unknown:
-        raise UserError(f"{where}.{unknown[0]}: unknown key; allowed: {', '.join(allowed)}")
+    _reject_unknown(content, _fields(cls), where)
     hints = typing.get_type_hints(cls)
     return cls(**{k: _check_type(f"{where}.{k}", v, hints[k]) for k, v in content.items()})
+
+
+def _reject_unknown(content: dict, allowed: list[str], where: str) -> None:
+    unknown = [k for k in content if k not in allowed]
+    if unknown:
+        raise UserError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
 
 
 def _fields(cls) -> list[str]:
@@ -135,10 +138,7 @@ def load_config(path: str | Path) -> RunConfig:
     where = str(path)
     if not isinstance(content, dict):
         raise UserError(f"{where}: expected a mapping with robot, motion, approach, output")
-    allowed = _fields(RunConfig)
-    unknown = [k for k in content if k not in allowed]
-    if unknown:
-        raise UserError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
+    _reject_unknown(content, _fields(RunConfig), where)
     for key in ("robot", "motion", "output"):
         if key not in content:
             raise UserError(f"{where}: missing key {key!r}")
