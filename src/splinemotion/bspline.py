@@ -80,6 +80,12 @@ def power_row(u: np.ndarray, derivative: int) -> np.ndarray:
     return rows
 
 
+def basis_weights(u: np.ndarray, derivative: int = 0, knot_period: float = 1.0) -> np.ndarray:
+    """Weights (N, 4) of a segment's 4 control points at local parameters ``u`` (eq. 1 and
+    its time derivatives)."""
+    return power_row(np.atleast_1d(u), derivative) @ BASIS / knot_period**derivative
+
+
 def locate(times: np.ndarray, start_time: float, knot_period: float, n_segments: int):
     """Segment index and local parameter ``u`` of each time (times clipped to the domain)."""
     s = (np.clip(np.asarray(times, float), start_time, start_time + n_segments * knot_period)
@@ -93,7 +99,7 @@ def evaluate(control_points: np.ndarray, knot_period: float, times: np.ndarray,
     """Eq. (1) and its time derivatives at ``times`` (clipped to the domain), shape (N, J)."""
     cp = np.asarray(control_points, float)
     k, u = locate(np.atleast_1d(times), start_time, knot_period, cp.shape[0] - 3)
-    weights = power_row(u, derivative) @ BASIS / knot_period**derivative  # (N, 4)
+    weights = basis_weights(u, derivative, knot_period)  # (N, 4)
     gathered = cp[k[:, None] + np.arange(4)]  # (N, 4, J)
     return np.einsum("ni,nij->nj", weights, gathered)
 
@@ -102,7 +108,7 @@ def collocation_matrix(times: np.ndarray, start_time: float, knot_period: float,
                        n_control_points: int, derivative: int = 0) -> scipy.sparse.csr_matrix:
     """Sparse ``B`` with ``B @ control_points == evaluate(control_points, ..., times)``."""
     k, u = locate(np.atleast_1d(times), start_time, knot_period, n_control_points - 3)
-    weights = power_row(u, derivative) @ BASIS / knot_period**derivative
+    weights = basis_weights(u, derivative, knot_period)
     rows = np.repeat(np.arange(len(k)), 4)
     cols = (k[:, None] + np.arange(4)).ravel()
     return scipy.sparse.csr_matrix((weights.ravel(), (rows, cols)),

@@ -151,8 +151,8 @@ def _dense_collisions(collision: CollisionLimit, p: np.ndarray, per_period: floa
     """Segments with a capsule-model collision at the dense re-check rate."""
     segments = p.shape[0] - 3
     at = np.linspace(0.0, segments, int(np.ceil(segments * per_period)) + 1)
-    bad = collision.clearances(p, at).min(axis=1) < -collision.margin[
-        np.minimum(np.floor(at).astype(int), segments - 1)]
+    q = bspline.evaluate(p, 1.0, at)
+    bad = collision.evaluator.clearances(q).min(axis=1) < 0  # the model itself, no margin
     out = np.zeros(segments, dtype=bool)
     out[np.minimum(np.floor(at[bad]).astype(int), segments - 1)] = True
     return out

@@ -183,8 +183,7 @@ class Problem:
         parts = self.tau_jacobian.map(n)(*state)  # 3 x (J, J n)
         flat = ca.vertcat(*[ca.vec(part) for part in parts])
         k, u = bspline.locate(at, self.start, self.T, K - 3)
-        weights = np.stack([bspline.power_row(u, d) @ bspline.BASIS / self.T**d
-                            for d in range(3)])  # (3, n, 4)
+        weights = np.stack([bspline.basis_weights(u, d, self.T) for d in range(3)])  # (3, n, 4)
         d, i, j, jp, r = np.meshgrid(np.arange(3), np.arange(n), np.arange(J), np.arange(J),
                                      np.arange(4), indexing="ij")
         row = (j * n + i).ravel()
@@ -195,7 +194,7 @@ class Problem:
         mix = scipy.sparse.csc_matrix((value, (nz, source)), shape=(len(keys), 3 * J * J * n))
         pattern = ca.Sparsity.triplet(n * J, K * J, (keys % (n * J)).tolist(),
                                       (keys // (n * J)).tolist())
-        return ca.MX(pattern, _dm(mix) @ flat)
+        return ca.MX(pattern, ca.DM(mix) @ flat)
 
     def _clearance(self, pair: int) -> ca.Function:
         """q -> clearance of one (check point, capsule) pair, an SX function."""
@@ -325,13 +324,6 @@ def _state_jacobian(tau: ca.Function, J: int) -> ca.Function:
     out = tau(q, v, a)
     return ca.Function("tau_jacobian", [q, v, a],
                        [ca.densify(ca.jacobian(out, z)) for z in (q, v, a)])
-
-
-def _dm(matrix: scipy.sparse.csc_matrix) -> ca.DM:
-    matrix = matrix.tocsc()
-    matrix.sort_indices()
-    return ca.DM(ca.Sparsity(matrix.shape[0], matrix.shape[1], matrix.indptr.tolist(),
-                             matrix.indices.tolist()), matrix.data)
 
 
 def _torque_check(robot: Robot, spline: Spline, tolerance: float):
