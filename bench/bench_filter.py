@@ -13,7 +13,7 @@ import platform
 import time
 from pathlib import Path
 
-from splinemotion.cli import load_clip
+from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
 from splinemotion.filtering import FilterSettings, filter_motion
 from splinemotion.result import Result

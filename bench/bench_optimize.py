@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from splinemotion.cli import load_clip
+from splinemotion.bvh import load_clip
 from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
 from splinemotion.retarget import retarget

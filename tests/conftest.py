@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from splinemotion.cli import load_clip
+from splinemotion.bvh import load_clip
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
 

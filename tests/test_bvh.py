@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from splinemotion import bvh
-from splinemotion.cli import bundled_clip
+from splinemotion.bvh import bundled_clip
 from splinemotion.errors import UserError
 from splinemotion.retarget import human_features
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from splinemotion.cli import bundled_clip
+from splinemotion.bvh import bundled_clip
 from splinemotion.result import Result
 
 

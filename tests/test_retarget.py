@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 from conftest import CLIPS, clip_path, excerpt_motion, robot
-from splinemotion.cli import load_clip
+from splinemotion.bvh import load_clip
 from splinemotion.retarget import (
     IkSettings,
     RetargetedMotion,

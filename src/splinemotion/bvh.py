@@ -8,6 +8,7 @@ definition. Lengths keep the file's unit: the retargeting uses only directions a
 from __future__ import annotations
 
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -254,3 +255,34 @@ def rest_positions(motion: Motion) -> np.ndarray:
     for b, parent in enumerate(motion.parents):
         positions[b] = motion.offsets[b] + (positions[parent] if parent >= 0 else 0.0)
     return positions
+
+
+# --- clips ------------------------------------------------------------------------------------
+
+DEFAULT_CLIP = "cmu_05_01.bvh"
+
+
+def bundled_clip() -> Path:
+    """The embedded default clip (CMU 05_01, see ``data/ATTRIBUTION.md``)."""
+    return Path(str(resources.files("splinemotion") / "data" / DEFAULT_CLIP))
+
+
+def excerpt(motion: Motion, start: float, duration: float | None) -> Motion:
+    """Frames of ``motion`` from ``start`` seconds, ``duration`` seconds long (None: to the end)."""
+    first = int(round(start / motion.frame_time))
+    last = motion.n_frames if duration is None else first + int(round(duration
+                                                                      / motion.frame_time)) + 1
+    if start < 0 or first >= motion.n_frames - 1 or (duration is not None and duration <= 0):
+        raise UserError(f"{motion.path}: excerpt start={start} s, duration={duration} s is "
+                        f"outside the clip ({(motion.n_frames - 1) * motion.frame_time:.2f} s)")
+    values = motion.values[first:min(last, motion.n_frames)]
+    return Motion(motion.path, motion.joint_names, motion.parents, motion.offsets,
+                      motion.channels, motion.frame_time, values)
+
+
+def load_clip(path: str | None, start: float = 0.0, duration: float | None = None,
+              keep_first_frame: bool = False) -> Motion:
+    motion = parse(bundled_clip() if path is None else path)
+    if not keep_first_frame:
+        motion = drop_reference_pose(motion)
+    return excerpt(motion, start, duration)

@@ -9,45 +9,17 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from splinemotion import bspline, bvh
+from splinemotion import bspline
+from splinemotion.bvh import DEFAULT_CLIP, load_clip
 from splinemotion.errors import UserError
 from splinemotion.result import Result, atomic_write_json
 from splinemotion.retarget import RetargetedMotion, retarget
 from splinemotion.robot import ROBOTS, load_robot
 from splinemotion.verify import Tolerances, verify
-
-DEFAULT_CLIP = "cmu_05_01.bvh"
-
-
-def bundled_clip() -> Path:
-    """The embedded default clip (CMU 05_01, see ``data/ATTRIBUTION.md``)."""
-    return Path(str(resources.files("splinemotion") / "data" / DEFAULT_CLIP))
-
-
-def excerpt(motion: bvh.Motion, start: float, duration: float | None) -> bvh.Motion:
-    """Frames of ``motion`` from ``start`` seconds, ``duration`` seconds long (None: to the end)."""
-    first = int(round(start / motion.frame_time))
-    last = motion.n_frames if duration is None else first + int(round(duration
-                                                                      / motion.frame_time)) + 1
-    if start < 0 or first >= motion.n_frames - 1 or (duration is not None and duration <= 0):
-        raise UserError(f"{motion.path}: excerpt start={start} s, duration={duration} s is "
-                        f"outside the clip ({(motion.n_frames - 1) * motion.frame_time:.2f} s)")
-    values = motion.values[first:min(last, motion.n_frames)]
-    return bvh.Motion(motion.path, motion.joint_names, motion.parents, motion.offsets,
-                      motion.channels, motion.frame_time, values)
-
-
-def load_clip(path: str | None, start: float = 0.0, duration: float | None = None,
-              keep_first_frame: bool = False) -> bvh.Motion:
-    motion = bvh.parse(bundled_clip() if path is None else path)
-    if not keep_first_frame:
-        motion = bvh.drop_reference_pose(motion)
-    return excerpt(motion, start, duration)
 
 
 def cmd_retarget(args: argparse.Namespace) -> int:

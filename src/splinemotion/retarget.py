@@ -31,6 +31,7 @@ import scipy.ndimage
 from splinemotion import bvh
 from splinemotion.dynamics import joint_axis
 from splinemotion.errors import UserError
+from splinemotion.result import atomic_savez, load_npz
 from splinemotion.robot import Robot
 
 #: BVH joint names tried, in order, for each body point (CMU, Motionbuilder, Poser/DAZ).
@@ -160,8 +161,6 @@ class RetargetedMotion:
     stats: dict = field(default_factory=dict)
 
     def save(self, path: str | Path) -> None:
-        from splinemotion.result import atomic_savez
-
         atomic_savez(path, robot=self.robot, joint_names=np.array(self.joint_names),
                      time=self.times, angles=self.angles,
                      hand_frames=np.array(self.hand_frames),
@@ -169,8 +168,6 @@ class RetargetedMotion:
 
     @classmethod
     def load(cls, path: str | Path) -> RetargetedMotion:
-        from splinemotion.result import load_npz
-
         data = load_npz(path, ("robot", "joint_names", "time", "angles", "hand_frames",
                                "hand_positions", "source"))
         return cls(str(data["robot"]), [str(n) for n in data["joint_names"]], data["time"],

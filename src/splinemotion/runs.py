@@ -12,8 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from splinemotion import bspline
+from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
 from splinemotion.config import RunConfig
+from splinemotion.errors import UserError
 from splinemotion.filtering import filter_motion
 from splinemotion.hierarchy import refine
 from splinemotion.result import Result, atomic_write_json
@@ -27,14 +29,10 @@ def load_motion(config: RunConfig, robot: Robot) -> RetargetedMotion:
     if source.file is not None:
         motion = RetargetedMotion.load(source.file)
         if motion.robot != robot.spec.name or motion.joint_names != robot.joint_names:
-            from splinemotion.errors import UserError
-
             raise UserError(f"{source.file}: retargeted for {motion.robot} "
                             f"({len(motion.joint_names)} joints), the config asks for "
                             f"{robot.spec.name} ({robot.n_joints} joints): retarget again")
         return motion
-    from splinemotion.cli import load_clip
-
     clip = load_clip(None if source.bvh == "bundled" else source.bvh, source.start,
                      source.duration, source.keep_first_frame)
     return retarget(clip, robot)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from splinemotion.collision import Evaluator
 from splinemotion.errors import UserError
 from splinemotion.result import Result
 from splinemotion.robot import Robot, load_robot, robots_directory
@@ -201,8 +202,6 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
               for j, name in enumerate(robot.joint_names)]
     check = Verification(rate, len(t), tolerances, joints)
     if result.collision_model is not None and result.collision_model.pairs:
-        from splinemotion.collision import Evaluator
-
         evaluator = Evaluator(robot, result.collision_model)
         clear = evaluator.clearances(q)
         worst = clear.argmin(axis=0)
