@@ -172,6 +172,41 @@ class Evaluator:
             b = world(self.b_frame[capsule], self.b_offset[capsule])
         return segment_clearance(points, a, b) - self.critical[pairs]
 
+    def clearance_gradients(self, q: np.ndarray, pairs: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+        """Clearances (P,) of ``pairs`` at one posture ``q`` and their gradients (P, J): the
+        unit normal between the witness points times the difference of their Jacobians (the
+        closest point's segment parameter held: its derivative does not change the
+        distance)."""
+        model, data = self.robot.model, self.data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        point, capsule = self.pair_point[pairs], self.pair_capsule[pairs]
+
+        def world(frames, offsets):
+            positions, jacobians = [], []
+            for f, offset in zip(frames, offsets):
+                frame = self.frame_ids[f]
+                placement = data.oMf[frame]
+                lever = placement.rotation @ offset
+                jac = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED)
+                positions.append(placement.translation + lever)
+                jacobians.append(jac[:3] - pin.skew(lever) @ jac[3:])
+            return np.array(positions), np.array(jacobians)
+
+        p, jac_p = world(self.point_frame[point], self.point_offset[point])
+        a, jac_a = world(self.a_frame[capsule], self.a_offset[capsule])
+        b, jac_b = world(self.b_frame[capsule], self.b_offset[capsule])
+        ab = b - a
+        s = np.clip(np.einsum("ni,ni->n", p - a, ab)
+                    / np.maximum(np.einsum("ni,ni->n", ab, ab), 1e-18), 0.0, 1.0)
+        gap = p - (a + s[:, None] * ab)
+        distance = np.linalg.norm(gap, axis=1)
+        normal = gap / np.maximum(distance, 1e-12)[:, None]
+        relative = jac_p - (1.0 - s)[:, None, None] * jac_a - s[:, None, None] * jac_b
+        return (distance - self.critical[pairs],
+                np.einsum("ni,nij->nj", normal, relative))
+
     def pair_name(self, k: int) -> str:
         return (f"{self.model.points[self.pair_point[k]].name} / "
                 f"{self.model.capsules[self.pair_capsule[k]].name}")

@@ -9,13 +9,21 @@ Every limit has the same small interface:
 - ``filter_knot(control_points, k, fraction, free)``: the filter form of Section 3, altering
   the control points of knot ``k`` in place to remove ``fraction`` of the excess there
   (``fraction < 1`` is the iterative soft limit of Section 2.6, eqs. 9-10); only control
-  points marked in ``free`` may change, and never beyond the angle limits.
+  points marked in ``free`` may change, and never beyond the angle limits;
+- ``online(window, inside)``: the online form of Section 5.2 on the four control points
+  ``window`` of the segment that the newest control point ``window[3]`` completes: only that
+  point may change (the others are final); with ``inside`` False (the stream's first
+  point) there is no segment yet and only its first knot (``u = 1`` of the window) counts;
+- ``linearized(window, inside)``: the same limit as rows ``lower <= A @ x <= upper`` on the
+  newest point ``x`` (``A`` None: bounds on ``x`` itself), linearized at ``window[3]``; the
+  real-time joint limiter stacks every limit's rows into one QP.
 
 Knot ``k`` is the start of segment ``k``; it is centred on control point ``k + 1``.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +32,55 @@ import pinocchio as pin
 from splinemotion import bspline
 from splinemotion.collision import CollisionModel, Evaluator
 from splinemotion.robot import Robot
+
+
+@dataclass
+class Rows:
+    """Linear rows ``lower <= A @ x <= upper`` on the newest control point (``A`` None: bounds
+    on ``x``), each tagged with the joint or pair it limits (``labels``)."""
+
+    A: np.ndarray | None
+    lower: np.ndarray
+    upper: np.ndarray
+    labels: list[str]
+
+
+@functools.cache
+def online_checks(inside: bool, count: int, look_ahead: bool, knot_period: float = 1.0
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Where the online forms check a limit, as eq. (1) coefficients: the posture (d = 0),
+    velocity (1) and acceleration (2) at check ``n`` are ``fixed[d, n] @ window[:3] +
+    newest[d, n] * x``, with x the newest point. The checks are ``count`` parameters in
+    (0, 1] of the segment x completes (u = 0 was checked with the previous point; only u = 1,
+    its first knot, when the stream has no segment yet) and, with ``look_ahead``, the
+    stopping continuation that repeats x: the next two segments at the same parameters, the
+    last one ending at rest at x. Keeping the continuation within the limits keeps the next
+    point feasible: it may repeat this one, whose own continuation was checked here."""
+    u = np.arange(1, count + 1) / count if inside else np.array([1.0])
+    # each check: window rows (0..2, or 3 for x) of its segment's 4 control points, and u
+    checks = [((0, 1, 2, 3), u)]
+    if look_ahead:  # the next check is the same as this one once x is repeated
+        every = np.arange(1, count + 1) / count
+        checks += [((1, 2, 3, 3), every), ((2, 3, 3, 3), every)]
+    fixed, newest = [], []
+    for d in range(3):
+        rows_d, x_d = [], []
+        for rows, params in checks:
+            weights = bspline.basis_weights(params, d, knot_period)
+            spread = np.zeros((len(params), 4))
+            for slot, row in enumerate(rows):
+                spread[:, row] += weights[:, slot]
+            rows_d.append(spread[:, :3])
+            x_d.append(spread[:, 3])
+        fixed.append(np.vstack(rows_d))
+        newest.append(np.concatenate(x_d))
+    return np.array(fixed), np.array(newest)
+
+
+def online_states(window: np.ndarray, x: np.ndarray, checks) -> np.ndarray:
+    """(3, N, J) posture, velocity, acceleration at the ``checks`` of ``online_checks``."""
+    fixed, newest = checks
+    return fixed @ window[:3] + newest[:, :, None] * x
 
 
 @dataclass
@@ -45,13 +102,22 @@ class AngleLimit:
         rows = slice(k, k + 3)
         control_points[rows] = self.clamp(control_points[rows])
 
+    def online(self, window: np.ndarray, inside: bool = True) -> None:
+        window[3] = self.clamp(window[3])
+
+    def linearized(self, window: np.ndarray, inside: bool = True) -> Rows:
+        return Rows(None, self.lower.copy(), self.upper.copy(), [])
+
 
 @dataclass
 class VelocityLimit:
     """Section 2.4: eq. (3) at every knot (altering p2), then the previous period (altering
     p1): at its middle, eq. (4), as in the paper (``check="mid"``), or at its exact peak,
     eq. (5) (``check="peak"``, the default: the peak is where the velocity is largest, and
-    p1 acts on it with weight (1 + 2u - 3u^2) / 2T at the peak's parameter u)."""
+    p1 acts on it with weight (1 + 2u - 3u^2) / 2T at the peak's parameter u). With
+    ``check="hull"`` every derivative control point (p[k+1] - p[k]) / T is bounded instead:
+    the velocity curve stays in their convex hull, so it holds for all t and, online, the
+    bound on the newest point always leaves room (the previous point satisfies it)."""
 
     limit: np.ndarray
     knot_period: float
@@ -63,6 +129,8 @@ class VelocityLimit:
     def holds(self) -> str:
         if self.check == "peak":
             return "for all t (eq. 5 gives each period's exact peak)"
+        if self.check == "hull":
+            return "for all t (convex hull of the derivative control points)"
         return "at knots (eq. 3) and mid-periods (eq. 4) only"
 
     def excess(self, control_points: np.ndarray) -> np.ndarray:
@@ -76,6 +144,14 @@ class VelocityLimit:
 
     def filter_knot(self, control_points, k, fraction=1.0, free=None) -> None:
         p, T = control_points, self.knot_period
+        if self.check == "hull":
+            for i in ([0, 2] if k == 0 else [2]):  # p0 alone bounds the first derivative point
+                n, other = k + i, (k + 1 if i == 2 else 1)
+                if free is None or free[n]:
+                    step = p[n] - p[other]
+                    allowed = np.clip(step, -self.limit * T, self.limit * T)
+                    p[n] = self.angle.clamp(p[n] - fraction * (step - allowed))
+            return
         if free is None or free[k + 2]:
             v = (p[k + 2] - p[k]) / (2.0 * T)
             over = np.abs(v) - self.limit
@@ -96,6 +172,39 @@ class VelocityLimit:
                 weight = np.maximum((1.0 - u) * (1.0 + 3.0 * u), 0.5) / (2.0 * T)
                 change = np.where(bad, -np.sign(v) * fraction * over / weight, 0.0)
                 p[k + 1] = self.angle.clamp(p[k + 1] + change)
+
+    def _bounds(self, window: np.ndarray, inside: bool) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Intervals of the newest point, in the order the paper applies them: the hull's
+        derivative point, or eq. (3) at the completed knot then eq. (4) at mid-period."""
+        T, limit = self.knot_period, self.limit
+        if self.check == "hull":
+            return [(window[2] - limit * T, window[2] + limit * T)]
+        if self.check != "mid":
+            raise ValueError("online velocity limits are check='hull' or 'mid' (eq. 5's peak "
+                             "is not an interval of the newest point that always leaves room)")
+        bounds = [(window[1] - 2.0 * T * limit, window[1] + 2.0 * T * limit)]  # eq. (3)
+        if inside:  # eq. (4): (p3 + 5 p2 - 5 p1 - p0) / 8T
+            rest = 5.0 * window[2] - 5.0 * window[1] - window[0]
+            bounds.append((-8.0 * T * limit - rest, 8.0 * T * limit - rest))
+        return bounds
+
+    def online(self, window: np.ndarray, inside: bool = True) -> None:
+        """Each interval in turn clamps the newest point (the last one applied wins)."""
+        for lower, upper in self._bounds(window, inside):
+            window[3] = self.angle.clamp(np.clip(window[3], lower, upper))
+
+    def linearized(self, window: np.ndarray, inside: bool = True) -> Rows:
+        """The intersection of the intervals (with the angle limits), falling back to the
+        first interval where it is empty."""
+        bounds = self._bounds(window, inside)
+        lower = np.maximum.reduce([b[0] for b in bounds] + [self.angle.lower])
+        upper = np.minimum.reduce([b[1] for b in bounds] + [self.angle.upper])
+        empty = lower > upper
+        if empty.any():
+            first_lower = np.maximum(bounds[0][0], self.angle.lower)
+            first_upper = np.minimum(bounds[0][1], self.angle.upper)
+            lower, upper = np.where(empty, first_lower, lower), np.where(empty, first_upper, upper)
+        return Rows(None, lower, upper, [])
 
 
 def _envelope(values: np.ndarray, slope: np.ndarray) -> np.ndarray:
@@ -134,6 +243,9 @@ class TorqueLimit:
     robot: Robot
     knot_period: float
     angle: AngleLimit
+    online_points: int = 3  # parameters per segment the online checks bound
+    online_margin: float = 0.985  # the rows aim at this fraction of the limit
+    look_ahead: bool = True  # online rows also bound the stopping continuation
     name: str = "torque"
     holds: str = "at knots only, with M, C, G linearized at the knot (small spikes remain)"
     _held: dict = field(default_factory=dict, repr=False)
@@ -209,6 +321,65 @@ class TorqueLimit:
             control_points[:] = self.angle.clamp(control_points + change)
         return needed
 
+    def _checks(self, inside: bool, look_ahead: bool | None = None):
+        return online_checks(inside, self.online_points,
+                             self.look_ahead if look_ahead is None else look_ahead,
+                             self.knot_period)
+
+    def online(self, window: np.ndarray, inside: bool = True) -> None:
+        """Eq. (19): at the completed knot (u = 1), the newest point p2 of each joint over its
+        limit is solved for, one joint after the other, most violating first (Newton on the
+        inverse dynamics instead of hill climbing); as in the paper nothing clamps it
+        afterwards, so the angle limit may break (Fig. 14). As in the filter form, a static
+        overload (gravity and Coriolis alone over the limit) is only brought down to itself."""
+        model, data = self.robot.model, self.robot.data
+        x = window[3].copy()
+        checks = online_checks(inside, 1, False, self.knot_period)  # u = 1: the knot
+        (wq, wv, wa) = checks[1][:, 0]
+        for _ in range(10):
+            q, v, a = online_states(window, x, checks)
+            tau = pin.rnea(model, data, q[0], v[0], a[0])
+            static = np.abs(pin.rnea(model, data, q[0], v[0], np.zeros_like(x)))
+            limit = np.maximum(self.robot.torque_limit, static)
+            over = np.abs(tau) - limit
+            if not (over > 1e-9 * limit).any():
+                break
+            j = int(np.argmax(over / limit))
+            pin.computeRNEADerivatives(model, data, q[0], v[0], a[0])
+            slope = wq * data.dtau_dq[j, j] + wv * data.dtau_dv[j, j] + wa * data.M[j, j]
+            x[j] -= np.sign(tau[j]) * over[j] / slope
+        window[3] = x
+
+    def online_excess(self, window: np.ndarray, inside: bool = True) -> float:
+        """Largest |tau| / limit - 1 at the online checks."""
+        q, v, a = online_states(window, window[3], self._checks(inside))
+        model, data = self.robot.model, self.robot.data
+        tau = np.array([pin.rnea(model, data, q[n], v[n], a[n]) for n in range(len(q))])
+        return float((np.abs(tau) / self.robot.torque_limit).max() - 1.0)
+
+    def linearized(self, window: np.ndarray, inside: bool = True) -> Rows:
+        """|tau| <= ``online_margin`` x limit at the online checks, tau linearized in the
+        newest point (rows scaled by the limit)."""
+        model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit
+        x0 = window[3]
+        checks = self._checks(inside)
+        q, v, a = online_states(window, x0, checks)
+        wq, wv, wa = checks[1]
+        lower = np.tril_indices(len(x0), -1)
+        blocks, offsets = [], []
+        for n in range(len(q)):
+            tau = pin.rnea(model, data, q[n], v[n], a[n])
+            pin.computeRNEADerivatives(model, data, q[n], v[n], a[n])
+            mass = data.M.copy()  # upper triangle filled
+            mass[lower] = mass.T[lower]
+            slope = wq[n] * data.dtau_dq + wv[n] * data.dtau_dv + wa[n] * mass
+            blocks.append(slope / limit[:, None])
+            offsets.append((tau - slope @ x0) / limit)
+        A, offset = np.vstack(blocks), np.concatenate(offsets)
+        bound = self.online_margin
+        return Rows(A, -bound - offset, bound - offset,
+                    [name for _ in range(len(q)) for name in self.robot.joint_names])
+
     def torques(self, control_points: np.ndarray) -> np.ndarray:
         """tau at every knot with the held M and h, shape (K-2, J)."""
         _, _, a = self.knot_state(control_points)
@@ -271,6 +442,9 @@ class CollisionLimit:
     angle: AngleLimit
     samples_per_period: int = 4
     margin: np.ndarray | None = None  # extra critical distance per segment (raised by runs)
+    online_samples: int = 2  # parameters per completed segment the online forms check
+    look_ahead: bool = True  # linearized rows also keep the stopping continuation clear
+    activation: float = 0.05  # m: pairs closer than this get a linearized row
     name: str = "collision"
     holds: str = "at knots and at the checked points inside each period only"
     evaluator: Evaluator = field(init=False, repr=False)
@@ -344,3 +518,49 @@ class CollisionLimit:
             p[n, joints] = self.angle.clamp(p[n] + np.bincount(
                 joints, step, minlength=p.shape[1]))[joints]
         return bool(self.clearances(p, here)[0].min() >= 0)
+
+    def _postures(self, window, inside, look_ahead):
+        fixed, newest = online_checks(inside, self.online_samples, look_ahead)
+        return fixed[0] @ window[:3], newest[0]
+
+    def _rows(self, window, inside, look_ahead, activation) -> Rows:
+        fixed, weight = self._postures(window, inside, look_ahead)
+        x0 = window[3]
+        q = fixed + weight[:, None] * x0
+        near = np.argwhere(self.evaluator.clearances(q) < activation)
+        blocks, lower, labels = [], [], []
+        for n in np.unique(near[:, 0]):
+            pairs = near[near[:, 0] == n, 1]
+            clear, gradient = self.evaluator.clearance_gradients(q[n], pairs)
+            blocks.append(weight[n] * gradient)
+            lower.append(blocks[-1] @ x0 - clear)
+            labels += [self.evaluator.pair_name(k) for k in pairs]
+        J = len(x0)
+        A = np.vstack(blocks) if blocks else np.zeros((0, J))
+        lower = np.concatenate(lower) if lower else np.zeros(0)
+        return Rows(A, lower, np.full(len(lower), np.inf), labels)
+
+    def online(self, window: np.ndarray, inside: bool = True) -> None:
+        """Eq. (2) online: the colliding pairs at the completed segment's samples move the
+        newest point along their sensitivities (least change clearing them all to first
+        order, within the angle limits), a few steps."""
+        for _ in range(10):
+            rows = self._rows(window, inside, False, 0.0)
+            if not rows.labels:
+                return
+            goal = 1.05 * (rows.lower - rows.A @ window[3]) + 1e-3
+            step = rows.A.T @ np.linalg.solve(rows.A @ rows.A.T + 1e-8 * np.eye(len(goal)),
+                                              goal)
+            step *= min(1.0, MAX_COLLISION_STEP / max(np.abs(step).max(), 1e-12))
+            window[3] = self.angle.clamp(window[3] + step)
+
+    def online_excess(self, window: np.ndarray, inside: bool = True) -> float:
+        """Largest clearance deficit (m) at the completed segment's samples (and the stopping
+        continuation, with ``look_ahead``)."""
+        fixed, weight = self._postures(window, inside, self.look_ahead)
+        return float(-self.evaluator.clearances(fixed + weight[:, None] * window[3]).min())
+
+    def linearized(self, window: np.ndarray, inside: bool = True) -> Rows:
+        """clearance >= 0 for every pair closer than ``activation`` at the checked postures
+        (and the stopping continuation), linearized in the newest point."""
+        return self._rows(window, inside, self.look_ahead, self.activation)

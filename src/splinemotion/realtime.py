@@ -1,0 +1,429 @@
+"""The real-time approach (Section 5): streaming decomposition and online limits.
+
+Frames arrive one at a time. Every ``1 / rate`` seconds the incoming joint angles become the
+newest control point (Section 5.1); the limiter alters that point alone (the earlier ones are
+final, Section 5.2) and the segment it completes is sent out as commands at the drive rate.
+
+Decompositions (the stream's first control points):
+
+- ``redundant`` (Fig. 9): one redundant point 2 s0 - s1 before the first sample; the curve is
+  on the input's time axis and a segment is final one control-point period after it ends
+  (the third sample completes the first segment);
+- ``two_redundant`` (Fig. 10): two redundant points, so the second sample already completes a
+  segment, but the curve itself runs one period behind the input.
+
+A redundant point 2 s_M - s_{M-1} closes the curve at ``finish()``.
+
+Limiters:
+
+- ``paper``: angle, collision, velocity as in the paper, each altering the newest point in
+  turn (the last one applied wins);
+- ``eq19``: ``paper`` followed by the real-time torque limit of eq. (19), which changes the
+  newest point without clamping it (the paper's Fig. 14: the angle limit breaks);
+- ``joint``: beyond the paper (its open problems 1 and 2): one small QP over all joints of the
+  newest point, the distance to the incoming point as objective, angle and velocity as bounds,
+  torque at ``torque_points`` parameters of the completed segment and every nearby collision
+  pair (and the stopping continuation) as linearized rows, re-linearized at the solution
+  until the nonlinear check passes. When the rows leave no room, angle and velocity stay hard
+  and the torque (then collision) rows are relaxed by the least amount (heavily weighted
+  slacks): the status says where.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import daqp
+import numpy as np
+import pinocchio as pin
+
+from splinemotion import bspline
+from splinemotion.bspline import Spline
+from splinemotion.collision import CollisionModel
+from splinemotion.errors import UserError
+from splinemotion.limits import AngleLimit, CollisionLimit, Rows, TorqueLimit, VelocityLimit
+from splinemotion.robot import Robot
+
+LIMITERS = ("paper", "eq19", "joint")
+DECOMPOSITIONS = ("redundant", "two_redundant")
+VELOCITY_CHECKS = ("hull", "mid")
+
+#: Slack weights of the joint limiter (per squared relative torque excess, per squared metre
+#: of clearance) against the squared distance (rad^2) to the incoming point: lexicographic in
+#: practice, collision above torque.
+TORQUE_SLACK_WEIGHT = 1e6
+COLLISION_SLACK_WEIGHT = 1e8
+
+
+@dataclass
+class StreamSettings:
+    rate: float = 20.0  # control points per second (Section 5.1: set, not chosen by eq. 11)
+    drive_rate: float = 200.0  # commands per second
+    limiter: str = "joint"  # paper | eq19 | joint
+    decomposition: str = "redundant"  # redundant (Fig. 9) | two_redundant (Fig. 10)
+    velocity_check: str = "hull"  # hull (all t) | mid (eqs. 3-4, knots and mid-periods)
+    torque: bool = True  # the joint limiter's torque rows
+    torque_points: int = 4  # parameters per segment where the joint limiter bounds torque
+    collision_samples: int = 2  # parameters per segment checked for collision
+    relinearizations: int = 2  # joint limiter: QP solves (each at the last solution)
+    tolerance: float = 3e-3  # relative torque excess / clearance (m) accepted by the re-check
+
+    def check(self) -> None:
+        for key, value, allowed in (("limiter", self.limiter, LIMITERS),
+                                    ("decomposition", self.decomposition, DECOMPOSITIONS),
+                                    ("velocity_check", self.velocity_check, VELOCITY_CHECKS)):
+            if value not in allowed:
+                raise UserError(f"stream.{key} must be one of {', '.join(allowed)}, got "
+                                f"{value!r}")
+        for key in ("rate", "drive_rate"):
+            if not getattr(self, key) > 0:
+                raise UserError(f"stream.{key} must be > 0 per second, got "
+                                f"{getattr(self, key)}")
+        for key in ("torque_points", "collision_samples"):
+            if getattr(self, key) < 1:
+                raise UserError(f"stream.{key} must be >= 1, got {getattr(self, key)}")
+
+
+@dataclass
+class Commands:
+    """Robot commands that became final: curve time, the input time at which each became
+    final, and angle, velocity, acceleration per joint."""
+
+    times: np.ndarray  # (N,)
+    final_at: np.ndarray  # (N,)
+    angles: np.ndarray  # (N, J)
+    velocities: np.ndarray
+    accelerations: np.ndarray
+
+    @classmethod
+    def empty(cls, n_joints: int) -> Commands:
+        return cls(np.zeros(0), np.zeros(0), *(np.zeros((0, n_joints)) for _ in range(3)))
+
+    @classmethod
+    def concatenate(cls, parts: list[Commands]) -> Commands:
+        return cls(*(np.concatenate([getattr(p, f) for p in parts]) for f in
+                     ("times", "final_at", "angles", "velocities", "accelerations")))
+
+
+@dataclass
+class StreamStatus:
+    control_points: int = 0
+    step_seconds: list[float] = field(default_factory=list)  # limiter time per control point
+    relaxed: list[dict] = field(default_factory=list)  # joint limiter: rows it had to relax
+    segment_lags: list[float] = field(default_factory=list)  # final_at - end of each segment
+
+    def summary(self) -> dict:
+        steps = np.array(self.step_seconds) * 1e3 if self.step_seconds else np.zeros(1)
+        return {"control_points": self.control_points,
+                "step_ms": {"p50": float(np.percentile(steps, 50)),
+                            "p99": float(np.percentile(steps, 99)), "max": float(steps.max())},
+                "relaxed_steps": len(self.relaxed), "relaxed": self.relaxed[:20],
+                "segment_lag_s": {"min": float(min(self.segment_lags, default=0.0)),
+                                  "max": float(max(self.segment_lags, default=0.0))}}
+
+
+def knot_period(rate: float, frame_period: float | None = None) -> float:
+    """``1 / rate``, snapped to a whole number of input frames when that is within 1 % (the
+    paper downsamples: every n-th frame becomes a control point, no interpolation, no wait
+    for the next frame); otherwise control points are interpolated between frames."""
+    period = 1.0 / rate
+    if frame_period:
+        frames = max(1, round(period / frame_period))
+        if abs(frames * frame_period - period) <= 0.01 * period:
+            return frames * frame_period
+    return period
+
+
+class Stream:
+    """Push frames (time, joint angles) one by one; get back the commands that became final.
+
+    >>> stream = Stream(robot)
+    >>> for t, q in zip(times, angles):
+    ...     commands = stream.push(t, q)
+    >>> tail = stream.finish()
+    >>> stream.spline  # the final curve, for the verifier
+    """
+
+    def __init__(self, robot: Robot, settings: StreamSettings | None = None,
+                 collision: CollisionModel | None = None, frame_period: float | None = None):
+        self.robot, self.settings = robot, settings or StreamSettings()
+        self.settings.check()
+        s = self.settings
+        self.knot_period = T = knot_period(s.rate, frame_period)
+        self.angle = AngleLimit(robot.position_lower, robot.position_upper)
+        self.velocity = VelocityLimit(robot.velocity_limit, T, self.angle, s.velocity_check)
+        self.torque = TorqueLimit(robot, T, self.angle, online_points=s.torque_points)
+        self.collision = (CollisionLimit(robot, collision, T, self.angle,
+                                         online_samples=s.collision_samples)
+                          if collision is not None and collision.pairs else None)
+        self.status = StreamStatus()
+        self._points: list[np.ndarray] = []
+        self._samples: list[np.ndarray] = []  # raw control-point samples (before limiting)
+        self._start: float | None = None
+        self._last: tuple[float, np.ndarray] | None = None
+        self._emitted = 0  # drive samples sent
+        self._finished = False
+
+    # --- the stream ------------------------------------------------------------------------
+
+    @property
+    def spline(self) -> Spline:
+        """The final curve so far (every control point decided)."""
+        if len(self._points) < 4:
+            raise UserError("the stream has fewer than 4 control points: push at least "
+                            f"{3 if self.settings.decomposition == 'redundant' else 2} "
+                            "control-point periods of frames")
+        return Spline(np.array(self._points), self.knot_period, self._start)
+
+    def push(self, time_s: float, angles: np.ndarray) -> Commands:
+        """One input frame; returns the commands that became final with it."""
+        if self._finished:
+            raise UserError("the stream is finished: no frames after finish()")
+        angles = np.asarray(angles, float)
+        if angles.shape != (self.robot.n_joints,):
+            raise UserError(f"a frame has {angles.shape} angles, the robot controls "
+                            f"{self.robot.n_joints} joints")
+        parts = []
+        if self._last is None:
+            self._start = float(time_s)
+            parts.append(self._sample(angles, time_s))
+        else:
+            last_time, last_angles = self._last
+            if not time_s > last_time:
+                raise UserError(f"frame times must increase: {time_s} after {last_time}")
+            while True:
+                due = self._start + len(self._samples) * self.knot_period
+                if due > time_s + 1e-9:
+                    break
+                w = (due - last_time) / (time_s - last_time)
+                parts.append(self._sample((1 - w) * last_angles + w * angles, time_s))
+        self._last = (float(time_s), angles)
+        return Commands.concatenate(parts) if parts else Commands.empty(self.robot.n_joints)
+
+    def finish(self) -> Commands:
+        """Close the curve with the redundant end point; returns the last commands."""
+        self._finished = True
+        if len(self._points) < 3:
+            raise UserError("the stream needs at least two control-point periods of frames "
+                            f"({2 * self.knot_period:.3f} s) before finish()")
+        target = 2.0 * self._points[-1] - self._points[-2]
+        final_at = self._last[0]
+        commands = self._add(target, final_at)
+        end = self._start + (len(self._points) - 4) * self.knot_period
+        return Commands.concatenate([commands, self._commands(end, final_at, last=True)])
+
+    # --- decomposition (Section 5.1) -------------------------------------------------------
+
+    def _sample(self, sample: np.ndarray, final_at: float) -> Commands:
+        self._samples.append(sample)
+        n = len(self._samples)
+        if n < 2:
+            return Commands.empty(self.robot.n_joints)
+        if n == 2:  # the redundant start point(s), now that the direction is known
+            self._points = self._seeds(*self._samples)
+        return self._add(sample, final_at)
+
+    def _seeds(self, first: np.ndarray, second: np.ndarray) -> list[np.ndarray]:
+        """The redundant point(s) before ``first``, continuing the line from ``second`` back
+        (Fig. 9 / Fig. 10), within the angle limits and the velocity hull. The joint limiter
+        shortens the line (halving it) until the robot could stop from it within the torque
+        limits: the first control points are never limited again."""
+        bound = self.robot.velocity_limit * self.knot_period
+        slope = np.clip(first - second, -bound, bound)
+        count = 1 if self.settings.decomposition == "redundant" else 2
+        joint_torque = self.settings.limiter == "joint" and self.settings.torque
+        start = self._within_gravity(self.angle.clamp(first)) if joint_torque \
+            else self.angle.clamp(first)
+        for scale in (1.0, 0.5, 0.25, 0.125, 0.0):
+            seeds = [start]
+            for _ in range(count):
+                seeds.insert(0, self.angle.clamp(seeds[0] + scale * slope))
+            if not joint_torque:
+                break
+            window = np.vstack([seeds[0]] * (3 - len(seeds)) + seeds + [seeds[-1]])
+            if self.torque.online_excess(window, len(seeds) == 3) <= self.settings.tolerance:
+                break
+        return seeds
+
+    def _within_gravity(self, posture: np.ndarray) -> np.ndarray:
+        """The posture nearest ``posture`` in the angle limits whose gravity torque is within
+        the torque rows' margin (linearized G, a few re-solves): the robot can hold it."""
+        model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit
+        bound = self.torque.online_margin * limit
+        box = self.angle.linearized(np.zeros((4, self.robot.n_joints)))
+        x = posture.copy()
+        for _ in range(5):
+            gravity = pin.computeGeneralizedGravity(model, data, x)
+            if (np.abs(gravity) <= bound * (1.0 + self.settings.tolerance)).all():
+                break
+            slope = pin.computeGeneralizedGravityDerivatives(model, data, x)
+            offset = gravity - slope @ x
+            rows = Rows(slope, -bound - offset, bound - offset, list(self.robot.joint_names))
+            x, _ = _solve(posture, box, [("torque", rows, TORQUE_SLACK_WEIGHT)])
+        return x
+
+    # --- limiting (Section 5.2) ------------------------------------------------------------
+
+    def _add(self, target: np.ndarray, final_at: float) -> Commands:
+        tick = time.perf_counter()
+        inside = len(self._points) >= 3  # else: the first knot only (window[0] unused)
+        previous = self._points[-3:] if inside else [self._points[0], *self._points]
+        window = np.vstack([*previous, target])
+        if self.settings.limiter == "joint":
+            self._joint_limiter(window, inside, target, final_at)
+        else:
+            for limit in self._paper_limits():
+                limit.online(window, inside)
+        self._points.append(window[3].copy())
+        self.status.step_seconds.append(time.perf_counter() - tick)
+        self.status.control_points = len(self._points)
+        if len(self._points) < 4:
+            return Commands.empty(self.robot.n_joints)
+        begin = self._start + (len(self._points) - 4) * self.knot_period
+        self.status.segment_lags.append(final_at - (begin + self.knot_period))
+        return self._commands(begin, final_at)
+
+    def _paper_limits(self) -> list:
+        limits = [self.angle] + ([self.collision] if self.collision else []) + [self.velocity]
+        return limits + ([self.torque] if self.settings.limiter == "eq19" else [])
+
+    def _soft_limits(self) -> list[tuple[object, float]]:
+        limits = [(self.torque, TORQUE_SLACK_WEIGHT)] if self.settings.torque else []
+        return limits + ([(self.collision, COLLISION_SLACK_WEIGHT)] if self.collision else [])
+
+    def _joint_limiter(self, window: np.ndarray, inside: bool, target: np.ndarray,
+                       final_at: float) -> None:
+        """The QP of the module docstring: linearized first at the previous point (repeating
+        it is feasible: its continuation was checked), then at its own solution; if the
+        nonlinear re-check still fails, the point backs off towards the previous one (by
+        bisection) until it passes."""
+        box = self.velocity.linearized(window, inside)  # angle and velocity: hard bounds
+        soft = self._soft_limits()
+        hold = np.clip(window[2], box.lower, box.upper)
+        window[3] = np.clip(target, box.lower, box.upper)
+        if not soft or self._excess(soft, window, inside) <= self.settings.tolerance:
+            return
+        window[3], relaxed = hold, None
+        for _ in range(self.settings.relinearizations):
+            rows = [(limit.name, limit.linearized(window, inside), weight)
+                    for limit, weight in soft]
+            window[3], relaxed = _solve(target, box, rows)
+            if self._excess(soft, window, inside) <= self.settings.tolerance:
+                break
+        else:
+            solution = window[3].copy()
+            window[3] = hold
+            excess = self._excess(soft, window, inside)
+            if excess <= self.settings.tolerance:
+                low, high = 0.0, 1.0
+                for _ in range(5):
+                    window[3] = hold + 0.5 * (low + high) * (solution - hold)
+                    if self._excess(soft, window, inside) <= self.settings.tolerance:
+                        low = 0.5 * (low + high)
+                    else:
+                        high = 0.5 * (low + high)
+                window[3] = hold + low * (solution - hold)
+            else:  # even repeating the previous point breaks a limit: say so
+                window[3] = solution
+                relaxed = {"limit": "/".join(limit.name for limit, _ in soft),
+                           "where": "previous point infeasible",
+                           "relaxed_by": self._excess(soft, window, inside)}
+        if relaxed is not None:
+            self.status.relaxed.append({"time": final_at, **relaxed})
+
+    @staticmethod
+    def _excess(soft, window, inside) -> float:
+        return max(limit.online_excess(window, inside) for limit, _ in soft)
+
+    # --- commands ---------------------------------------------------------------------------
+
+    def _commands(self, begin: float, final_at: float, last: bool = False) -> Commands:
+        """Drive samples of the newest segment [begin, begin + T) (its end too when
+        ``last``)."""
+        rate, first = self.settings.drive_rate, self._emitted
+        end = (begin + self.knot_period - self._start) * rate
+        count = int(np.floor(end + 1e-9) if last else np.ceil(end - 1e-9)) + (1 if last else 0)
+        count -= first
+        if count <= 0:
+            return Commands.empty(self.robot.n_joints)
+        times = self._start + np.arange(first, first + count) / rate
+        self._emitted += count
+        points = np.array(self._points[-4:])
+        u = np.clip((times - begin) / self.knot_period, 0.0, 1.0)
+        values = [bspline.basis_weights(u, d, self.knot_period) @ points for d in range(3)]
+        return Commands(times, np.full(count, final_at), *values)
+
+    def report(self) -> dict:
+        """Settings, the guarantees, timings, relaxations and lags of the stream so far."""
+        points = np.array(self._points)
+        return {"settings": vars(self.settings), "knot_period": self.knot_period,
+                "guarantees": self.guarantees(),
+                "control_point_angle_excess": float(self.angle.excess(points).max()),
+                **self.status.summary()}
+
+    def guarantees(self) -> dict:
+        holds = {"angle": self.angle.holds, "velocity": self.velocity.holds}
+        if self.settings.limiter == "eq19":
+            holds["angle"] = "not guaranteed: eq. (19) moves the newest point past it"
+            holds["torque"] = "at knots only (eq. 19)"
+        if self.settings.limiter == "joint" and self.settings.torque:
+            holds["torque"] = (f"at {self.settings.torque_points} points per period "
+                               "(linearized, re-checked), unless the status reports it relaxed")
+        if self.collision:
+            holds["collision"] = (f"at {self.settings.collision_samples} points per period "
+                                  "(unless relaxed)")
+        return holds
+
+
+def _solve(target: np.ndarray, box: Rows, soft: list[tuple[str, Rows, float]]):
+    """min |x - target|^2 s.t. the box on x and the soft rows; when they leave no room, the
+    same with one weighted slack per row (angle and velocity stay hard). Returns x and, when
+    slacks were needed, which limit gave most, where and by how much."""
+    A = np.vstack([rows.A for _, rows, _ in soft])
+    lower = np.concatenate([rows.lower for _, rows, _ in soft])
+    upper = np.concatenate([rows.upper for _, rows, _ in soft])
+    J, m = len(target), len(lower)
+    x = _qp(np.eye(J), -target, A, np.concatenate([box.upper, upper]),
+            np.concatenate([box.lower, lower]))
+    if x is not None:
+        return x, None
+    # lower - s <= A x <= upper + s, s >= 0: each row's slack, weighted by its limit
+    weights = np.concatenate([np.full(len(rows.lower), w) for _, rows, w in soft])
+    has_upper, has_lower = np.isfinite(upper), np.isfinite(lower)
+    eye = np.eye(m)
+    rows = np.vstack([np.hstack([A[has_upper], -eye[has_upper]]),
+                      np.hstack([A[has_lower], eye[has_lower]])])
+    solution = _qp(np.diag(np.concatenate([np.ones(J), weights])),
+                   np.concatenate([-target, np.zeros(m)]), rows,
+                   np.concatenate([box.upper, np.full(m, np.inf), upper[has_upper],
+                                   np.full(has_lower.sum(), np.inf)]),
+                   np.concatenate([box.lower, np.zeros(m), np.full(has_upper.sum(), -np.inf),
+                                   lower[has_lower]]))
+    x, slack = solution[:J], solution[J:]
+    worst = int(np.argmax(slack))
+    names = [name for name, rows, _ in soft for _ in rows.lower]
+    labels = [label for _, rows, _ in soft for label in rows.labels]
+    return x, {"limit": names[worst], "where": labels[worst], "relaxed_by": float(slack[worst])}
+
+
+def _qp(H, f, A, upper, lower):
+    """DAQP (dual active set, made for small dense QPs) on ``min x'Hx/2 + f'x`` with bounds on
+    the first variables, then the rows ``A``; None when infeasible."""
+    upper, lower = np.clip(upper, -1e30, 1e30), np.clip(lower, -1e30, 1e30)
+    sense = np.zeros(len(upper), dtype=np.int32)
+    x, _, flag, _ = daqp.solve(H, f, np.ascontiguousarray(A, float), upper, lower, sense)
+    return x if flag > 0 else None
+
+
+def stream_motion(robot: Robot, times: np.ndarray, angles: np.ndarray,
+                  settings: StreamSettings | None = None,
+                  collision: CollisionModel | None = None) -> tuple[Stream, Commands]:
+    """Feed a whole motion through a :class:`Stream` as fast as possible."""
+    times = np.asarray(times, float)
+    steps = np.diff(times)
+    uniform = len(steps) > 0 and np.ptp(steps) <= 1e-9 * max(steps.max(), 1e-12)
+    stream = Stream(robot, settings, collision, float(steps[0]) if uniform else None)
+    parts = [stream.push(t, q) for t, q in zip(times, angles)]
+    parts.append(stream.finish())
+    return stream, Commands.concatenate(parts)
