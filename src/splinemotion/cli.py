@@ -1,4 +1,5 @@
-"""The ``splinemotion`` command line: ``retarget``, ``decompose``, ``run``, ``plot``, ``verify``.
+"""The ``splinemotion`` command line: ``retarget``, ``decompose``, ``run``, ``stream``, ``plot``,
+``verify``.
 
 User mistakes print one line ``splinemotion: error: ...`` and exit 2; a verification that
 finds a limit exceeded exits 1.
@@ -16,7 +17,7 @@ import numpy as np
 from splinemotion import bspline
 from splinemotion.bvh import DEFAULT_CLIP, load_clip
 from splinemotion.errors import UserError
-from splinemotion.result import Result, atomic_write_json
+from splinemotion.result import Result, atomic_write_json, atomic_write_text
 from splinemotion.retarget import RetargetedMotion, retarget
 from splinemotion.robot import ROBOTS, load_robot
 from splinemotion.verify import Tolerances, verify
@@ -82,6 +83,63 @@ def cmd_run(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_stream(args: argparse.Namespace) -> int:
+    from splinemotion.collision import default_model
+    from splinemotion.realtime import Stream, StreamSettings, uniform_frame_period
+
+    if args.input and args.input.endswith(".npz"):
+        motion = RetargetedMotion.load(args.input)
+        robot = load_robot(motion.robot, joints=motion.joint_names,
+                           velocity_scale=args.velocity_scale, torque_scale=args.torque_scale)
+    else:  # frames retargeted one by one (per-frame IK) before they are streamed
+        robot = load_robot(args.robot, velocity_scale=args.velocity_scale,
+                           torque_scale=args.torque_scale)
+        motion = retarget(load_clip(args.input, args.start, args.duration,
+                                    args.keep_first_frame), robot)
+    settings = StreamSettings(rate=args.rate, drive_rate=args.drive_rate, limiter=args.limiter,
+                              decomposition=args.decomposition,
+                              velocity_check=args.velocity_check)
+    collision = default_model(robot.spec.name) if args.collision == "default" else None
+    stream = Stream(robot, settings, collision, uniform_frame_period(motion.times))
+    names = robot.joint_names
+    header = ",".join(["time", "final_at"] + [f"{kind}:{n}" for kind in ("q", "v", "a")
+                                              for n in names])
+
+    def write(handle) -> None:
+        handle.write(header + "\n")
+        began, first = time.monotonic(), motion.times[0]
+        for t, q in zip(motion.times, motion.angles):
+            if args.pace == "realtime":
+                time.sleep(max(0.0, began + (t - first) - time.monotonic()))
+            write_commands(handle, stream.push(t, q))
+        write_commands(handle, stream.finish())
+
+    if args.commands == "-":
+        write(sys.stdout)
+    else:
+        atomic_write_text(args.commands, write)
+    result = Result.from_robot(robot, stream.spline, motion.times, motion.angles,
+                               motion.hand_frames, motion.hand_positions, collision)
+    result.save(args.result)
+    report = stream.report()
+    atomic_write_json(Path(args.result).with_name("stream_report.json"), report)
+    steps = report["step_ms"]
+    print(f"streamed {len(motion.times)} frames -> {report['control_points']} control points "
+          f"({settings.limiter} limiter): {steps['p50']:.3f} ms p50, {steps['p99']:.3f} ms p99 "
+          f"per control point; segments final {report['segment_lag_s']['max'] * 1e3:.1f} ms "
+          f"after they end; {report['relaxed_steps']} relaxed; result {args.result}",
+          file=sys.stderr)
+    return 0
+
+
+def write_commands(handle, commands) -> None:
+    """One CSV line per command: time, final_at, angles, velocities, accelerations."""
+    table = np.column_stack([commands.times, commands.final_at, commands.angles,
+                             commands.velocities, commands.accelerations])
+    if len(table):
+        np.savetxt(handle, table, fmt="%.9g", delimiter=",")
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from splinemotion.plot import plot_result
 
@@ -142,6 +200,40 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("config", help="YAML file, see configs/")
     sub.set_defaults(run=cmd_run)
 
+    sub = commands.add_parser("stream", help="the real-time approach: frames pushed one by one "
+                              "through the online limits; commands as CSV, the final curve as "
+                              "trajectory.npz")
+    sub.add_argument("input", nargs="?", help="BVH clip (retargeted frame by frame) or a "
+                     f"motion.npz from 'retarget' (default: the bundled {DEFAULT_CLIP})")
+    sub.add_argument("--robot", default="talos", help="for a BVH input: one of "
+                     + ", ".join(sorted(ROBOTS)))
+    sub.add_argument("--start", type=float, default=0.0, help="BVH excerpt start (s)")
+    sub.add_argument("--duration", type=float, help="BVH excerpt length (s)")
+    sub.add_argument("--keep-first-frame", action="store_true")
+    stream_defaults = _stream_defaults()
+    sub.add_argument("--limiter", default=stream_defaults.limiter,
+                     choices=["paper", "eq19", "joint"],
+                     help="paper: angle, collision, velocity; eq19: + the paper's torque limit; "
+                     "joint: one QP over all joints with torque (default)")
+    sub.add_argument("--rate", type=float, default=stream_defaults.rate,
+                     help="control points per second")
+    sub.add_argument("--drive-rate", type=float, default=stream_defaults.drive_rate,
+                     help="commands per second")
+    sub.add_argument("--decomposition", default=stream_defaults.decomposition,
+                     choices=["redundant", "two_redundant"], help="Fig. 9 or Fig. 10")
+    sub.add_argument("--velocity-check", default=stream_defaults.velocity_check,
+                     choices=["hull", "mid"], help="hull: for all t; mid: eqs. 3-4")
+    sub.add_argument("--collision", default="none", choices=["none", "default"],
+                     help="the robot's default capsule model (slow), or none")
+    sub.add_argument("--velocity-scale", type=float, default=1.0)
+    sub.add_argument("--torque-scale", type=float, default=1.0)
+    sub.add_argument("--pace", default="fast", choices=["fast", "realtime"],
+                     help="push frames as fast as possible or at their own times")
+    sub.add_argument("--commands", default="-", help="CSV file for the commands (- : stdout)")
+    sub.add_argument("--result", default="out/stream/trajectory.npz",
+                     help="the final curve, for 'verify' and 'plot'")
+    sub.set_defaults(run=cmd_stream)
+
     sub = commands.add_parser("plot", help="figures of a trajectory.npz: angle, velocity, "
                               "torque per joint (original red, generated blue, limits "
                               "black) and a summary page")
@@ -165,6 +257,12 @@ def parser() -> argparse.ArgumentParser:
                      help=f"ratio to the limit (default {defaults.torque:g})")
     sub.set_defaults(run=cmd_verify)
     return main
+
+
+def _stream_defaults():
+    from splinemotion.realtime import StreamSettings
+
+    return StreamSettings()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,9 +15,10 @@ the config file's folder. The layout::
       torque_scale: 1.0
       overrides: {}                   # joint -> {lower, upper, velocity, effort, armature}
     collision: default                # "default", "none", or {points, capsules, pairs}
-    approach: filter                  # filter | optimization
+    approach: filter                  # filter | optimization | stream
     filter: {...}                     # FilterSettings fields
     optimization: {...}               # OptimizationSettings fields
+    stream: {...}                     # StreamSettings fields (the real-time approach)
     hierarchy: {levels: 0, ...}       # HierarchySettings: refinement of the optimization
     output: out/run                   # folder for trajectory.npz, report.json, figures/
     plots: true
@@ -39,9 +40,10 @@ from splinemotion.errors import UserError
 from splinemotion.filtering import FilterSettings
 from splinemotion.hierarchy import HierarchySettings
 from splinemotion.optimization import OptimizationSettings
+from splinemotion.realtime import StreamSettings
 from splinemotion.robot import ROBOTS
 
-APPROACHES = ("filter", "optimization")
+APPROACHES = ("filter", "optimization", "stream")
 
 
 @dataclass
@@ -73,6 +75,7 @@ class RunConfig:
     filter: FilterSettings = field(default_factory=FilterSettings)
     optimization: OptimizationSettings = field(default_factory=OptimizationSettings)
     hierarchy: HierarchySettings = field(default_factory=HierarchySettings)
+    stream: StreamSettings = field(default_factory=StreamSettings)
     plots: bool = True  # figures/ beside the result (angle, velocity, torque, summary)
 
 
@@ -177,10 +180,15 @@ def load_config(path: str | Path) -> RunConfig:
         raise UserError(f"{where}: optimization.velocity_mode must be one of guaranteed, "
                         f"knots, got {optimization.velocity_mode!r}")
     hierarchy = _fill(HierarchySettings, content.get("hierarchy"), f"{where}: hierarchy")
+    stream = _fill(StreamSettings, content.get("stream"), f"{where}: stream")
+    try:
+        stream.check()
+    except UserError as exc:
+        raise UserError(f"{where}: {exc}") from None
     plots = _check_type(f"{where}: plots", content.get("plots", True), bool)
     joints = content.get("joints")
     return RunConfig(str(path), robot, motion, os.path.normpath(base / _check_type(
         f"{where}: output", content["output"], str)),
         None if joints is None else _check_type(f"{where}: joints", joints, list[str]),
         _fill(LimitSettings, content.get("limits"), f"{where}: limits"), collision, approach,
-        settings, optimization, hierarchy, plots)
+        settings, optimization, hierarchy, stream, plots)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -45,9 +46,15 @@ class Rows:
     labels: list[str]
 
 
+class OnlineChecks(NamedTuple):
+    fixed: np.ndarray  # (3, N, 3): weights of window[:3] in angle, velocity, acceleration
+    newest: np.ndarray  # (3, N): weight of the newest point
+    segment: np.ndarray  # (N,): which segment (0: completed, 1-2: continuation) each is on
+
+
 @functools.cache
 def online_checks(inside: bool, count: int, look_ahead: bool, knot_period: float = 1.0
-                  ) -> tuple[np.ndarray, np.ndarray]:
+                  ) -> OnlineChecks:
     """Where the online forms check a limit, as eq. (1) coefficients: the posture (d = 0),
     velocity (1) and acceleration (2) at check ``n`` are ``fixed[d, n] @ window[:3] +
     newest[d, n] * x``, with x the newest point. The checks are ``count`` parameters in
@@ -63,6 +70,7 @@ def online_checks(inside: bool, count: int, look_ahead: bool, knot_period: float
         every = np.arange(1, count + 1) / count
         checks += [((1, 2, 3, 3), every), ((2, 3, 3, 3), every)]
     fixed, newest = [], []
+    segment = np.concatenate([np.full(len(params), i) for i, (_, params) in enumerate(checks)])
     for d in range(3):
         rows_d, x_d = [], []
         for rows, params in checks:
@@ -74,13 +82,12 @@ def online_checks(inside: bool, count: int, look_ahead: bool, knot_period: float
             x_d.append(spread[:, 3])
         fixed.append(np.vstack(rows_d))
         newest.append(np.concatenate(x_d))
-    return np.array(fixed), np.array(newest)
+    return OnlineChecks(np.array(fixed), np.array(newest), segment)
 
 
 def online_states(window: np.ndarray, x: np.ndarray, checks) -> np.ndarray:
     """(3, N, J) posture, velocity, acceleration at the ``checks`` of ``online_checks``."""
-    fixed, newest = checks
-    return fixed @ window[:3] + newest[:, :, None] * x
+    return checks.fixed @ window[:3] + checks.newest[:, :, None] * x
 
 
 @dataclass
@@ -245,6 +252,7 @@ class TorqueLimit:
     angle: AngleLimit
     online_points: int = 3  # parameters per segment the online checks bound
     online_margin: float = 0.985  # the rows aim at this fraction of the limit
+    online_tolerance: float = 3e-3  # the online re-check accepts |tau| <= (1 + this) limit
     look_ahead: bool = True  # online rows also bound the stopping continuation
     name: str = "torque"
     holds: str = "at knots only, with M, C, G linearized at the knot (small spikes remain)"
@@ -335,7 +343,7 @@ class TorqueLimit:
         model, data = self.robot.model, self.robot.data
         x = window[3].copy()
         checks = online_checks(inside, 1, False, self.knot_period)  # u = 1: the knot
-        (wq, wv, wa) = checks[1][:, 0]
+        (wq, wv, wa) = checks.newest[:, 0]
         for _ in range(10):
             q, v, a = online_states(window, x, checks)
             tau = pin.rnea(model, data, q[0], v[0], a[0])
@@ -351,11 +359,12 @@ class TorqueLimit:
         window[3] = x
 
     def online_excess(self, window: np.ndarray, inside: bool = True) -> float:
-        """Largest |tau| / limit - 1 at the online checks."""
+        """Largest |tau| / limit - 1 - ``online_tolerance`` at the online checks (<= 0: ok)."""
         q, v, a = online_states(window, window[3], self._checks(inside))
         model, data = self.robot.model, self.robot.data
         tau = np.array([pin.rnea(model, data, q[n], v[n], a[n]) for n in range(len(q))])
-        return float((np.abs(tau) / self.robot.torque_limit).max() - 1.0)
+        return float((np.abs(tau) / self.robot.torque_limit).max() - 1.0
+                     - self.online_tolerance)
 
     def linearized(self, window: np.ndarray, inside: bool = True) -> Rows:
         """|tau| <= ``online_margin`` x limit at the online checks, tau linearized in the
@@ -364,21 +373,21 @@ class TorqueLimit:
         x0 = window[3]
         checks = self._checks(inside)
         q, v, a = online_states(window, x0, checks)
-        wq, wv, wa = checks[1]
-        lower = np.tril_indices(len(x0), -1)
-        blocks, offsets = [], []
-        for n in range(len(q)):
-            tau = pin.rnea(model, data, q[n], v[n], a[n])
-            pin.computeRNEADerivatives(model, data, q[n], v[n], a[n])
-            mass = data.M.copy()  # upper triangle filled
-            mass[lower] = mass.T[lower]
-            slope = wq[n] * data.dtau_dq + wv[n] * data.dtau_dv + wa[n] * mass
-            blocks.append(slope / limit[:, None])
-            offsets.append((tau - slope @ x0) / limit)
-        A, offset = np.vstack(blocks), np.concatenate(offsets)
+        wq, wv, wa = checks.newest
+        n, J = q.shape
+        tau, partials = np.empty((n, J)), np.empty((n, 3, J, J))
+        for i in range(n):
+            tau[i] = pin.rnea(model, data, q[i], v[i], a[i])
+            partials[i] = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
+        dq, dv, mass = partials[:, 0], partials[:, 1], partials[:, 2]
+        lower = np.tril_indices(J, -1)
+        mass[:, lower[0], lower[1]] = mass[:, lower[1], lower[0]]  # upper triangle filled
+        slope = (wq[:, None, None] * dq + wv[:, None, None] * dv
+                 + wa[:, None, None] * mass) / limit[:, None]
+        A = slope.reshape(n * J, J)
+        offset = (tau / limit).ravel() - A @ x0
         bound = self.online_margin
-        return Rows(A, -bound - offset, bound - offset,
-                    [name for _ in range(len(q)) for name in self.robot.joint_names])
+        return Rows(A, -bound - offset, bound - offset, list(self.robot.joint_names) * n)
 
     def torques(self, control_points: np.ndarray) -> np.ndarray:
         """tau at every knot with the held M and h, shape (K-2, J)."""
@@ -445,6 +454,7 @@ class CollisionLimit:
     online_samples: int = 2  # parameters per completed segment the online forms check
     look_ahead: bool = True  # linearized rows also keep the stopping continuation clear
     activation: float = 0.05  # m: pairs closer than this get a linearized row
+    online_clearance: float = 2e-3  # m: the rows ask this much (between-sample margin)
     name: str = "collision"
     holds: str = "at knots and at the checked points inside each period only"
     evaluator: Evaluator = field(init=False, repr=False)
@@ -520,12 +530,17 @@ class CollisionLimit:
         return bool(self.clearances(p, here)[0].min() >= 0)
 
     def _postures(self, window, inside, look_ahead):
-        fixed, newest = online_checks(inside, self.online_samples, look_ahead)
-        return fixed[0] @ window[:3], newest[0]
+        checks = online_checks(inside, self.online_samples, look_ahead)
+        return checks.fixed[0] @ window[:3], checks.newest[0]
 
     def _rows(self, window, inside, look_ahead, activation) -> Rows:
         fixed, weight = self._postures(window, inside, look_ahead)
-        x0 = window[3]
+        return self.posture_rows(fixed, weight, window[3], activation)
+
+    def posture_rows(self, fixed: np.ndarray, weight: np.ndarray, x0: np.ndarray,
+                     activation: float) -> Rows:
+        """clearance >= 0, linearized at ``x0``, of the pairs closer than ``activation`` at
+        postures ``fixed + weight * x``."""
         q = fixed + weight[:, None] * x0
         near = np.argwhere(self.evaluator.clearances(q) < activation)
         blocks, lower, labels = [], [], []
@@ -533,7 +548,7 @@ class CollisionLimit:
             pairs = near[near[:, 0] == n, 1]
             clear, gradient = self.evaluator.clearance_gradients(q[n], pairs)
             blocks.append(weight[n] * gradient)
-            lower.append(blocks[-1] @ x0 - clear)
+            lower.append(blocks[-1] @ x0 - clear + self.online_clearance)
             labels += [self.evaluator.pair_name(k) for k in pairs]
         J = len(x0)
         A = np.vstack(blocks) if blocks else np.zeros((0, J))
@@ -555,8 +570,8 @@ class CollisionLimit:
             window[3] = self.angle.clamp(window[3] + step)
 
     def online_excess(self, window: np.ndarray, inside: bool = True) -> float:
-        """Largest clearance deficit (m) at the completed segment's samples (and the stopping
-        continuation, with ``look_ahead``)."""
+        """Largest clearance deficit (m, <= 0: ok) at the completed segment's samples (and the
+        stopping continuation, with ``look_ahead``)."""
         fixed, weight = self._postures(window, inside, self.look_ahead)
         return float(-self.evaluator.clearances(fixed + weight[:, None] * window[3]).min())
 

@@ -67,7 +67,7 @@ class StreamSettings:
     torque_points: int = 4  # parameters per segment where the joint limiter bounds torque
     collision_samples: int = 2  # parameters per segment checked for collision
     relinearizations: int = 2  # joint limiter: QP solves (each at the last solution)
-    tolerance: float = 3e-3  # relative torque excess / clearance (m) accepted by the re-check
+    collision: bool = False  # runs: limit the run's collision model too (slow with the default)
 
     def check(self) -> None:
         for key, value, allowed in (("limiter", self.limiter, LIMITERS),
@@ -80,7 +80,7 @@ class StreamSettings:
             if not getattr(self, key) > 0:
                 raise UserError(f"stream.{key} must be > 0 per second, got "
                                 f"{getattr(self, key)}")
-        for key in ("torque_points", "collision_samples"):
+        for key in ("torque_points", "collision_samples", "relinearizations"):
             if getattr(self, key) < 1:
                 raise UserError(f"stream.{key} must be >= 1, got {getattr(self, key)}")
 
@@ -232,35 +232,46 @@ class Stream:
         bound = self.robot.velocity_limit * self.knot_period
         slope = np.clip(first - second, -bound, bound)
         count = 1 if self.settings.decomposition == "redundant" else 2
-        joint_torque = self.settings.limiter == "joint" and self.settings.torque
-        start = self._within_gravity(self.angle.clamp(first)) if joint_torque \
+        joint = self.settings.limiter == "joint" and bool(self._soft_limits())
+        start = self._feasible_start(self.angle.clamp(first)) if joint \
             else self.angle.clamp(first)
         for scale in (1.0, 0.5, 0.25, 0.125, 0.0):
             seeds = [start]
             for _ in range(count):
                 seeds.insert(0, self.angle.clamp(seeds[0] + scale * slope))
-            if not joint_torque:
+            if not joint:
                 break
             window = np.vstack([seeds[0]] * (3 - len(seeds)) + seeds + [seeds[-1]])
-            if self.torque.online_excess(window, len(seeds) == 3) <= self.settings.tolerance:
+            if self._excess(self._soft_limits(), window, len(seeds) == 3) <= 0.0:
                 break
         return seeds
 
-    def _within_gravity(self, posture: np.ndarray) -> np.ndarray:
-        """The posture nearest ``posture`` in the angle limits whose gravity torque is within
-        the torque rows' margin (linearized G, a few re-solves): the robot can hold it."""
+    def _feasible_start(self, posture: np.ndarray) -> np.ndarray:
+        """The posture nearest ``posture`` in the angle limits that the robot can hold: its
+        gravity torque within the torque rows' margin and (with a collision model) every
+        pair clear; linearized rows, a few re-solves."""
         model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit
         bound = self.torque.online_margin * limit
         box = self.angle.linearized(np.zeros((4, self.robot.n_joints)))
         x = posture.copy()
         for _ in range(5):
-            gravity = pin.computeGeneralizedGravity(model, data, x)
-            if (np.abs(gravity) <= bound * (1.0 + self.settings.tolerance)).all():
+            rows = []
+            if self.settings.torque:
+                gravity = pin.computeGeneralizedGravity(model, data, x)
+                if (np.abs(gravity) > limit * (1.0 + self.torque.online_tolerance)).any():
+                    slope = pin.computeGeneralizedGravityDerivatives(model, data, x)
+                    offset = gravity - slope @ x
+                    rows.append(("torque", Rows(slope, -bound - offset, bound - offset,
+                                                list(self.robot.joint_names)),
+                                 TORQUE_SLACK_WEIGHT))
+            if self.collision:
+                clear = self.collision.posture_rows(np.zeros((1, len(x))), np.ones(1), x,
+                                                    self.collision.activation)
+                if (clear.A @ x < clear.lower).any():
+                    rows.append(("collision", clear, COLLISION_SLACK_WEIGHT))
+            if not rows:
                 break
-            slope = pin.computeGeneralizedGravityDerivatives(model, data, x)
-            offset = gravity - slope @ x
-            rows = Rows(slope, -bound - offset, bound - offset, list(self.robot.joint_names))
-            x, _ = _solve(posture, box, [("torque", rows, TORQUE_SLACK_WEIGHT)])
+            x, _ = _solve(posture, box, rows)
         return x
 
     # --- limiting (Section 5.2) ------------------------------------------------------------
@@ -302,24 +313,24 @@ class Stream:
         soft = self._soft_limits()
         hold = np.clip(window[2], box.lower, box.upper)
         window[3] = np.clip(target, box.lower, box.upper)
-        if not soft or self._excess(soft, window, inside) <= self.settings.tolerance:
+        if not soft or self._excess(soft, window, inside) <= 0.0:
             return
         window[3], relaxed = hold, None
         for _ in range(self.settings.relinearizations):
             rows = [(limit.name, limit.linearized(window, inside), weight)
                     for limit, weight in soft]
             window[3], relaxed = _solve(target, box, rows)
-            if self._excess(soft, window, inside) <= self.settings.tolerance:
+            if self._excess(soft, window, inside) <= 0.0:
                 break
         else:
             solution = window[3].copy()
             window[3] = hold
             excess = self._excess(soft, window, inside)
-            if excess <= self.settings.tolerance:
+            if excess <= 0.0:
                 low, high = 0.0, 1.0
                 for _ in range(5):
                     window[3] = hold + 0.5 * (low + high) * (solution - hold)
-                    if self._excess(soft, window, inside) <= self.settings.tolerance:
+                    if self._excess(soft, window, inside) <= 0.0:
                         low = 0.5 * (low + high)
                     else:
                         high = 0.5 * (low + high)
@@ -329,8 +340,9 @@ class Stream:
                 relaxed = {"limit": "/".join(limit.name for limit, _ in soft),
                            "where": "previous point infeasible",
                            "relaxed_by": self._excess(soft, window, inside)}
-        if relaxed is not None:
-            self.status.relaxed.append({"time": final_at, **relaxed})
+        excess = self._excess(soft, window, inside)
+        if relaxed is not None and excess > 0.0:
+            self.status.relaxed.append({"time": final_at, **relaxed, "excess": excess})
 
     @staticmethod
     def _excess(soft, window, inside) -> float:
@@ -416,14 +428,19 @@ def _qp(H, f, A, upper, lower):
     return x if flag > 0 else None
 
 
+def uniform_frame_period(times: np.ndarray) -> float | None:
+    """The frame period of evenly spaced ``times`` (None when they are not)."""
+    steps = np.diff(np.asarray(times, float))
+    if len(steps) and np.ptp(steps) <= 1e-6 * steps.max():
+        return float(steps[0])
+    return None
+
+
 def stream_motion(robot: Robot, times: np.ndarray, angles: np.ndarray,
                   settings: StreamSettings | None = None,
                   collision: CollisionModel | None = None) -> tuple[Stream, Commands]:
     """Feed a whole motion through a :class:`Stream` as fast as possible."""
-    times = np.asarray(times, float)
-    steps = np.diff(times)
-    uniform = len(steps) > 0 and np.ptp(steps) <= 1e-9 * max(steps.max(), 1e-12)
-    stream = Stream(robot, settings, collision, float(steps[0]) if uniform else None)
+    stream = Stream(robot, settings, collision, uniform_frame_period(times))
     parts = [stream.push(t, q) for t, q in zip(times, angles)]
     parts.append(stream.finish())
     return stream, Commands.concatenate(parts)

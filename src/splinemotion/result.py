@@ -45,12 +45,12 @@ from splinemotion.errors import UserError
 from splinemotion.robot import Robot
 
 
-def _atomic_write(path: str | Path, write) -> None:
+def _atomic_write(path: str | Path, write, mode: str = "wb") -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "wb") as handle:
+        with os.fdopen(fd, mode) as handle:
             write(handle)
         os.replace(tmp, path)
     except BaseException:
@@ -61,6 +61,11 @@ def _atomic_write(path: str | Path, write) -> None:
 def atomic_savez(path: str | Path, **arrays) -> None:
     """``numpy.savez`` to ``path`` through a temporary file and a rename."""
     _atomic_write(path, lambda handle: np.savez(handle, **arrays))
+
+
+def atomic_write_text(path: str | Path, write) -> None:
+    """``write(handle)`` into a text file at ``path`` through a temporary file and a rename."""
+    _atomic_write(path, write, "w")
 
 
 def atomic_write_json(path: str | Path, content: dict) -> None:

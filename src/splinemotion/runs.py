@@ -18,6 +18,7 @@ from splinemotion.config import RunConfig
 from splinemotion.errors import UserError
 from splinemotion.filtering import filter_motion
 from splinemotion.hierarchy import refine
+from splinemotion.realtime import stream_motion
 from splinemotion.result import Result, atomic_write_json
 from splinemotion.retarget import RetargetedMotion, retarget
 from splinemotion.robot import Robot, load_robot
@@ -64,7 +65,21 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
         summary = (f"{approach_report.control_points} control points, "
                    f"{approach_report.passes_run} soft-limit passes, "
                    f"{approach_report.collision_rounds} critical-distance raises")
-        settings = vars(config.filter)
+        settings, holds, timings = vars(config.filter), approach_report.holds, \
+            approach_report.timings
+    elif config.approach == "stream":
+        stream, _ = stream_motion(robot, motion.times, motion.angles, config.stream,
+                                  collision if config.stream.collision else None)
+        spline, details = stream.spline, stream.report()
+        collision = stream.collision.model if stream.collision else None
+        steps = details["step_ms"]
+        summary = (f"{details['control_points']} control points, limiter "
+                   f"{config.stream.limiter}: {steps['p50']:.3f} ms p50, {steps['p99']:.3f} ms "
+                   f"p99 per control point, {details['relaxed_steps']} relaxed")
+        settings, holds, timings = vars(config.stream), stream.guarantees(), {}
+        for event in details["relaxed"][:5]:
+            echo(f"      relaxed at t={event['time']:.2f} s: {event['limit']} at "
+                 f"{event['where']} ({event['excess']:.3f} over)")
     else:
         if not config.optimization.collision:
             collision = None
@@ -82,6 +97,7 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
         summary = (f"IPOPT {approach_report.status}, {len(approach_report.rounds)} round(s), "
                    f"{sum(r['iterations'] for r in approach_report.rounds)} iterations")
         settings = {**vars(config.optimization), "hierarchy": vars(config.hierarchy)}
+        holds, timings = approach_report.holds, approach_report.timings
     approach_s = time.perf_counter() - tick
     echo(f"[3/4] {config.approach}: {summary}, {approach_s:.2f} s")
     result = Result.from_robot(robot, spline, motion.times, motion.angles, motion.hand_frames,
@@ -95,13 +111,13 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
         "settings": {config.approach: settings, "limits": vars(config.limits),
                      "collision": "custom" if not isinstance(config.collision, str)
                      else config.collision},
-        "guarantees": approach_report.holds,
+        "guarantees": holds,
         config.approach: {**details, "knot_period": spline.knot_period},
         "tracking_error": {"rms": float(np.sqrt((error**2).mean())), "max": float(error.max()),
                            "per_joint_rms": dict(zip(robot.joint_names,
                                                      np.sqrt((error**2).mean(0)).tolist()))},
         "timings": {"retarget_s": retarget_s, "approach_s": approach_s,
-                    **{f"{config.approach}_{k}": v for k, v in approach_report.timings.items()},
+                    **{f"{config.approach}_{k}": v for k, v in timings.items()},
                     "total_s": time.perf_counter() - started},
         "limits_at_1kHz": check.summary(),
     }
