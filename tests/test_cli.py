@@ -20,7 +20,7 @@ def run(*args, cwd=None):
 def test_help():
     out = run("--help")
     assert out.returncode == 0
-    for command in ("retarget", "decompose", "verify"):
+    for command in ("retarget", "decompose", "run", "stream", "plot", "verify"):
         assert command in out.stdout
 
 
@@ -59,6 +59,36 @@ def test_auto_rate_meets_threshold(tmp_path):
     assert "keeps the redundant decomposition within 0.01 rad for joint(s) " in out.stderr
 
 
+def test_stream_writes_commands_and_a_verifiable_curve(tmp_path):
+    commands, trajectory = tmp_path / "commands.csv", tmp_path / "trajectory.npz"
+    out = run("stream", "--duration", "1.5", "--drive-rate", "200", "--commands", commands,
+              "--result", trajectory)
+    assert out.returncode == 0, out.stderr
+    assert "segments final 50.0 ms after they end; 0 relaxed" in out.stderr
+    lines = commands.read_text().splitlines()
+    header = lines[0].split(",")
+    assert header[:3] == ["time", "final_at", "q:torso_1_joint"] and len(header) == 2 + 3 * 18
+    table = np.loadtxt(commands, delimiter=",", skiprows=1)
+    np.testing.assert_allclose(np.diff(table[:, 0]), 1 / 200, atol=1e-8)
+    result = Result.load(trajectory)
+    assert table[0, 0] == result.spline.start_time
+    # CMU's frame time is 0.0083333 s: the curve ends 6 us before 1.5 s, the grid at 1.495 s
+    assert result.spline.end_time - 1 / 200 < table[-1, 0] <= result.spline.end_time
+    np.testing.assert_allclose(table[:, 2:20], result.spline.evaluate(table[:, 0]), atol=1e-7)
+    report = json.loads((tmp_path / "stream_report.json").read_text())
+    assert report["settings"]["limiter"] == "joint" and report["relaxed_steps"] == 0
+    check = run("verify", trajectory)
+    assert check.returncode == 0, check.stdout
+
+
+def test_stream_to_stdout(tmp_path):
+    out = run("stream", "--duration", "0.5", "--limiter", "paper", "--result",
+              tmp_path / "t.npz")
+    assert out.returncode == 0, out.stderr
+    rows = out.stdout.strip().splitlines()
+    assert rows[0].startswith("time,final_at,") and len(rows) == 1 + 100  # 0 .. 0.495 s
+
+
 def truncated_bvh(tmp_path):
     lines = bundled_clip().read_text().splitlines()
     path = tmp_path / "short.bvh"
@@ -78,6 +108,12 @@ def truncated_bvh(tmp_path):
     (lambda d: ("verify", d / "nothing.npz"), "nothing.npz: no such file"),
     (lambda d: ("retarget", "--duration", "100", "--start", "10", "-o", d / "m.npz"),
      "excerpt start=10.0 s, duration=100.0 s is outside the clip"),
+    (lambda d: ("stream", d / "missing.bvh", "--commands", d / "c.csv", "--result",
+                d / "t.npz"), "missing.bvh: cannot read BVH file"),
+    (lambda d: ("stream", "--duration", "0.04", "--commands", d / "c.csv", "--result",
+                d / "t.npz"), "frames over at least one control-point period (0.050 s)"),
+    (lambda d: ("stream", "--rate", "0", "--duration", "1", "--commands", d / "c.csv",
+                "--result", d / "t.npz"), "stream.rate must be > 0 per second"),
 ])
 def test_user_mistakes_are_one_line_no_traceback_no_output(tmp_path, make_args, message):
     out = run(*make_args(tmp_path))
@@ -86,7 +122,7 @@ def test_user_mistakes_are_one_line_no_traceback_no_output(tmp_path, make_args, 
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("splinemotion: error: ")
     assert message in lines[0]
-    assert not any(Path(tmp_path).glob("*.npz"))
+    assert not any(Path(tmp_path).glob("*.npz")) and not any(Path(tmp_path).glob("*.csv"))
 
 
 def test_nan_frame_is_reported_with_its_line(tmp_path):

@@ -37,6 +37,9 @@ def test_paths_are_relative_to_the_config(tmp_path):
     (GOOD + "filter: {passes: many}\n", r"filter.passes: expected int, got 'many'"),
     (GOOD + "filter: {velocity_check: exact}\n", "filter.velocity_check must be one of peak, mid"),
     (GOOD + "approach: magic\n", "approach 'magic' unknown; allowed: filter"),
+    (GOOD + "stream: {limiter: psychic}\n",
+     "run.yaml: stream.limiter must be one of paper, eq19, joint, got 'psychic'"),
+    (GOOD + "stream: {torque_point: 3}\n", "stream: unknown key 'torque_point'"),
     (GOOD + "limits: {torque_scale: half}\n", "limits.torque_scale: expected float"),
     ("robot: g1\nmotion: {bvh: a.bvh, file: m.npz}\noutput: o\n", "exactly one of 'bvh'"),
     (GOOD + "colour: red\n", "unknown key 'colour'; allowed: robot, motion"),
@@ -49,7 +52,7 @@ def test_schema_errors_name_the_key(tmp_path, text, message):
 
 def test_shipped_configs_load():
     for path in sorted((ROOT / "configs").glob("*.yaml")):
-        assert load_config(path).approach in ("filter", "optimization")
+        assert load_config(path).approach in ("filter", "optimization", "stream")
 
 
 def test_run_writes_result_and_report(tmp_path):
@@ -78,3 +81,16 @@ def test_run_says_when_limits_are_not_met(tmp_path):
     assert out.returncode == 1, out.stdout + out.stderr
     assert "limits NOT met" in out.stdout and "torque" in out.stdout
     assert (tmp_path / "out" / "trajectory.npz").exists()
+
+
+def test_stream_run_holds_every_limit(tmp_path):
+    config = write(tmp_path, "robot: talos\nmotion: {bvh: bundled, duration: 1.5}\n"
+                             "approach: stream\nstream: {limiter: joint}\noutput: out\n"
+                             "plots: false\n")
+    out = subprocess.run([sys.executable, "-m", "splinemotion.cli", "run", str(config)],
+                         capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["approach"] == "stream" and report["limits_at_1kHz"]["passed"]
+    assert report["stream"]["relaxed_steps"] == 0
+    assert report["guarantees"]["velocity"].startswith("for all t")

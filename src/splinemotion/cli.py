@@ -222,7 +222,7 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--decomposition", default=stream_defaults.decomposition,
                      choices=["redundant", "two_redundant"], help="Fig. 9 or Fig. 10")
     sub.add_argument("--velocity-check", default=stream_defaults.velocity_check,
-                     choices=["hull", "mid"], help="hull: for all t; mid: eqs. 3-4")
+                     choices=["hull", "knots"], help="hull: for all t; knots: eq. 3")
     sub.add_argument("--collision", default="none", choices=["none", "default"],
                      help="the robot's default capsule model (slow), or none")
     sub.add_argument("--velocity-scale", type=float, default=1.0)

@@ -180,38 +180,26 @@ class VelocityLimit:
                 change = np.where(bad, -np.sign(v) * fraction * over / weight, 0.0)
                 p[k + 1] = self.angle.clamp(p[k + 1] + change)
 
-    def _bounds(self, window: np.ndarray, inside: bool) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Intervals of the newest point, in the order the paper applies them: the hull's
-        derivative point, or eq. (3) at the completed knot then eq. (4) at mid-period."""
+    def _bounds(self, window: np.ndarray, inside: bool) -> tuple[np.ndarray, np.ndarray]:
+        """Interval of the newest point: the hull's derivative point, or eq. (3) at the knot
+        it completes (the paper's online velocity limit: eq. 4 alters p1, which is final
+        online, and solved for the newest point instead it is an unstable recursion,
+        p3 = -5 p2 + 5 p1 + p0 + c)."""
         T, limit = self.knot_period, self.limit
         if self.check == "hull":
-            return [(window[2] - limit * T, window[2] + limit * T)]
-        if self.check != "mid":
-            raise ValueError("online velocity limits are check='hull' or 'mid' (eq. 5's peak "
-                             "is not an interval of the newest point that always leaves room)")
-        bounds = [(window[1] - 2.0 * T * limit, window[1] + 2.0 * T * limit)]  # eq. (3)
-        if inside:  # eq. (4): (p3 + 5 p2 - 5 p1 - p0) / 8T
-            rest = 5.0 * window[2] - 5.0 * window[1] - window[0]
-            bounds.append((-8.0 * T * limit - rest, 8.0 * T * limit - rest))
-        return bounds
+            return window[2] - limit * T, window[2] + limit * T
+        return window[1] - 2.0 * T * limit, window[1] + 2.0 * T * limit  # eq. (3)
 
     def online(self, window: np.ndarray, inside: bool = True) -> None:
-        """Each interval in turn clamps the newest point (the last one applied wins)."""
-        for lower, upper in self._bounds(window, inside):
-            window[3] = self.angle.clamp(np.clip(window[3], lower, upper))
+        lower, upper = self._bounds(window, inside)
+        window[3] = self.angle.clamp(np.clip(window[3], lower, upper))
 
     def linearized(self, window: np.ndarray, inside: bool = True) -> Rows:
-        """The intersection of the intervals (with the angle limits), falling back to the
-        first interval where it is empty."""
-        bounds = self._bounds(window, inside)
-        lower = np.maximum.reduce([b[0] for b in bounds] + [self.angle.lower])
-        upper = np.minimum.reduce([b[1] for b in bounds] + [self.angle.upper])
-        empty = lower > upper
-        if empty.any():
-            first_lower = np.maximum(bounds[0][0], self.angle.lower)
-            first_upper = np.minimum(bounds[0][1], self.angle.upper)
-            lower, upper = np.where(empty, first_lower, lower), np.where(empty, first_upper, upper)
-        return Rows(None, lower, upper, [])
+        """The interval within the angle limits (never empty: both contain the previous
+        point for the hull, the point before it for eq. 3)."""
+        lower, upper = self._bounds(window, inside)
+        return Rows(None, np.maximum(lower, self.angle.lower),
+                    np.minimum(upper, self.angle.upper), [])
 
 
 def _envelope(values: np.ndarray, slope: np.ndarray) -> np.ndarray:

@@ -47,7 +47,7 @@ from splinemotion.robot import Robot
 
 LIMITERS = ("paper", "eq19", "joint")
 DECOMPOSITIONS = ("redundant", "two_redundant")
-VELOCITY_CHECKS = ("hull", "mid")
+VELOCITY_CHECKS = ("hull", "knots")
 
 #: Slack weights of the joint limiter (per squared relative torque excess, per squared metre
 #: of clearance) against the squared distance (rad^2) to the incoming point: lexicographic in
@@ -62,7 +62,7 @@ class StreamSettings:
     drive_rate: float = 200.0  # commands per second
     limiter: str = "joint"  # paper | eq19 | joint
     decomposition: str = "redundant"  # redundant (Fig. 9) | two_redundant (Fig. 10)
-    velocity_check: str = "hull"  # hull (all t) | mid (eqs. 3-4, knots and mid-periods)
+    velocity_check: str = "hull"  # hull (for all t) | knots (eq. 3, at knots only)
     torque: bool = True  # the joint limiter's torque rows
     torque_points: int = 4  # parameters per segment where the joint limiter bounds torque
     collision_samples: int = 2  # parameters per segment checked for collision
@@ -111,7 +111,7 @@ class StreamStatus:
     control_points: int = 0
     step_seconds: list[float] = field(default_factory=list)  # limiter time per control point
     relaxed: list[dict] = field(default_factory=list)  # joint limiter: rows it had to relax
-    segment_lags: list[float] = field(default_factory=list)  # final_at - end of each segment
+    segment_lags: list[float] = field(default_factory=list)  # final_at - end, per segment
 
     def summary(self) -> dict:
         steps = np.array(self.step_seconds) * 1e3 if self.step_seconds else np.zeros(1)
@@ -152,7 +152,8 @@ class Stream:
         s = self.settings
         self.knot_period = T = knot_period(s.rate, frame_period)
         self.angle = AngleLimit(robot.position_lower, robot.position_upper)
-        self.velocity = VelocityLimit(robot.velocity_limit, T, self.angle, s.velocity_check)
+        self.velocity = VelocityLimit(robot.velocity_limit, T, self.angle,
+                                      "hull" if s.velocity_check == "hull" else "mid")
         self.torque = TorqueLimit(robot, T, self.angle, online_points=s.torque_points)
         self.collision = (CollisionLimit(robot, collision, T, self.angle,
                                          online_samples=s.collision_samples)
@@ -171,9 +172,9 @@ class Stream:
     def spline(self) -> Spline:
         """The final curve so far (every control point decided)."""
         if len(self._points) < 4:
-            raise UserError("the stream has fewer than 4 control points: push at least "
-                            f"{3 if self.settings.decomposition == 'redundant' else 2} "
-                            "control-point periods of frames")
+            raise UserError("the stream has no complete segment yet: push frames over "
+                            f"{2 if self.settings.decomposition == 'redundant' else 1} "
+                            "control-point periods (or finish())")
         return Spline(np.array(self._points), self.knot_period, self._start)
 
     def push(self, time_s: float, angles: np.ndarray) -> Commands:
@@ -205,11 +206,11 @@ class Stream:
         """Close the curve with the redundant end point; returns the last commands."""
         self._finished = True
         if len(self._points) < 3:
-            raise UserError("the stream needs at least two control-point periods of frames "
-                            f"({2 * self.knot_period:.3f} s) before finish()")
+            raise UserError("the stream needs frames over at least one control-point period "
+                            f"({self.knot_period:.3f} s) before finish()")
         target = 2.0 * self._points[-1] - self._points[-2]
         final_at = self._last[0]
-        commands = self._add(target, final_at)
+        commands = self._add(target, final_at, closing=True)
         end = self._start + (len(self._points) - 4) * self.knot_period
         return Commands.concatenate([commands, self._commands(end, final_at, last=True)])
 
@@ -276,7 +277,7 @@ class Stream:
 
     # --- limiting (Section 5.2) ------------------------------------------------------------
 
-    def _add(self, target: np.ndarray, final_at: float) -> Commands:
+    def _add(self, target: np.ndarray, final_at: float, closing: bool = False) -> Commands:
         tick = time.perf_counter()
         inside = len(self._points) >= 3  # else: the first knot only (window[0] unused)
         previous = self._points[-3:] if inside else [self._points[0], *self._points]
@@ -292,7 +293,8 @@ class Stream:
         if len(self._points) < 4:
             return Commands.empty(self.robot.n_joints)
         begin = self._start + (len(self._points) - 4) * self.knot_period
-        self.status.segment_lags.append(final_at - (begin + self.knot_period))
+        if not closing:  # the closing segment is final when the stream ends
+            self.status.segment_lags.append(final_at - (begin + self.knot_period))
         return self._commands(begin, final_at)
 
     def _paper_limits(self) -> list:
@@ -375,7 +377,9 @@ class Stream:
                 **self.status.summary()}
 
     def guarantees(self) -> dict:
-        holds = {"angle": self.angle.holds, "velocity": self.velocity.holds}
+        holds = {"angle": self.angle.holds,
+                 "velocity": self.velocity.holds if self.settings.velocity_check == "hull"
+                 else "at knots only (eq. 3)"}
         if self.settings.limiter == "eq19":
             holds["angle"] = "not guaranteed: eq. (19) moves the newest point past it"
             holds["torque"] = "at knots only (eq. 19)"
