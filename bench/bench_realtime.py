@@ -3,7 +3,8 @@
     python bench/bench_realtime.py [--clips DIR] [--torque-scale 1.0] [--no-collision]
 
 For every CMU clip on Talos (18 joints), the retargeted frames are pushed one by one through
-each limiter (``paper``, ``eq19``, ``joint``, and ``joint`` with the default capsule model),
+each limiter (``paper``, ``eq19``, ``joint``, ``joint`` without its stopping-continuation
+look-ahead, and ``joint`` with the default capsule model),
 and through Ruckig (pip ``ruckig``, the bench extra) enforcing the same velocity limits on the
 same stream: the target is each incoming frame (clipped to the angle limits), with its
 finite-difference velocity, and Ruckig is stepped at the drive rate. Prints per control point
@@ -88,16 +89,17 @@ def main() -> None:
     print("| clip | limiter | p50 ms | p99 ms | max ms | RMS err rad | vel x | torque x | "
           "angle exc | notes |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    limiters = [("paper", None), ("eq19", None), ("joint", None)]
+    limiters = [("paper", None, True), ("eq19", None, True), ("joint", None, True),
+                ("joint", None, False)]
     if model is not None:
-        limiters.append(("joint", model))
+        limiters.append(("joint", model, True))
     clips = sorted(Path(args.clips).glob("*.bvh"))
     for clip in clips:
         motion = retarget(load_clip(str(clip)), load_robot("talos"))
         times, angles = motion.times, motion.angles
-        for limiter, collision in limiters:
-            stream, _ = stream_motion(robot, times, angles, StreamSettings(limiter=limiter),
-                                      collision)
+        for limiter, collision, look_ahead in limiters:
+            settings = StreamSettings(limiter=limiter, look_ahead=look_ahead)
+            stream, _ = stream_motion(robot, times, angles, settings, collision)
             spline = stream.spline
             result = Result.from_robot(robot, spline, times, angles, collision_model=collision)
             summary = verify(result, 1000.0).summary()
@@ -106,7 +108,9 @@ def main() -> None:
             note = f"{len(stream.status.relaxed)} relaxed"
             if collision is not None:
                 note += f", capsules {summary['min_capsule_clearance']:.3f} m"
-            row(limiter + (" + collision" if collision else ""), clip.stem,
+            name = limiter + ("" if look_ahead else ", no look-ahead") + (
+                " + collision" if collision else "")
+            row(name, clip.stem,
                 stream.status.step_seconds, error, summary["worst_velocity_ratio"],
                 summary["worst_torque_ratio"], summary["worst_angle_excess"], note)
         drive, q, v, a, spent = ruckig_stream(robot, times, angles, stream.knot_period)

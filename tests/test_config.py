@@ -9,6 +9,7 @@ import pytest
 
 from splinemotion.config import load_config
 from splinemotion.errors import UserError
+from splinemotion.result import Result
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -64,6 +65,10 @@ def test_run_writes_result_and_report(tmp_path):
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["approach"] == "filter" and report["limits_at_1kHz"]["passed"]
     assert (tmp_path / "out" / "figures" / "summary.png").exists()
+    assert (tmp_path / "out" / "animation.gif").exists()
+    result = Result.load(tmp_path / "out" / "trajectory.npz")
+    assert set(report["hand_error_m"]) == set(result.hand_frames) and result.hand_frames
+    assert all(0 < e["rms"] <= e["max"] < 0.5 for e in report["hand_error_m"].values())
     check = subprocess.run([sys.executable, "-m", "splinemotion.cli", "verify",
                             str(tmp_path / "out" / "trajectory.npz")], capture_output=True,
                            text=True)

@@ -1,5 +1,5 @@
 """The ``splinemotion`` command line: ``retarget``, ``decompose``, ``run``, ``stream``, ``plot``,
-``verify``.
+``animate``, ``verify``.
 
 User mistakes print one line ``splinemotion: error: ...`` and exit 2; a verification that
 finds a limit exceeded exits 1.
@@ -150,6 +150,15 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_animate(args: argparse.Namespace) -> int:
+    from splinemotion.animate import animate
+
+    result = Result.load(args.result)
+    output = Path(args.output) if args.output else Path(args.result).with_name("animation.gif")
+    print(animate(result, output, args.fps, args.max_seconds))
+    return 0
+
+
 def cmd_verify(args: argparse.Namespace) -> int:
     result = Result.load(args.result)
     tolerances = Tolerances(args.angle_tolerance, args.velocity_tolerance,
@@ -241,6 +250,15 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("-o", "--output", help="folder (default: figures/ beside the result)")
     sub.add_argument("--format", nargs="+", default=["png"], choices=["png", "pdf", "svg"])
     sub.set_defaults(run=cmd_plot)
+
+    sub = commands.add_parser("animate", help="animated GIF of a trajectory.npz: the robot "
+                              "executing it beside the retargeted motion it tracks")
+    sub.add_argument("result", help="trajectory.npz")
+    sub.add_argument("-o", "--output", help="GIF file (default: animation.gif beside it)")
+    sub.add_argument("--fps", type=float, default=15.0)
+    sub.add_argument("--max-seconds", type=float, default=20.0,
+                     help="at most this much of the motion (default 20 s)")
+    sub.set_defaults(run=cmd_animate)
 
     sub = commands.add_parser("verify", help="re-check a trajectory.npz densely; exit 1 when "
                               "a limit is exceeded")

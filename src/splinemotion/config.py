@@ -22,6 +22,7 @@ the config file's folder. The layout::
     hierarchy: {levels: 0, ...}       # HierarchySettings: refinement of the optimization
     output: out/run                   # folder for trajectory.npz, report.json, figures/
     plots: true
+    animation: true                   # animation.gif (robot beside the retargeted motion)
 """
 
 from __future__ import annotations
@@ -77,6 +78,7 @@ class RunConfig:
     hierarchy: HierarchySettings = field(default_factory=HierarchySettings)
     stream: StreamSettings = field(default_factory=StreamSettings)
     plots: bool = True  # figures/ beside the result (angle, velocity, torque, summary)
+    animation: bool = True  # animation.gif: the robot beside the retargeted motion
 
 
 def _check_type(where: str, value, annotation):
@@ -186,9 +188,10 @@ def load_config(path: str | Path) -> RunConfig:
     except UserError as exc:
         raise UserError(f"{where}: {exc}") from None
     plots = _check_type(f"{where}: plots", content.get("plots", True), bool)
+    animation = _check_type(f"{where}: animation", content.get("animation", True), bool)
     joints = content.get("joints")
     return RunConfig(str(path), robot, motion, os.path.normpath(base / _check_type(
         f"{where}: output", content["output"], str)),
         None if joints is None else _check_type(f"{where}: joints", joints, list[str]),
         _fill(LimitSettings, content.get("limits"), f"{where}: limits"), collision, approach,
-        settings, optimization, hierarchy, stream, plots)
+        settings, optimization, hierarchy, stream, plots, animation)

@@ -18,8 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from splinemotion import bspline  # noqa: E402
+from splinemotion import verify as check  # noqa: E402
 from splinemotion.result import Result  # noqa: E402
-from splinemotion.verify import robot_of, sample_times, torques, verify  # noqa: E402
 
 QUANTITIES = (("angle", "rad"), ("velocity", "rad/s"), ("torque", "N m"))
 
@@ -38,14 +38,14 @@ def _save(figure, path: Path) -> None:
 
 def curves(result: Result, rate: float = 200.0):
     """Times and (angle, velocity, torque) of the generated curve and of the reference."""
-    robot = robot_of(result)
-    t = sample_times(result.spline, rate)
+    robot = check.robot_of(result)
+    t = check.sample_times(result.spline, rate)
     generated = [result.spline.evaluate(t, d) for d in range(3)]
     reference_fit = bspline.fit_least_squares(result.reference_time, result.reference_angles,
                                               1.0 / result.spline.knot_period)
     reference = [reference_fit.evaluate(t, d) for d in range(3)]
-    return t, (generated[0], generated[1], torques(robot.model, *generated)), \
-        (reference[0], reference[1], torques(robot.model, *reference))
+    return t, (generated[0], generated[1], check.torques(robot.model, *generated)), \
+        (reference[0], reference[1], check.torques(robot.model, *reference))
 
 
 def plot_result(result: Result, folder: str | Path, formats: tuple[str, ...] = ("png",)
@@ -97,15 +97,15 @@ def make_figures(result: Result) -> dict:
 
 
 def _summary(result: Result):
-    check = verify(result, 1000.0)
+    verification = check.verify(result, 1000.0)
     error = bspline.tracking_error(result.spline, result.reference_time,
                                    result.reference_angles)
-    names = [j.name for j in check.joints]
+    names = [j.name for j in verification.joints]
     figure, axes = plt.subplots(1, 2, figsize=(13, 0.32 * len(names) + 1.5))
     y = np.arange(len(names))
     for offset, (label, values) in enumerate((
-            ("velocity", [j.velocity_ratio for j in check.joints]),
-            ("torque", [j.torque_ratio for j in check.joints]))):
+            ("velocity", [j.velocity_ratio for j in verification.joints]),
+            ("torque", [j.torque_ratio for j in verification.joints]))):
         axes[0].barh(y + 0.4 * offset, values, height=0.4, label=label)
     axes[0].axvline(1.0, color="black", lw=1.0, label="limit")
     axes[0].set_yticks(y + 0.2, names, fontsize=7)
@@ -114,7 +114,11 @@ def _summary(result: Result):
     axes[1].barh(y, np.sqrt((error**2).mean(axis=0)), color="gray")
     axes[1].set_yticks(y, names, fontsize=7)
     axes[1].set_xlabel("RMS angle error to the reference [rad]")
-    figure.suptitle(f"{result.robot}: {'every limit holds' if check.passed else 'limits NOT met'}"
-                    f" (worst angle excess {max(j.angle_excess for j in check.joints):.2g} rad)")
+    hands = "; ".join(f"{name} {e['rms'] * 100:.1f} cm RMS" for name, e in
+                      check.hand_errors(result).items())
+    verdict = "every limit holds" if verification.passed else "limits NOT met"
+    excess = max(j.angle_excess for j in verification.joints)
+    figure.suptitle(f"{result.robot}: {verdict} (worst angle excess {excess:.2g} rad)"
+                    + (f"\nhand error: {hands}" if hands else ""))
     figure.tight_layout()
     return figure

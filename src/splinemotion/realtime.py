@@ -66,6 +66,7 @@ class StreamSettings:
     torque: bool = True  # the joint limiter's torque rows
     torque_points: int = 4  # parameters per segment where the joint limiter bounds torque
     collision_samples: int = 2  # parameters per segment checked for collision
+    look_ahead: bool = True  # joint limiter: keep the stopping continuation feasible too
     relinearizations: int = 2  # joint limiter: QP solves (each at the last solution)
     collision: bool = False  # runs: limit the run's collision model too (slow with the default)
 
@@ -154,9 +155,11 @@ class Stream:
         self.angle = AngleLimit(robot.position_lower, robot.position_upper)
         self.velocity = VelocityLimit(robot.velocity_limit, T, self.angle,
                                       "hull" if s.velocity_check == "hull" else "mid")
-        self.torque = TorqueLimit(robot, T, self.angle, online_points=s.torque_points)
+        self.torque = TorqueLimit(robot, T, self.angle, online_points=s.torque_points,
+                                  look_ahead=s.look_ahead)
         self.collision = (CollisionLimit(robot, collision, T, self.angle,
-                                         online_samples=s.collision_samples)
+                                         online_samples=s.collision_samples,
+                                         look_ahead=s.look_ahead)
                           if collision is not None and collision.pairs else None)
         self.status = StreamStatus()
         self._points: list[np.ndarray] = []

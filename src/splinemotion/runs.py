@@ -22,7 +22,7 @@ from splinemotion.realtime import stream_motion
 from splinemotion.result import Result, atomic_write_json
 from splinemotion.retarget import RetargetedMotion, retarget
 from splinemotion.robot import Robot, load_robot
-from splinemotion.verify import verify
+from splinemotion.verify import hand_errors, verify
 
 
 def load_motion(config: RunConfig, robot: Robot) -> RetargetedMotion:
@@ -116,6 +116,7 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
         "tracking_error": {"rms": float(np.sqrt((error**2).mean())), "max": float(error.max()),
                            "per_joint_rms": dict(zip(robot.joint_names,
                                                      np.sqrt((error**2).mean(0)).tolist()))},
+        "hand_error_m": hand_errors(result),
         "timings": {"retarget_s": retarget_s, "approach_s": approach_s,
                     **{f"{config.approach}_{k}": v for k, v in timings.items()},
                     "total_s": time.perf_counter() - started},
@@ -127,12 +128,17 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
         from splinemotion.plot import plot_result
 
         plot_result(result, output / "figures")
+    if config.animation:
+        from splinemotion.animate import animate
+
+        animate(result, output / "animation.gif")
     failures = check.failures()
     if config.approach == "optimization" and not approach_report.success:
         failures.insert(0, f"IPOPT did not solve the problem: {approach_report.status} (the "
                            "limits may be infeasible; see the worst limits below)")
     echo(f"[4/4] wrote {output / 'trajectory.npz'}, report.json"
-         f"{' and figures/' if config.plots else ''}; tracking error "
+         f"{', figures/' if config.plots else ''}"
+         f"{', animation.gif' if config.animation else ''}; tracking error "
          f"{report['tracking_error']['rms']:.4f} rad RMS")
     if failures:
         echo(f"limits NOT met ({len(failures)}), worst first:")

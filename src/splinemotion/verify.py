@@ -214,6 +214,26 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
 
 # --- self-collision on the URDF's collision meshes -------------------------------------------
 
+def hand_errors(result: Result) -> dict[str, dict[str, float]]:
+    """Per hand frame, RMS and largest distance (m) between the hand along the curve and the
+    reference hand positions Pos(n) of objective (13); empty when the result has none."""
+    if result.reference_hand_positions is None or not result.hand_frames:
+        return {}
+    robot = robot_of(result)
+    model, data = robot.model, robot.data
+    frames = [model.getFrameId(name) for name in result.hand_frames]
+    inside = result.reference_time <= result.spline.end_time + 1e-9
+    positions = []
+    for q in result.spline.evaluate(result.reference_time[inside]):
+        pin.framesForwardKinematics(model, data, q)
+        positions.append([data.oMf[f].translation.copy() for f in frames])
+    distance = np.linalg.norm(np.array(positions)
+                              - result.reference_hand_positions[inside], axis=2)
+    return {name: {"rms": float(np.sqrt((distance[:, h] ** 2).mean())),
+                   "max": float(distance[:, h].max())}
+            for h, name in enumerate(result.hand_frames)}
+
+
 def arm_roots(robot: Robot) -> list[int]:
     """Per arm, the first joint on the path to its hand that the other arm does not share."""
     model = robot.model
