@@ -13,5 +13,5 @@ stream:
   decomposition: redundant  # redundant (Fig. 9) | two_redundant (Fig. 10)
   velocity_check: hull    # hull (for all t) | knots (eq. 3)
   torque_points: 4
-  collision: false        # true: also keep the default capsule model apart (~10 ms/point)
+  collision: true         # keep the default capsule model apart (~10 ms per control point)
 output: ../out/talos_stream

@@ -13,6 +13,14 @@ from splinemotion.robot import load_robot
 MOCAP = Path(os.environ.get("SPLINEMOTION_MOCAP",
                             Path(__file__).resolve().parents[1].parent / "shared/data/mocap"))
 CLIPS = sorted(p.stem for p in MOCAP.glob("*.bvh"))
+PROBLEM_ROWS: list[str] = []  # the CI constraint check's table (tests/test_problems.py)
+
+
+def pytest_terminal_summary(terminalreporter):
+    if PROBLEM_ROWS:
+        terminalreporter.section("constraint check: problems/ x approaches, verified at 1 kHz")
+        for row in sorted(PROBLEM_ROWS):
+            terminalreporter.write_line(row)
 
 
 def clip_path(name: str) -> Path:

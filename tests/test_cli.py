@@ -136,3 +136,26 @@ def test_nan_frame_is_reported_with_its_line(tmp_path):
     out = run("retarget", path, "-o", tmp_path / "m.npz")
     assert out.returncode == 2
     assert f"nan.bvh:{motion_line + 11}: frame 7 has nan in channel 5 (Hips)" in out.stderr
+
+
+def test_readme_demo_writes_figures_and_gif_and_passes_the_mesh_check(tmp_path):
+    """The README's demo command, with its output folder moved to a temporary one."""
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
+    demo = readme.split("## Set up on a fresh machine")[1].split("```bash\n")[1].split("\n")[0]
+    steps = [step.strip() for step in demo.split("&&")]
+    assert steps[-2:] == ["splinemotion run configs/talos_stream.yaml",
+                          "splinemotion verify out/talos_stream/trajectory.npz --meshes"]
+    config = (root / "configs/talos_stream.yaml").read_text()
+    assert "output: ../out/talos_stream" in config
+    moved = tmp_path / "talos_stream.yaml"
+    moved.write_text(config.replace("output: ../out/talos_stream", f"output: {tmp_path / 'out'}"))
+    out = run("run", moved)
+    assert out.returncode == 0, out.stdout + out.stderr
+    folder = tmp_path / "out"
+    for name in ("trajectory.npz", "report.json", "animation.gif", "figures/angle.png",
+                 "figures/velocity.png", "figures/torque.png", "figures/summary.png"):
+        assert (folder / name).stat().st_size > 0, name
+    check = run("verify", folder / "trajectory.npz", "--meshes")
+    assert check.returncode == 0, check.stdout
+    assert check.stdout.strip().endswith("PASS")

@@ -1,26 +1,41 @@
-"""The problem instances in problems/: each is solved and re-checked at 1 kHz."""
+"""The CI constraint check: every instance in problems/ solved with each approach and
+re-checked at 1 kHz by the verifier; the table is printed at the end of the test run.
+
+Each approach must meet what it guarantees (its report's ``guarantees``): the optimization and
+the real-time joint limiter every limit (angle, velocity, torque); the filter angle and
+velocity (its torque holds at knots only, linearized, and its collision step does not always
+converge: both are reported in the table, not asserted).
+"""
 
 from pathlib import Path
 
 import pytest
 
-from conftest import clip_path
+from conftest import PROBLEM_ROWS, clip_path
 from splinemotion.config import load_config
 from splinemotion.runs import run
 
 PROBLEMS = sorted((Path(__file__).resolve().parents[1] / "problems").glob("*.yaml"))
+APPROACHES = ("filter", "optimization", "stream")
 
 
+@pytest.mark.parametrize("approach", APPROACHES)
 @pytest.mark.parametrize("path", PROBLEMS, ids=[p.stem for p in PROBLEMS])
-def test_problem_is_solved_within_the_limits(path, tmp_path, capsys):
+def test_problem_is_solved_within_the_limits(path, approach, tmp_path):
     config = load_config(path)
     clip_path(Path(config.motion.bvh).stem)  # skips when the shared clips are absent
-    config.output = str(tmp_path)
+    config.output, config.approach, config.animation = str(tmp_path), approach, False
     code, report = run(config, echo=lambda line: None)
     limits = report["limits_at_1kHz"]
-    with capsys.disabled():
-        print(f"\n{path.stem:<14} {report['approach']:<13} exit {code}  velocity "
-              f"{limits['worst_velocity_ratio']:.4f} x  torque {limits['worst_torque_ratio']:.4f}"
-              f" x  angle excess {limits['worst_angle_excess']:.1e} rad  tracking RMS "
-              f"{report['tracking_error']['rms']:.4f} rad  {report['timings']['total_s']:.1f} s")
-    assert code == 0, limits["failures"]
+    capsules = limits.get("min_capsule_clearance")
+    PROBLEM_ROWS.append(
+        f"{path.stem:<13} {approach:<13} exit {code}  angle excess "
+        f"{limits['worst_angle_excess']:8.1e} rad  velocity {limits['worst_velocity_ratio']:.4f} x"
+        f"  torque {limits['worst_torque_ratio']:.4f} x  capsules "
+        f"{'  -   ' if capsules is None else f'{capsules:+.3f}'} m  tracking RMS "
+        f"{report['tracking_error']['rms']:.4f} rad  {report['timings']['total_s']:6.1f} s")
+    if approach == "filter":
+        assert limits["worst_angle_excess"] <= 1e-6
+        assert limits["worst_velocity_ratio"] <= 1.005
+    else:
+        assert code == 0, limits["failures"]
