@@ -182,17 +182,23 @@ class Evaluator:
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         point, capsule = self.pair_point[pairs], self.pair_capsule[pairs]
+        used = np.unique(np.concatenate([self.point_frame[point], self.a_frame[capsule],
+                                         self.b_frame[capsule]]))
+        rotation = np.zeros((len(self.frame_ids), 3, 3))
+        origin = np.zeros((len(self.frame_ids), 3))
+        jacobian = np.zeros((len(self.frame_ids), 6, model.nv))
+        for f in used:  # each frame's placement and Jacobian once
+            frame = self.frame_ids[f]
+            rotation[f], origin[f] = data.oMf[frame].rotation, data.oMf[frame].translation
+            jacobian[f] = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED)
 
         def world(frames, offsets):
-            positions, jacobians = [], []
-            for f, offset in zip(frames, offsets):
-                frame = self.frame_ids[f]
-                placement = data.oMf[frame]
-                lever = placement.rotation @ offset
-                jac = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED)
-                positions.append(placement.translation + lever)
-                jacobians.append(jac[:3] - pin.skew(lever) @ jac[3:])
-            return np.array(positions), np.array(jacobians)
+            """Points and their Jacobians: v = v_origin + w x lever = v_origin - lever x w."""
+            lever = np.einsum("nij,nj->ni", rotation[frames], offsets)
+            skew = np.zeros((len(frames), 3, 3))
+            skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -lever[:, 2], lever[:, 1], -lever[:, 0]
+            skew -= skew.transpose(0, 2, 1)
+            return origin[frames] + lever, jacobian[frames, :3] - skew @ jacobian[frames, 3:]
 
         p, jac_p = world(self.point_frame[point], self.point_offset[point])
         a, jac_a = world(self.a_frame[capsule], self.a_offset[capsule])

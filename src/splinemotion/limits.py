@@ -443,9 +443,13 @@ class CollisionLimit:
     look_ahead: bool = True  # linearized rows also keep the stopping continuation clear
     activation: float = 0.05  # m: pairs closer than this get a linearized row
     online_clearance: float = 2e-3  # m: the rows ask this much (between-sample margin)
+    # m: online, pairs farther apart than this at the previous control point are skipped for
+    # the step (they cannot close it within one period below 7 m/s of relative speed)
+    broad_phase: float = 0.35
     name: str = "collision"
     holds: str = "at knots and at the checked points inside each period only"
     evaluator: Evaluator = field(init=False, repr=False)
+    _broad: tuple = field(default=(None, None), init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.evaluator = Evaluator(self.robot, self.model)
@@ -521,19 +525,30 @@ class CollisionLimit:
         checks = online_checks(inside, self.online_samples, look_ahead)
         return checks.fixed[0] @ window[:3], checks.newest[0]
 
+    def _candidates(self, window: np.ndarray) -> np.ndarray:
+        """The broad phase of a step: pairs within ``broad_phase`` at the previous point."""
+        key = window[:3].tobytes()
+        if self._broad[0] != key:
+            clear = self.evaluator.clearances(window[2])[0]
+            self._broad = (key, np.flatnonzero(clear < self.broad_phase))
+        return self._broad[1]
+
     def _rows(self, window, inside, look_ahead, activation) -> Rows:
         fixed, weight = self._postures(window, inside, look_ahead)
-        return self.posture_rows(fixed, weight, window[3], activation)
+        return self.posture_rows(fixed, weight, window[3], activation,
+                                 self._candidates(window))
 
     def posture_rows(self, fixed: np.ndarray, weight: np.ndarray, x0: np.ndarray,
-                     activation: float) -> Rows:
-        """clearance >= 0, linearized at ``x0``, of the pairs closer than ``activation`` at
-        postures ``fixed + weight * x``."""
+                     activation: float, candidates: np.ndarray | None = None) -> Rows:
+        """clearance >= 0, linearized at ``x0``, of the pairs (among ``candidates``, default
+        all) closer than ``activation`` at postures ``fixed + weight * x``."""
         q = fixed + weight[:, None] * x0
-        near = np.argwhere(self.evaluator.clearances(q) < activation)
+        if candidates is None:
+            candidates = np.arange(len(self.evaluator.critical))
+        near = np.argwhere(self.evaluator.clearances(q, candidates) < activation)
         blocks, lower, labels = [], [], []
         for n in np.unique(near[:, 0]):
-            pairs = near[near[:, 0] == n, 1]
+            pairs = candidates[near[near[:, 0] == n, 1]]
             clear, gradient = self.evaluator.clearance_gradients(q[n], pairs)
             blocks.append(weight[n] * gradient)
             lower.append(blocks[-1] @ x0 - clear + self.online_clearance)
@@ -561,7 +576,11 @@ class CollisionLimit:
         """Largest clearance deficit (m, <= 0: ok) at the completed segment's samples (and the
         stopping continuation, with ``look_ahead``)."""
         fixed, weight = self._postures(window, inside, self.look_ahead)
-        return float(-self.evaluator.clearances(fixed + weight[:, None] * window[3]).min())
+        candidates = self._candidates(window)
+        if not len(candidates):
+            return -self.broad_phase
+        return float(-self.evaluator.clearances(fixed + weight[:, None] * window[3],
+                                                candidates).min())
 
     def linearized(self, window: np.ndarray, inside: bool = True) -> Rows:
         """clearance >= 0 for every pair closer than ``activation`` at the checked postures
