@@ -1,5 +1,5 @@
 """The ``splinemotion`` command line: ``retarget``, ``decompose``, ``run``, ``stream``, ``plot``,
-``animate``, ``verify``.
+``animate``, ``view``, ``verify``.
 
 User mistakes print one line ``splinemotion: error: ...`` and exit 2; a verification that
 finds a limit exceeded exits 1.
@@ -159,6 +159,15 @@ def cmd_animate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_view(args: argparse.Namespace) -> int:
+    from splinemotion.view import play
+
+    result = Result.load(args.result)
+    shown = play(result, args.fps, args.loops, open_browser=not args.no_browser)
+    print(f"played {shown} frames of {args.result}")
+    return 0
+
+
 def cmd_verify(args: argparse.Namespace) -> int:
     result = Result.load(args.result)
     tolerances = Tolerances(args.angle_tolerance, args.velocity_tolerance,
@@ -259,6 +268,16 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--max-seconds", type=float, default=20.0,
                      help="at most this much of the motion (default 20 s)")
     sub.set_defaults(run=cmd_animate)
+
+    sub = commands.add_parser("view", help="play a trajectory.npz in the browser (meshcat, the "
+                              "URDF's meshes) beside the retargeted motion it tracks; needs "
+                              "pip install 'splinemotion[view]'")
+    sub.add_argument("result", help="trajectory.npz")
+    sub.add_argument("--fps", type=float, default=30.0)
+    sub.add_argument("--loops", type=int, default=3, help="times to play it")
+    sub.add_argument("--no-browser", action="store_true",
+                     help="do not open a browser tab (the URL is printed)")
+    sub.set_defaults(run=cmd_view)
 
     sub = commands.add_parser("verify", help="re-check a trajectory.npz densely; exit 1 when "
                               "a limit is exceeded")

@@ -75,7 +75,7 @@ class Problem:
                  settings: OptimizationSettings, hand_frames=None, hand_positions=None,
                  collision: CollisionModel | None = None, initial: Spline | None = None,
                  frozen: np.ndarray | None = None):
-        if settings.hessian not in ("auto", "objective", "exact"):
+        if settings.hessian not in ("auto", "objective", "exact", "lbfgs"):
             raise UserError("optimization.hessian must be 'auto', 'objective' or 'exact', got "
                             f"{settings.hessian!r}")
         if settings.velocity_mode not in ("guaranteed", "knots"):
@@ -162,6 +162,8 @@ class Problem:
                    "ipopt.acceptable_tol": 1e-4, "ipopt.sb": "yes",
                    "jac_g": ca.Function("nlp_jac_g", [x, ca.MX.sym("p", 0)],
                                         [nlp["g"], ca.vertcat(*jacobian)])}
+        if hessian == "lbfgs":
+            options["ipopt.hessian_approximation"] = "limited-memory"
         if hessian == "objective":
             # the objective's Hessian only (exact for objective 12, a quadratic): IPOPT then
             # never differentiates the dynamics twice, the bulk of an exact Hessian's cost

@@ -1,0 +1,78 @@
+"""The interactive 3D view: Pinocchio's MeshcatVisualizer in a browser, with the URDF's visual
+meshes, plays the robot executing a result beside the same robot posed with the retargeted
+motion it tracks (1.2 m to its left). Needs the ``view`` extra (``meshcat``)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from splinemotion import bspline
+from splinemotion.errors import UserError
+from splinemotion.result import Result
+from splinemotion.robot import Robot, robots_directory
+from splinemotion.verify import robot_of
+
+REFERENCE_OFFSET = np.array([0.0, 1.2, 0.0])  # m: where the reference robot stands
+
+
+def visual_model(robot: Robot) -> pin.GeometryModel:
+    """The URDF's visual meshes on the robot's reduced model (locked joints merged)."""
+    root = robots_directory()
+    full = robot.full_model
+    geometry = pin.buildGeomFromUrdf(full, str(root / robot.spec.urdf), pin.GeometryType.VISUAL,
+                                     package_dirs=[str(root.parent.parent)])
+    locked = [full.getJointId(n) for n in robot.locked_joint_names]
+    _, geometry = pin.buildReducedModel(full, geometry, locked, robot.reference_configuration)
+    return geometry
+
+
+def open_view(result: Result, open_browser: bool = True):
+    """Both robots loaded in one meshcat viewer; returns (viewer, result visualizer,
+    reference visualizer)."""
+    try:
+        from pinocchio.visualize import MeshcatVisualizer
+    except ImportError as exc:  # pinocchio's module imports meshcat lazily
+        raise UserError(f"the 3D view needs meshcat: pip install 'splinemotion[view]' ({exc})") \
+            from None
+    try:
+        import meshcat
+    except ImportError:
+        raise UserError("the 3D view needs meshcat: pip install 'splinemotion[view]'") from None
+    robot = robot_of(result)
+    geometry = visual_model(robot)
+    viewer = meshcat.Visualizer()
+    if open_browser:
+        viewer.open()
+    visualizers = []
+    for name in ("result", "reference"):
+        viz = MeshcatVisualizer(robot.model, geometry, geometry)
+        viz.initViewer(viewer=viewer)
+        viz.loadViewerModel(rootNodeName=name)
+        visualizers.append(viz)
+    placement = np.eye(4)
+    placement[:3, 3] = REFERENCE_OFFSET
+    viewer["reference"].set_transform(placement)
+    return viewer, visualizers[0], visualizers[1]
+
+
+def play(result: Result, fps: float = 30.0, loops: int = 1, open_browser: bool = True,
+         realtime: bool = True) -> int:
+    """Play the result (and its reference) ``loops`` times; returns the frames shown."""
+    viewer, generated, reference = open_view(result, open_browser)
+    spline = result.spline
+    times = np.arange(spline.start_time, spline.end_time + 1e-9, 1.0 / fps)
+    curve = spline.evaluate(times)
+    target = bspline.resample(result.reference_time, result.reference_angles, times)
+    shown = 0
+    for _ in range(loops):
+        began = time.monotonic()
+        for n, t in enumerate(times):
+            if realtime:
+                time.sleep(max(0.0, began + (t - times[0]) - time.monotonic()))
+            generated.display(curve[n])
+            reference.display(target[n])
+            shown += 1
+    return shown
