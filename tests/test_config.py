@@ -14,6 +14,11 @@ from splinemotion.result import Result
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def cli(*args):
+    return subprocess.run([sys.executable, "-m", "splinemotion.cli", *map(str, args)],
+                          capture_output=True, text=True)
+
+
 def write(tmp_path, text):
     path = tmp_path / "run.yaml"
     path.write_text(text)
@@ -58,8 +63,7 @@ def test_shipped_configs_load():
 
 def test_run_writes_result_and_report(tmp_path):
     config = write(tmp_path, GOOD)
-    out = subprocess.run([sys.executable, "-m", "splinemotion.cli", "run", str(config)],
-                         capture_output=True, text=True)
+    out = cli("run", config)
     assert out.returncode == 0, out.stdout + out.stderr
     assert "every limit holds at 1 kHz" in out.stdout
     report = json.loads((tmp_path / "out" / "report.json").read_text())
@@ -69,9 +73,7 @@ def test_run_writes_result_and_report(tmp_path):
     result = Result.load(tmp_path / "out" / "trajectory.npz")
     assert set(report["hand_error_m"]) == set(result.hand_frames) and result.hand_frames
     assert all(0 < e["rms"] <= e["max"] < 0.5 for e in report["hand_error_m"].values())
-    check = subprocess.run([sys.executable, "-m", "splinemotion.cli", "verify",
-                            str(tmp_path / "out" / "trajectory.npz")], capture_output=True,
-                           text=True)
+    check = cli("verify", tmp_path / "out" / "trajectory.npz")
     assert check.returncode == 0, check.stdout
 
 
@@ -81,8 +83,7 @@ def test_run_says_when_limits_are_not_met(tmp_path):
     config = write(tmp_path, "robot: talos\nmotion: {bvh: bundled, duration: 1.5}\n"
                              "limits: {torque_scale: 0.3}\ncollision: none\noutput: out\n"
                              "plots: false\n")
-    out = subprocess.run([sys.executable, "-m", "splinemotion.cli", "run", str(config)],
-                         capture_output=True, text=True)
+    out = cli("run", config)
     assert out.returncode == 1, out.stdout + out.stderr
     assert "limits NOT met" in out.stdout and "torque" in out.stdout
     assert (tmp_path / "out" / "trajectory.npz").exists()
@@ -92,8 +93,7 @@ def test_stream_run_holds_every_limit(tmp_path):
     config = write(tmp_path, "robot: talos\nmotion: {bvh: bundled, duration: 1.5}\n"
                              "approach: stream\nstream: {limiter: joint}\noutput: out\n"
                              "plots: false\n")
-    out = subprocess.run([sys.executable, "-m", "splinemotion.cli", "run", str(config)],
-                         capture_output=True, text=True)
+    out = cli("run", config)
     assert out.returncode == 0, out.stdout + out.stderr
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["approach"] == "stream" and report["limits_at_1kHz"]["passed"]

@@ -35,7 +35,7 @@ from splinemotion.robot import Robot
 from splinemotion.verify import sample_times, torques
 
 GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-AUTO_OBJECTIVE_ITERATIONS = 150  # "auto" Hessian: switch to the exact one after these
+AUTO_OBJECTIVE_ITERATIONS = 150  # "auto" Hessian: switch to L-BFGS after these
 
 
 @dataclass
@@ -50,7 +50,9 @@ class OptimizationSettings:
     hand_stride: int = 4
     fixed_end: bool = False
     # "objective": the objective's Hessian only (cheap iterations); "exact": with the
-    # dynamics' curvature; "auto": objective first, exact from there if it stalls
+    # dynamics' curvature; "lbfgs": IPOPT's limited-memory quasi-Newton; "auto": objective
+    # first, L-BFGS from there if it stalls (2-4x faster than the exact fallback on the hard
+    # clips, bench/README.md)
     hessian: str = "auto"
     lazy_rounds: int = 3  # re-solves adding the torque points the 1 kHz check flags
     lazy_tolerance: float = 1.005  # torque ratio that triggers adding a point
@@ -76,7 +78,8 @@ class Problem:
                  collision: CollisionModel | None = None, initial: Spline | None = None,
                  frozen: np.ndarray | None = None):
         if settings.hessian not in ("auto", "objective", "exact", "lbfgs"):
-            raise UserError("optimization.hessian must be 'auto', 'objective' or 'exact', got "
+            raise UserError("optimization.hessian must be 'auto', 'objective', 'exact' or "
+                            "'lbfgs', got "
                             f"{settings.hessian!r}")
         if settings.velocity_mode not in ("guaranteed", "knots"):
             raise UserError("optimization.velocity_mode must be 'guaranteed' or 'knots', got "
@@ -264,7 +267,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         if settings.hessian == "auto":
             x, stats, elapsed = problem.solve(warm, "objective", AUTO_OBJECTIVE_ITERATIONS)
             if stats["return_status"] not in GOOD_STATUS:
-                x, stats, more = problem.solve(x, "exact")
+                x, stats, more = problem.solve(x, "lbfgs")
                 elapsed += more
         else:
             x, stats, elapsed = problem.solve(warm, settings.hessian)
