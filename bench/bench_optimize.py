@@ -1,10 +1,17 @@
 """Optimization approach speed on Talos (18 joints), CMU clips of about 5, 10 and 30 s.
 
     python bench/bench_optimize.py [--clips DIR] [--torque-scale 0.5] [--durations 5 10 30]
+    python bench/bench_optimize.py --drake [--durations 5 10 30]
 
 The 30 s motion is CMU 05_02, 05_05, 05_10 and 05_01 retargeted and played one after the
 other. Prints wall time, IPOPT iterations, time in function evaluations (IPOPT's own
 statistics), re-check rounds and the 1 kHz verifier's worst ratios.
+
+With ``--drake`` (pip ``drake``, the bench extra): the kinematic-only problem (objective 12,
+angle bounds, velocity bounds for all t, no torque, no collision) solved by ``optimize`` with
+``torque: false`` and by Drake's ``KinematicTrajectoryOptimization`` (a clamped cubic B-spline
+with as many control points, duration fixed, the same least-squares cost as a QP) with
+Clarabel, side by side with the time ratio.
 """
 
 from __future__ import annotations
@@ -41,13 +48,66 @@ def motion_of(robot, clips: Path, duration: float):
     return np.concatenate(times), np.concatenate(angles)
 
 
+def drake_kinematic(robot, times, angles, control_points: int):
+    """Drake's KinematicTrajectoryOptimization on the kinematic-only problem; returns the
+    solve's wall time, success and the RMS tracking error of its curve."""
+    from pydrake.planning import KinematicTrajectoryOptimization
+    from pydrake.solvers import ClarabelSolver
+    from scipy.interpolate import BSpline
+
+    duration = times[-1] - times[0]
+    trajopt = KinematicTrajectoryOptimization(robot.n_joints, control_points, 4, duration)
+    prog = trajopt.get_mutable_prog()
+    trajopt.AddDurationConstraint(duration, duration)
+    trajopt.AddPositionBounds(robot.position_lower, robot.position_upper)
+    trajopt.AddVelocityBounds(-robot.velocity_limit, robot.velocity_limit)
+    s = (times - times[0]) / duration
+    knots = np.array(trajopt.basis().knots())
+    design = BSpline.design_matrix(np.clip(s, 0.0, 1.0 - 1e-12), knots, 3).toarray()
+    points = trajopt.control_points()  # (J, K) decision variables
+    gram = 2.0 * design.T @ design
+    for j in range(robot.n_joints):  # |B p_j - theta_j|^2 as a convex quadratic cost
+        prog.AddQuadraticCost(gram, -2.0 * design.T @ angles[:, j], angles[:, j] @ angles[:, j],
+                              points[j, :], is_convex=True)
+    started = time.perf_counter()
+    result = ClarabelSolver().Solve(prog)
+    wall = time.perf_counter() - started
+    curve = trajopt.ReconstructTrajectory(result)
+    values = np.array([curve.value(t - times[0]).ravel() for t in times])
+    return wall, result.is_success(), float(np.sqrt(((values - angles) ** 2).mean()))
+
+
+def compare_with_drake(robot, clips: Path, durations) -> None:
+    print(f"{'motion s':>9}{'ours s':>9}{'status':>18}{'RMS rad':>9}{'Drake s':>9}{'ok':>4}"
+          f"{'RMS rad':>9}{'ours/Drake':>11}")
+    settings = OptimizationSettings(torque=False)
+    for duration in durations:
+        times, angles = motion_of(robot, clips, duration)
+        started = time.perf_counter()
+        spline, report = optimize(robot, times, angles, settings)
+        ours = time.perf_counter() - started
+        error = np.sqrt(((spline.evaluate(times) - angles) ** 2).mean())
+        drake_s, ok, drake_error = drake_kinematic(robot, times, angles,
+                                                   spline.control_points.shape[0])
+        print(f"{times[-1] - times[0]:>9.2f}{ours:>9.3f}{report.status[:17]:>18}{error:>9.4f}"
+              f"{drake_s:>9.3f}{'yes' if ok else 'no':>4}{drake_error:>9.4f}"
+              f"{ours / drake_s:>11.1f}", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
     parser.add_argument("--torque-scale", type=float, default=0.5)
     parser.add_argument("--durations", type=float, nargs="+", default=[5.0, 10.0, 30.0])
+    parser.add_argument("--drake", action="store_true",
+                        help="the kinematic-only problem, side by side with Drake")
     args = parser.parse_args()
     robot = load_robot("talos", torque_scale=args.torque_scale)
+    if args.drake:
+        print(f"machine: {platform.machine()}, 2 cores; python {platform.python_version()}; "
+              "kinematic-only problem (no torque, no collision)")
+        compare_with_drake(robot, Path(args.clips), args.durations)
+        return
     print(f"machine: {platform.machine()}, 2 cores; python {platform.python_version()}; "
           f"torque x {args.torque_scale}; settings: {OptimizationSettings()}")
     print(f"{'motion s':>9}{'wall s':>9}{'rounds':>7}{'iters':>7}{'f-eval s':>10}"

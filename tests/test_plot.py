@@ -51,3 +51,17 @@ def test_cli_writes_the_files(tmp_path):
             path = tmp_path / "figures" / f"{name}.{fmt}"
             assert path.exists() and path.stat().st_size > 1000
     assert not list((tmp_path / "figures").glob(".*"))  # no temporary files left
+
+
+def test_summary_page_states_the_hand_errors():
+    from splinemotion.verify import hand_errors
+
+    r, motion = robot("g1"), excerpt_motion("g1", 1.0)
+    spline = bspline.decompose_redundant(motion.times, motion.angles, 20)
+    res = Result.from_robot(r, spline, motion.times, motion.angles, motion.hand_frames,
+                            motion.hand_positions)
+    title = make_figures(res)["summary"]._suptitle.get_text()
+    errors = hand_errors(res)
+    assert set(errors) == set(motion.hand_frames)
+    for name, error in errors.items():
+        assert f"{name} {error['rms'] * 100:.1f} cm RMS" in title

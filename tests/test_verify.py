@@ -4,10 +4,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from conftest import robot
+from conftest import excerpt_motion, robot
+from splinemotion import bspline
 from splinemotion.bspline import Spline
+from splinemotion.dynamics import frame_placements
 from splinemotion.result import Result
-from splinemotion.verify import collision_model, verify
+from splinemotion.verify import collision_model, hand_errors, verify
 
 
 def constant_result(name, posture, duration=1.0, knot_period=0.1):
@@ -114,3 +116,17 @@ def test_collision_pairs_cross_an_arm_only():
     assert ("leg_left_3_link_0", "gripper_left_base_link_0") in names
     assert not any("leg" in a and "leg" in b for a, b in names)
     assert any("arm_left" in a + b and "arm_right" in a + b for a, b in names)
+
+
+def test_hand_errors_against_the_symbolic_forward_kinematics():
+    """Reference hands placed by the CasADi FK of the curve, then moved 1 cm: 1 cm RMS."""
+    rob, motion = robot("talos"), excerpt_motion("talos", 1.0)
+    spline = bspline.decompose_redundant(motion.times, motion.angles, 20)
+    frames = motion.hand_frames
+    fk = frame_placements(rob.model, frames)
+    hands = np.array([np.array(fk(q)[0]).T for q in spline.evaluate(motion.times)])
+    hands[:, 0, 2] += 0.01
+    result = Result.from_robot(rob, spline, motion.times, motion.angles, frames, hands)
+    errors = hand_errors(result)
+    assert errors[frames[0]]["rms"] == pytest.approx(0.01, abs=1e-9)
+    assert errors[frames[1]]["max"] < 1e-9

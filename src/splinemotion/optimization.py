@@ -35,7 +35,7 @@ from splinemotion.robot import Robot
 from splinemotion.verify import sample_times, torques
 
 GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-AUTO_OBJECTIVE_ITERATIONS = 150  # "auto" Hessian: switch to L-BFGS after these
+AUTO_OBJECTIVE_ITERATIONS = 60  # "auto" Hessian: switch to L-BFGS after these
 
 
 @dataclass
