@@ -207,5 +207,7 @@ def test_stream_rejects_bad_input_with_one_line_errors():
     stream.push(0.0, np.zeros(rob.n_joints))
     with pytest.raises(UserError, match="frame times must increase"):
         stream.push(0.0, np.zeros(rob.n_joints))
+    with pytest.raises(UserError, match="non-finite"):
+        stream.push(0.1, np.full(rob.n_joints, np.nan))
     with pytest.raises(UserError, match="at least one control-point period"):
         stream.finish()

@@ -91,7 +91,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
         motion = RetargetedMotion.load(args.input)
         robot = load_robot(motion.robot, joints=motion.joint_names,
                            velocity_scale=args.velocity_scale, torque_scale=args.torque_scale)
-    else:  # frames retargeted one by one (per-frame IK) before they are streamed
+    else:  # the clip is retargeted (per-frame IK) first, then its frames are streamed
         robot = load_robot(args.robot, velocity_scale=args.velocity_scale,
                            torque_scale=args.torque_scale)
         motion = retarget(load_clip(args.input, args.start, args.duration,
@@ -221,8 +221,9 @@ def parser() -> argparse.ArgumentParser:
     sub = commands.add_parser("stream", help="the real-time approach: frames pushed one by one "
                               "through the online limits; commands as CSV, the final curve as "
                               "trajectory.npz")
-    sub.add_argument("input", nargs="?", help="BVH clip (retargeted frame by frame) or a "
-                     f"motion.npz from 'retarget' (default: the bundled {DEFAULT_CLIP})")
+    sub.add_argument("input", nargs="?", help="BVH clip (retargeted first, then streamed frame "
+                     "by frame) or a motion.npz from 'retarget' (default: the bundled "
+                     f"{DEFAULT_CLIP})")
     sub.add_argument("--robot", default="talos", help="for a BVH input: one of "
                      + ", ".join(sorted(ROBOTS)))
     sub.add_argument("--start", type=float, default=0.0, help="BVH excerpt start (s)")

@@ -188,6 +188,8 @@ class Stream:
         if angles.shape != (self.robot.n_joints,):
             raise UserError(f"a frame has {angles.shape} angles, the robot controls "
                             f"{self.robot.n_joints} joints")
+        if not np.isfinite(angles).all() or not np.isfinite(time_s):
+            raise UserError(f"the frame at t={time_s} has non-finite values")
         parts = []
         if self._last is None:
             self._start = float(time_s)
