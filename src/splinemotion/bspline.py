@@ -160,9 +160,9 @@ def peak_velocities(control_points: np.ndarray, knot_period: float) -> np.ndarra
     u_star = -linear / safe
     v_vertex = ((c - a) - linear**2 / safe) / (2.0 * knot_period)
     inside = proper & (u_star > 0.0) & (u_star < 1.0)
-    candidates = np.stack([v_begin, v_end, np.where(inside, v_vertex, 0.0)])
-    pick = np.abs(candidates).argmax(axis=0)
-    return np.take_along_axis(candidates, pick[None], axis=0)[0]
+    ends = np.where(np.abs(v_end) > np.abs(v_begin), v_end, v_begin)  # ties: the first
+    vertex = np.where(inside, v_vertex, 0.0)
+    return np.where(np.abs(vertex) > np.abs(ends), vertex, ends)
 
 
 def derivative_control_points(control_points: np.ndarray, knot_period: float) -> np.ndarray:

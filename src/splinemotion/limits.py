@@ -159,6 +159,11 @@ class VelocityLimit:
                     allowed = np.clip(step, -self.limit * T, self.limit * T)
                     p[n] = self.angle.clamp(p[n] - fraction * (step - allowed))
             return
+        # the velocity over segment k-1 and at knot k stays in the hull of the derivative
+        # control points: when they are all within the limit, neither check can fire
+        hull = np.abs(np.diff(p[max(k - 1, 0) : k + 3], axis=0))
+        if (hull <= self.limit * T).all():
+            return
         if free is None or free[k + 2]:
             v = (p[k + 2] - p[k]) / (2.0 * T)
             over = np.abs(v) - self.limit
@@ -218,15 +223,20 @@ def _envelope(values: np.ndarray, slope: np.ndarray) -> np.ndarray:
 
 
 def _peak_and_parameter(p: np.ndarray, knot_period: float):
-    """Eq. (5) on one period (4 control points): signed peak velocity and its parameter u."""
-    peak = bspline.peak_velocities(p, knot_period)[0]
+    """Eq. (5) on one period (4 control points): signed peak velocity and its parameter u (as
+    ``bspline.peak_velocities``, for one segment, with the u of the chosen candidate)."""
     a, b, c, d = p
-    curvature, linear = -a + 3.0 * b - 3.0 * c + d, a - 2.0 * b + c
-    u = np.where(np.abs(curvature) > 1e-12, -linear / np.where(curvature == 0, 1.0, curvature),
-                 0.5)
     begin, end = (c - a) / (2.0 * knot_period), (d - b) / (2.0 * knot_period)
-    u = np.where(peak == begin, 0.0, np.where(peak == end, 1.0, np.clip(u, 0.0, 1.0)))
-    return peak, u
+    curvature, linear = -a + 3.0 * b - 3.0 * c + d, a - 2.0 * b + c
+    proper = np.abs(curvature) > 1e-12 * max(float(np.abs(p).max()), 1.0)
+    safe = np.where(proper, curvature, 1.0)
+    u_star = -linear / safe
+    vertex = np.where(proper & (u_star > 0.0) & (u_star < 1.0),
+                      ((c - a) - linear**2 / safe) / (2.0 * knot_period), 0.0)
+    later = np.abs(end) > np.abs(begin)  # ties: the first candidate
+    ends, u_ends = np.where(later, end, begin), np.where(later, 1.0, 0.0)
+    at_vertex = np.abs(vertex) > np.abs(ends)
+    return np.where(at_vertex, vertex, ends), np.where(at_vertex, u_star, u_ends)
 
 
 @dataclass
@@ -256,14 +266,13 @@ class TorqueLimit:
         """Evaluate M(q) and h(q, qd) = C qd + G at every knot and keep them for the pass."""
         model, data = self.robot.model, self.robot.data
         q, v, _ = self.knot_state(control_points)
-        masses, biases, gravities = [], [], []
-        for qk, vk in zip(q, v):
-            mass = pin.crba(model, data, qk)
-            masses.append(np.triu(mass) + np.triu(mass, 1).T)
-            biases.append(pin.nonLinearEffects(model, data, qk, vk).copy())
-            gravities.append(pin.computeGeneralizedGravity(model, data, qk).copy())
-        self._held = {"mass": np.array(masses), "bias": np.array(biases),
-                      "gravity": np.array(gravities)}
+        masses = np.array([pin.crba(model, data, qk) for qk in q])  # upper triangles
+        lower = np.tril_indices(q.shape[1], -1)
+        masses[:, lower[0], lower[1]] = masses[:, lower[1], lower[0]]
+        self._held = {
+            "mass": masses,
+            "bias": np.array([pin.nonLinearEffects(model, data, qk, vk) for qk, vk in zip(q, v)]),
+            "gravity": np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in q])}
 
     def _slow_down(self, p, k, fraction, free, limit) -> None:
         """Beyond the paper: where the velocity terms C(q, qd) qd push a joint over its limit
