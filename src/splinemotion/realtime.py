@@ -327,27 +327,26 @@ class Stream:
             rows = [(limit.name, limit.linearized(window, inside), weight)
                     for limit, weight in soft]
             window[3], relaxed = _solve(target, box, rows)
-            if self._excess(soft, window, inside) <= 0.0:
+            excess = self._excess(soft, window, inside)
+            if excess <= 0.0:
                 break
         else:
             solution = window[3].copy()
             window[3] = hold
-            excess = self._excess(soft, window, inside)
-            if excess <= 0.0:
-                low, high = 0.0, 1.0
+            if self._excess(soft, window, inside) <= 0.0:
+                low, high = 0.0, 1.0  # the previous point passes: back off towards it
                 for _ in range(5):
-                    window[3] = hold + 0.5 * (low + high) * (solution - hold)
+                    middle = 0.5 * (low + high)
+                    window[3] = hold + middle * (solution - hold)
                     if self._excess(soft, window, inside) <= 0.0:
-                        low = 0.5 * (low + high)
+                        low = middle
                     else:
-                        high = 0.5 * (low + high)
-                window[3] = hold + low * (solution - hold)
+                        high = middle
+                window[3], excess = hold + low * (solution - hold), 0.0
             else:  # even repeating the previous point breaks a limit: say so
                 window[3] = solution
                 relaxed = {"limit": "/".join(limit.name for limit, _ in soft),
-                           "where": "previous point infeasible",
-                           "relaxed_by": self._excess(soft, window, inside)}
-        excess = self._excess(soft, window, inside)
+                           "where": "previous point infeasible", "relaxed_by": excess}
         if relaxed is not None and excess > 0.0:
             self.status.relaxed.append({"time": final_at, **relaxed, "excess": excess})
 
