@@ -255,6 +255,7 @@ class TorqueLimit:
     name: str = "torque"
     holds: str = "at knots only, with M, C, G linearized at the knot (small spikes remain)"
     _held: dict = field(default_factory=dict, repr=False)
+    _last_online: tuple = field(default=(None, None, None), repr=False)
 
     def knot_state(self, control_points: np.ndarray):
         T = self.knot_period
@@ -355,11 +356,20 @@ class TorqueLimit:
             x[j] -= np.sign(tau[j]) * over[j] / slope
         window[3] = x
 
+    def _online_torques(self, window: np.ndarray, inside: bool):
+        """States and inverse dynamics at the online checks; the last evaluation is kept, as
+        the joint limiter re-checks a point and then linearizes at the same point."""
+        key = (window.tobytes(), inside)
+        if self._last_online[0] != key:
+            q, v, a = online_states(window, window[3], self._checks(inside))
+            model, data = self.robot.model, self.robot.data
+            tau = np.array([pin.rnea(model, data, q[n], v[n], a[n]) for n in range(len(q))])
+            self._last_online = (key, (q, v, a), tau)
+        return self._last_online[1], self._last_online[2]
+
     def online_excess(self, window: np.ndarray, inside: bool = True) -> float:
         """Largest |tau| / limit - 1 - ``online_tolerance`` at the online checks (<= 0: ok)."""
-        q, v, a = online_states(window, window[3], self._checks(inside))
-        model, data = self.robot.model, self.robot.data
-        tau = np.array([pin.rnea(model, data, q[n], v[n], a[n]) for n in range(len(q))])
+        _, tau = self._online_torques(window, inside)
         return float((np.abs(tau) / self.robot.torque_limit).max() - 1.0
                      - self.online_tolerance)
 
@@ -368,13 +378,11 @@ class TorqueLimit:
         newest point (rows scaled by the limit)."""
         model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit
         x0 = window[3]
-        checks = self._checks(inside)
-        q, v, a = online_states(window, x0, checks)
-        wq, wv, wa = checks.newest
+        (q, v, a), tau = self._online_torques(window, inside)
+        wq, wv, wa = self._checks(inside).newest
         n, J = q.shape
-        tau, partials = np.empty((n, J)), np.empty((n, 3, J, J))
-        for i in range(n):
-            tau[i] = pin.rnea(model, data, q[i], v[i], a[i])
+        partials = np.empty((n, 3, J, J))
+        for i in range(n):  # copied at once: Pinocchio returns views of its data
             partials[i] = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
         dq, dv, mass = partials[:, 0], partials[:, 1], partials[:, 2]
         lower = np.tril_indices(J, -1)

@@ -159,6 +159,19 @@ class Robot:
             full[self.full_model.joints[self.full_model.getJointId(name)].idx_q] = value
         return full
 
+    def geometry(self, kind: pin.GeometryType, prepare=None) -> pin.GeometryModel:
+        """The URDF's visual or collision meshes on the reduced model (locked joints merged);
+        ``prepare(full_model, geometry)`` runs first on the full tree (e.g. SRDF pairs)."""
+        root = robots_directory()
+        geometry = pin.buildGeomFromUrdf(self.full_model, str(root / self.spec.urdf), kind,
+                                         package_dirs=[str(root.parent.parent)])
+        if prepare is not None:
+            prepare(self.full_model, geometry)
+        locked = [self.full_model.getJointId(n) for n in self.locked_joint_names]
+        _, geometry = pin.buildReducedModel(self.full_model, geometry, locked,
+                                            self.reference_configuration)
+        return geometry
+
     @property
     def reference_configuration(self) -> np.ndarray:
         q = pin.neutral(self.full_model)

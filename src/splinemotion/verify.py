@@ -262,15 +262,13 @@ def collision_model(robot: Robot) -> tuple[pin.GeometryModel, list[tuple[str, st
     """Reduced collision model with the pairs worth checking: each arm's geometry against
     everything not on that arm (body and other arm), minus the SRDF's disabled pairs, pairs
     on adjacent links, and pairs that touch in almost every posture (returned)."""
-    spec, root = robot.spec, robots_directory()
-    full = robot.full_model
-    geom = pin.buildGeomFromUrdf(full, str(root / spec.urdf), pin.GeometryType.COLLISION,
-                                 package_dirs=[str(root.parent.parent)])
-    geom.addAllCollisionPairs()
-    if spec.srdf is not None:
-        pin.removeCollisionPairs(full, geom, str(root / spec.srdf), False)
-    locked = [full.getJointId(n) for n in robot.locked_joint_names]
-    _, geom = pin.buildReducedModel(full, geom, locked, robot.reference_configuration)
+    def pairs_of_the_srdf(full: pin.Model, geometry: pin.GeometryModel) -> None:
+        geometry.addAllCollisionPairs()
+        if robot.spec.srdf is not None:
+            pin.removeCollisionPairs(full, geometry, str(robots_directory() / robot.spec.srdf),
+                                     False)
+
+    geom = robot.geometry(pin.GeometryType.COLLISION, pairs_of_the_srdf)
     model = robot.model
     arms = [subtree(model, r) for r in arm_roots(robot)]
     objects = geom.geometryObjects

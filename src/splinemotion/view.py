@@ -12,7 +12,7 @@ import pinocchio as pin
 from splinemotion import bspline
 from splinemotion.errors import UserError
 from splinemotion.result import Result
-from splinemotion.robot import Robot, robots_directory
+from splinemotion.robot import Robot
 from splinemotion.verify import robot_of
 
 REFERENCE_OFFSET = np.array([0.0, 1.2, 0.0])  # m: where the reference robot stands
@@ -20,13 +20,7 @@ REFERENCE_OFFSET = np.array([0.0, 1.2, 0.0])  # m: where the reference robot sta
 
 def visual_model(robot: Robot) -> pin.GeometryModel:
     """The URDF's visual meshes on the robot's reduced model (locked joints merged)."""
-    root = robots_directory()
-    full = robot.full_model
-    geometry = pin.buildGeomFromUrdf(full, str(root / robot.spec.urdf), pin.GeometryType.VISUAL,
-                                     package_dirs=[str(root.parent.parent)])
-    locked = [full.getJointId(n) for n in robot.locked_joint_names]
-    _, geometry = pin.buildReducedModel(full, geometry, locked, robot.reference_configuration)
-    return geometry
+    return robot.geometry(pin.GeometryType.VISUAL)
 
 
 def open_view(result: Result, open_browser: bool = True):
