@@ -1,6 +1,7 @@
 """Real-time approach: compute per control point, tracking and limits, against Ruckig.
 
     python bench/bench_realtime.py [--clips DIR] [--torque-scale 1.0] [--no-collision]
+                                   [--repeats 3]
 
 For every CMU clip on Talos (18 joints), the retargeted frames are pushed one by one through
 each limiter (``paper``, ``eq19``, ``joint``, ``joint`` without its stopping-continuation
@@ -80,6 +81,8 @@ def main() -> None:
     parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
     parser.add_argument("--torque-scale", type=float, default=1.0)
     parser.add_argument("--no-collision", action="store_true")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="runs per stream; the one with the lowest p99 is reported")
     args = parser.parse_args()
     robot = load_robot("talos", torque_scale=args.torque_scale)
     model = None if args.no_collision else default_model("talos")
@@ -99,7 +102,11 @@ def main() -> None:
         times, angles = motion.times, motion.angles
         for limiter, collision, look_ahead in limiters:
             settings = StreamSettings(limiter=limiter, look_ahead=look_ahead)
-            stream, _ = stream_motion(robot, times, angles, settings, collision)
+            # the same (deterministic) stream several times: the machine's noise only adds
+            # time, so the run with the lowest p99 is reported
+            streams = [stream_motion(robot, times, angles, settings, collision)[0]
+                       for _ in range(args.repeats)]
+            stream = min(streams, key=lambda s: np.percentile(s.status.step_seconds, 99))
             spline = stream.spline
             result = Result.from_robot(robot, spline, times, angles, collision_model=collision)
             summary = verify(result, 1000.0).summary()

@@ -10,8 +10,16 @@ from conftest import excerpt_motion, robot
 from splinemotion import bspline
 from splinemotion.collision import Evaluator, default_model
 from splinemotion.errors import UserError
-from splinemotion.limits import online_checks, online_states
-from splinemotion.realtime import Stream, StreamSettings, knot_period, stream_motion
+from splinemotion.limits import Rows, online_checks, online_states
+from splinemotion.realtime import (
+    COLLISION_SLACK_WEIGHT,
+    TORQUE_SLACK_WEIGHT,
+    Stream,
+    StreamSettings,
+    knot_period,
+    nearest_point,
+    stream_motion,
+)
 from splinemotion.result import Result
 from splinemotion.robot import load_robot
 from splinemotion.verify import verify
@@ -168,6 +176,55 @@ def test_torque_rows_are_the_linearized_inverse_dynamics():
     np.testing.assert_allclose(rows.A @ x0 + margin - rows.upper, scaled_torques(x0),
                                atol=1e-12)
     np.testing.assert_allclose(rows.upper - rows.lower, 2 * margin)
+
+
+def test_secant_rows_are_exact_at_both_points_of_the_step():
+    """Broyden's update: after a step x0 -> x1 the rows reproduce pinocchio.rnea at x1 and
+    still at x0 (the secant condition), without new derivatives."""
+    rob = robot("talos")
+    stream = Stream(rob)
+    rng = np.random.default_rng(5)
+    window = (0.5 * (rob.position_lower + rob.position_upper)
+              + rng.normal(0.0, 0.05, (4, rob.n_joints)))
+    checks = online_checks(True, stream.torque.online_points, True, stream.knot_period)
+
+    def scaled_torques(x):
+        q, v, a = online_states(window, x, checks)
+        return np.concatenate([pin.rnea(rob.model, rob.data, q[n], v[n], a[n])
+                               for n in range(len(q))]) / np.tile(rob.torque_limit, len(q))
+
+    x0 = window[3].copy()
+    exact = stream.torque.linearized(window, True)
+    x1 = x0 + rng.normal(0.0, 0.05, rob.n_joints)
+    window[3] = x1
+    secant = stream.torque.linearized(window, True, secant=True)
+    margin = stream.torque.online_margin
+    for x in (x0, x1):
+        np.testing.assert_allclose(secant.A @ x + margin - secant.upper, scaled_torques(x),
+                                   atol=1e-10)
+    # the exact rows at x0 miss the torque at x1 (the update is needed)
+    assert np.abs(exact.A @ x1 + margin - exact.upper - scaled_torques(x1)).max() > 1e-3
+
+
+def test_joint_limiter_qp_relaxes_the_lighter_limit_and_says_where():
+    box = Rows(None, np.full(2, -2.0), np.full(2, 2.0), [])
+    target = np.array([1.0, 1.0])
+    # feasible: the projection of the target on x0 + x1 <= 0, nothing relaxed
+    half = Rows(np.array([[1.0, 1.0]]), np.array([-np.inf]), np.array([0.0]), ["j"])
+    x, _, relaxed = nearest_point(target, box, [("torque", half, TORQUE_SLACK_WEIGHT)])
+    np.testing.assert_allclose(x, [0.0, 0.0], atol=1e-5)
+    assert relaxed is None
+    # x0 <= -1 (torque) against x0 >= 1 (collision, 100 x heavier): the torque row gives
+    torque = Rows(np.array([[1.0, 0.0]]), np.array([-np.inf]), np.array([-1.0]), ["arm"])
+    clear = Rows(np.array([[1.0, 0.0]]), np.array([1.0]), np.array([np.inf]), ["pair"])
+    x, _, relaxed = nearest_point(target, box, [("torque", torque, TORQUE_SLACK_WEIGHT),
+                                         ("collision", clear, COLLISION_SLACK_WEIGHT)])
+    # min (x0 - 1)^2/2 + w_t (x0 + 1)^2/2 + w_c (x0 - 1)^2/2
+    w_t, w_c = TORQUE_SLACK_WEIGHT, COLLISION_SLACK_WEIGHT
+    x0 = (1.0 + w_c - w_t) / (1.0 + w_t + w_c)
+    np.testing.assert_allclose(x, [x0, 1.0], atol=1e-6)
+    assert relaxed["limit"] == "torque" and relaxed["where"] == "arm"
+    assert relaxed["relaxed_by"] == pytest.approx(x0 + 1.0, abs=1e-6)
 
 
 def test_online_checks_place_the_newest_point_by_eq_1():

@@ -16,7 +16,9 @@ Every limit has the same small interface:
   point) there is no segment yet and only its first knot (``u = 1`` of the window) counts;
 - ``linearized(window, inside)``: the same limit as rows ``lower <= A @ x <= upper`` on the
   newest point ``x`` (``A`` None: bounds on ``x`` itself), linearized at ``window[3]``; the
-  real-time joint limiter stacks every limit's rows into one QP.
+  real-time joint limiter stacks every limit's rows into one QP. Torque and collision also
+  take ``secant=True``: rows for a nearby point of the same window, where a limit may update
+  its previous linearization instead of evaluating derivatives again.
 
 Knot ``k`` is the start of segment ``k``; it is centred on control point ``k + 1``.
 """
@@ -83,6 +85,11 @@ def online_checks(inside: bool, count: int, look_ahead: bool, knot_period: float
         fixed.append(np.vstack(rows_d))
         newest.append(np.concatenate(x_d))
     return OnlineChecks(np.array(fixed), np.array(newest), segment)
+
+
+@functools.cache
+def _lower(size: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.tril_indices(size, -1)
 
 
 def online_states(window: np.ndarray, x: np.ndarray, checks) -> np.ndarray:
@@ -255,7 +262,8 @@ class TorqueLimit:
     name: str = "torque"
     holds: str = "at knots only, with M, C, G linearized at the knot (small spikes remain)"
     _held: dict = field(default_factory=dict, repr=False)
-    _last_online: tuple = field(default=(None, None, None), repr=False)
+    _last_online: tuple = field(default=(None, None), repr=False)
+    _last_linear: tuple | None = field(default=None, repr=False)
 
     def knot_state(self, control_points: np.ndarray):
         T = self.knot_period
@@ -356,43 +364,65 @@ class TorqueLimit:
             x[j] -= np.sign(tau[j]) * over[j] / slope
         window[3] = x
 
-    def _online_torques(self, window: np.ndarray, inside: bool):
-        """States and inverse dynamics at the online checks; the last evaluation is kept, as
-        the joint limiter re-checks a point and then linearizes at the same point."""
+    def _online_torques(self, window: np.ndarray, inside: bool) -> np.ndarray:
+        """tau (n, J) at the online checks; the last evaluation is kept (the joint limiter
+        re-checks a point, then updates its rows there)."""
         key = (window.tobytes(), inside)
         if self._last_online[0] != key:
             q, v, a = online_states(window, window[3], self._checks(inside))
             model, data = self.robot.model, self.robot.data
-            tau = np.array([pin.rnea(model, data, q[n], v[n], a[n]) for n in range(len(q))])
-            self._last_online = (key, (q, v, a), tau)
-        return self._last_online[1], self._last_online[2]
+            self._last_online = (key, np.array([pin.rnea(model, data, q[n], v[n], a[n])
+                                                for n in range(len(q))]))
+        return self._last_online[1]
 
     def online_excess(self, window: np.ndarray, inside: bool = True) -> float:
         """Largest |tau| / limit - 1 - ``online_tolerance`` at the online checks (<= 0: ok)."""
-        _, tau = self._online_torques(window, inside)
-        return float((np.abs(tau) / self.robot.torque_limit).max() - 1.0
-                     - self.online_tolerance)
+        return float((np.abs(self._online_torques(window, inside))
+                      / self.robot.torque_limit).max() - 1.0 - self.online_tolerance)
 
-    def linearized(self, window: np.ndarray, inside: bool = True) -> Rows:
+    def linearized(self, window: np.ndarray, inside: bool = True,
+                   secant: bool = False) -> Rows:
         """|tau| <= ``online_margin`` x limit at the online checks, tau linearized in the
-        newest point (rows scaled by the limit)."""
-        model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit
-        x0 = window[3]
-        (q, v, a), tau = self._online_torques(window, inside)
-        wq, wv, wa = self._checks(inside).newest
-        n, J = q.shape
-        partials = np.empty((n, 3, J, J))
-        for i in range(n):  # copied at once: Pinocchio returns views of its data
-            partials[i] = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
-        dq, dv, mass = partials[:, 0], partials[:, 1], partials[:, 2]
-        lower = np.tril_indices(J, -1)
-        mass[:, lower[0], lower[1]] = mass[:, lower[1], lower[0]]  # upper triangle filled
-        slope = (wq[:, None, None] * dq + wv[:, None, None] * dv
-                 + wa[:, None, None] * mass) / limit[:, None]
+        newest point (rows scaled by the limit). With ``secant``, the previous call's Jacobian
+        is corrected along the step from its point to ``window[3]`` (Broyden's rank-one
+        update: exact for the torque change along that step) instead of evaluated again."""
+        limit, x0 = self.robot.torque_limit, window[3].copy()
+        previous = self._last_linear
+        if secant and previous is not None and previous[0] == inside:
+            _, x_prev, slope, scaled_prev = previous
+            scaled = self._online_torques(window, inside) / limit
+            step = x0 - x_prev
+            norm = float(step @ step)
+            if norm > 0.0:
+                miss = scaled - scaled_prev - slope @ step  # (n, J)
+                slope = slope + miss[:, :, None] * (step / norm)
+        else:
+            scaled, slope = self._derivatives(window, inside)
+        self._last_linear = (inside, x0, slope, scaled)
+        n, J = scaled.shape
         A = slope.reshape(n * J, J)
-        offset = (tau / limit).ravel() - A @ x0
+        offset = scaled.ravel() - A @ x0
         bound = self.online_margin
         return Rows(A, -bound - offset, bound - offset, list(self.robot.joint_names) * n)
+
+    def _derivatives(self, window: np.ndarray, inside: bool):
+        """tau / limit (n, J) and its derivative in the newest point (n, J, J) at every
+        online check, from Pinocchio's RNEA derivatives (which fill ``data.tau`` too)."""
+        model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit
+        checks = self._checks(inside)
+        q, v, a = online_states(window, window[3], checks)
+        n, J = q.shape
+        partials, tau = np.empty((n, 3, J, J)), np.empty((n, J))
+        for i in range(n):  # copied at once: Pinocchio returns views of its data
+            partials[i] = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
+            tau[i] = data.tau
+        self._last_online = ((window.tobytes(), inside), tau)
+        mass = partials[:, 2]
+        lower = _lower(J)
+        mass[:, lower[0], lower[1]] = mass[:, lower[1], lower[0]]  # upper triangle filled
+        weights = checks.newest.T[:, None, :]  # (n, 1, 3): q, v, a
+        slope = (weights @ partials.reshape(n, 3, J * J)).reshape(n, J, J)
+        return tau / limit, slope / limit[:, None]
 
     def torques(self, control_points: np.ndarray) -> np.ndarray:
         """tau at every knot with the held M and h, shape (K-2, J)."""
@@ -599,7 +629,9 @@ class CollisionLimit:
         return float(-self.evaluator.clearances(fixed + weight[:, None] * window[3],
                                                 candidates).min())
 
-    def linearized(self, window: np.ndarray, inside: bool = True) -> Rows:
+    def linearized(self, window: np.ndarray, inside: bool = True,
+                   secant: bool = False) -> Rows:
         """clearance >= 0 for every pair closer than ``activation`` at the checked postures
-        (and the stopping continuation), linearized in the newest point."""
+        (and the stopping continuation), linearized in the newest point (always afresh: the
+        pairs near contact change from one point to the next, ``secant`` is ignored)."""
         return self._rows(window, inside, self.look_ahead, self.activation)

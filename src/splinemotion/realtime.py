@@ -23,14 +23,18 @@ Limiters:
 - ``joint``: beyond the paper (its open problems 1 and 2): one small QP over all joints of the
   newest point, the distance to the incoming point as objective, angle and velocity as bounds,
   torque at ``torque_points`` parameters of the completed segment and every nearby collision
-  pair (and the stopping continuation) as linearized rows, re-linearized at the solution
-  until the nonlinear check passes. When the rows leave no room, angle and velocity stay hard
-  and the torque (then collision) rows are relaxed by the least amount (heavily weighted
-  slacks): the status says where.
+  pair (and the stopping continuation) as linearized rows. The rows are linearized where the
+  curve would go on at its present velocity, then corrected along each QP step (a secant
+  update: no new derivatives) and re-solved; a point is accepted only when the nonlinear
+  check passes, else it backs off towards the previous point (which its own continuation
+  made safe to repeat). When the rows leave no room, angle and velocity stay hard and the
+  torque (then collision) rows give the least (DAQP's weighted soft constraints): the status
+  says where.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -54,6 +58,12 @@ VELOCITY_CHECKS = ("hull", "knots")
 #: practice, collision above torque.
 TORQUE_SLACK_WEIGHT = 1e6
 COLLISION_SLACK_WEIGHT = 1e8
+#: A soft row counts as relaxed past this excess (DAQP's quadratic penalty lets a row give
+#: ~1e-6 even when the rows leave room).
+RELAXED = 1e-4
+SOFT, ACTIVE, LOWER = 8, 1, 2  # DAQP's constraint sense bits
+#: Nonlinear re-checks of the joint limiter's back-off (bisection towards the previous point)
+BACK_OFF_CHECKS = 3
 
 
 @dataclass
@@ -67,7 +77,7 @@ class StreamSettings:
     torque_points: int = 4  # parameters per segment where the joint limiter bounds torque
     collision_samples: int = 2  # parameters per segment checked for collision
     look_ahead: bool = True  # joint limiter: keep the stopping continuation feasible too
-    relinearizations: int = 2  # joint limiter: QP solves (each at the last solution)
+    relinearizations: int = 2  # joint limiter: QP solves (then secant-updated rows)
     collision: bool = False  # runs: limit the run's collision model too (slow with the default)
 
     def check(self) -> None:
@@ -110,7 +120,7 @@ class Commands:
 @dataclass
 class StreamStatus:
     control_points: int = 0
-    step_seconds: list[float] = field(default_factory=list)  # limiter time per control point
+    step_seconds: list[float] = field(default_factory=list)  # limiter + commands, per point
     relaxed: list[dict] = field(default_factory=list)  # joint limiter: rows it had to relax
     segment_lags: list[float] = field(default_factory=list)  # final_at - end, per segment
 
@@ -167,6 +177,9 @@ class Stream:
         self._start: float | None = None
         self._last: tuple[float, np.ndarray] | None = None
         self._emitted = 0  # drive samples sent
+        self._active: dict[str, np.ndarray] | None = None  # the joint limiter's last QP
+        self._hold_passes = False  # the next point may repeat this one (look-ahead checked)
+        self._drive_weights: dict[bytes, np.ndarray] = {}  # basis weights per drive grid
         self._finished = False
 
     # --- the stream ------------------------------------------------------------------------
@@ -277,7 +290,7 @@ class Stream:
                     rows.append(("collision", clear, COLLISION_SLACK_WEIGHT))
             if not rows:
                 break
-            x, _ = _solve(posture, box, rows)
+            x, _, _ = nearest_point(posture, box, rows)
         return x
 
     # --- limiting (Section 5.2) ------------------------------------------------------------
@@ -293,14 +306,15 @@ class Stream:
             for limit in self._paper_limits():
                 limit.online(window, inside)
         self._points.append(window[3].copy())
-        self.status.step_seconds.append(time.perf_counter() - tick)
         self.status.control_points = len(self._points)
-        if len(self._points) < 4:
-            return Commands.empty(self.robot.n_joints)
-        begin = self._start + (len(self._points) - 4) * self.knot_period
-        if not closing:  # the closing segment is final when the stream ends
-            self.status.segment_lags.append(final_at - (begin + self.knot_period))
-        return self._commands(begin, final_at)
+        commands = Commands.empty(self.robot.n_joints)
+        if len(self._points) >= 4:
+            begin = self._start + (len(self._points) - 4) * self.knot_period
+            if not closing:  # the closing segment is final when the stream ends
+                self.status.segment_lags.append(final_at - (begin + self.knot_period))
+            commands = self._commands(begin, final_at)
+        self.status.step_seconds.append(time.perf_counter() - tick)  # limiter + commands
+        return commands
 
     def _paper_limits(self) -> list:
         limits = [self.angle] + ([self.collision] if self.collision else []) + [self.velocity]
@@ -312,30 +326,31 @@ class Stream:
 
     def _joint_limiter(self, window: np.ndarray, inside: bool, target: np.ndarray,
                        final_at: float) -> None:
-        """The QP of the module docstring: linearized first at the previous point (repeating
-        it is feasible: its continuation was checked), then at its own solution; if the
-        nonlinear re-check still fails, the point backs off towards the previous one (by
-        bisection) until it passes."""
+        """The QP of the module docstring, linearized first where the curve would go on at
+        its present velocity (2 p2 - p1, in the box), then updated along each step (secant)
+        and re-solved; if the nonlinear re-check still fails, the point backs off towards the
+        previous one (repeating it is feasible: its continuation was checked)."""
         box = self.velocity.linearized(window, inside)  # angle and velocity: hard bounds
         soft = self._soft_limits()
-        hold = np.clip(window[2], box.lower, box.upper)
-        window[3] = np.clip(target, box.lower, box.upper)
-        if not soft or self._excess(soft, window, inside) <= 0.0:
+        if not soft:
+            window[3] = np.clip(target, box.lower, box.upper)
             return
-        window[3], relaxed = hold, None
-        for _ in range(self.settings.relinearizations):
-            rows = [(limit.name, limit.linearized(window, inside), weight)
+        hold = np.clip(window[2], box.lower, box.upper)
+        window[3] = np.clip(2.0 * window[2] - window[1], box.lower, box.upper)
+        for solve in range(self.settings.relinearizations):
+            rows = [(limit.name, limit.linearized(window, inside, secant=solve > 0), weight)
                     for limit, weight in soft]
-            window[3], relaxed = _solve(target, box, rows)
+            window[3], self._active, relaxed = nearest_point(target, box, rows, self._active)
             excess = self._excess(soft, window, inside)
             if excess <= 0.0:
                 break
         else:
             solution = window[3].copy()
             window[3] = hold
-            if self._excess(soft, window, inside) <= 0.0:
-                low, high = 0.0, 1.0  # the previous point passes: back off towards it
-                for _ in range(5):
+            # repeating the previous point passes when its continuation was checked
+            if self._hold_passes or self._excess(soft, window, inside) <= 0.0:
+                low, high = 0.0, 1.0  # back off towards it
+                for _ in range(BACK_OFF_CHECKS):
                     middle = 0.5 * (low + high)
                     window[3] = hold + middle * (solution - hold)
                     if self._excess(soft, window, inside) <= 0.0:
@@ -349,6 +364,7 @@ class Stream:
                            "where": "previous point infeasible", "relaxed_by": excess}
         if relaxed is not None and excess > 0.0:
             self.status.relaxed.append({"time": final_at, **relaxed, "excess": excess})
+        self._hold_passes = inside and self.settings.look_ahead and excess <= 0.0
 
     @staticmethod
     def _excess(soft, window, inside) -> float:
@@ -367,9 +383,12 @@ class Stream:
             return Commands.empty(self.robot.n_joints)
         times = self._start + np.arange(first, first + count) / rate
         self._emitted += count
-        points = np.array(self._points[-4:])
-        u = np.clip((times - begin) / self.knot_period, 0.0, 1.0)
-        values = [bspline.basis_weights(u, d, self.knot_period) @ points for d in range(3)]
+        u = np.round(np.clip((times - begin) / self.knot_period, 0.0, 1.0), 12)
+        key = u.tobytes()  # the same drive grid in every segment when rate x period is whole
+        if key not in self._drive_weights:
+            self._drive_weights[key] = np.stack([bspline.basis_weights(u, d, self.knot_period)
+                                                 for d in range(3)])
+        values = self._drive_weights[key] @ np.array(self._points[-4:])
         return Commands(times, np.full(count, final_at), *values)
 
     def report(self) -> dict:
@@ -396,44 +415,68 @@ class Stream:
         return holds
 
 
-def _solve(target: np.ndarray, box: Rows, soft: list[tuple[str, Rows, float]]):
-    """min |x - target|^2 s.t. the box on x and the soft rows; when they leave no room, the
-    same with one weighted slack per row (angle and velocity stay hard). Returns x and, when
-    slacks were needed, which limit gave most, where and by how much."""
-    A = np.vstack([rows.A for _, rows, _ in soft])
-    lower = np.concatenate([rows.lower for _, rows, _ in soft])
-    upper = np.concatenate([rows.upper for _, rows, _ in soft])
-    J, m = len(target), len(lower)
-    x = _qp(np.eye(J), -target, A, np.concatenate([box.upper, upper]),
-            np.concatenate([box.lower, lower]))
-    if x is not None:
-        return x, None
-    # lower - s <= A x <= upper + s, s >= 0: each row's slack, weighted by its limit
-    weights = np.concatenate([np.full(len(rows.lower), w) for _, rows, w in soft])
-    has_upper, has_lower = np.isfinite(upper), np.isfinite(lower)
-    eye = np.eye(m)
-    rows = np.vstack([np.hstack([A[has_upper], -eye[has_upper]]),
-                      np.hstack([A[has_lower], eye[has_lower]])])
-    solution = _qp(np.diag(np.concatenate([np.ones(J), weights])),
-                   np.concatenate([-target, np.zeros(m)]), rows,
-                   np.concatenate([box.upper, np.full(m, np.inf), upper[has_upper],
-                                   np.full(has_lower.sum(), np.inf)]),
-                   np.concatenate([box.lower, np.zeros(m), np.full(has_upper.sum(), -np.inf),
-                                   lower[has_lower]]))
-    x, slack = solution[:J], solution[J:]
-    worst = int(np.argmax(slack))
-    names = [name for name, rows, _ in soft for _ in rows.lower]
-    labels = [label for _, rows, _ in soft for label in rows.labels]
-    return x, {"limit": names[worst], "where": labels[worst], "relaxed_by": float(slack[worst])}
+@functools.cache
+def _identity(size: int) -> np.ndarray:
+    return np.eye(size)
 
 
-def _qp(H, f, A, upper, lower):
-    """DAQP (dual active set, made for small dense QPs) on ``min x'Hx/2 + f'x`` with bounds on
-    the first variables, then the rows ``A``; None when infeasible."""
-    upper, lower = np.clip(upper, -1e30, 1e30), np.clip(lower, -1e30, 1e30)
-    sense = np.zeros(len(upper), dtype=np.int32)
-    x, _, flag, _ = daqp.solve(H, f, np.ascontiguousarray(A, float), upper, lower, sense)
-    return x if flag > 0 else None
+def nearest_point(target: np.ndarray, box: Rows, soft: list[tuple[str, Rows, float]],
+           warm: dict[str, np.ndarray] | None = None):
+    """min |x - target|^2 s.t. the box on x (hard: angle and velocity) and the soft rows,
+    each relaxed only when they leave no room, at a cost of its weight times the squared
+    excess (DAQP's soft constraints: one QP either way). Rows that cannot reach their bounds
+    anywhere in the box are left out (exact: the box holds). ``warm``: the active set of a
+    similar QP (per limit and row: +1 upper, -1 lower, 0 inactive) to start from. Returns x,
+    the active set, and, when a row had to give, which limit gave most, where and by how
+    much."""
+    centre, radius = 0.5 * (box.upper + box.lower), 0.5 * (box.upper - box.lower)
+    J = len(target)
+    kept = []
+    for _, rows, _ in soft:
+        middle, reach = rows.A @ centre, np.abs(rows.A) @ radius
+        kept.append(np.flatnonzero((middle + reach > rows.upper)
+                                   | (middle - reach < rows.lower)))
+    A = np.concatenate([rows.A[keep] for (_, rows, _), keep in zip(soft, kept)])
+    lower = np.concatenate([box.lower] + [rows.lower[keep]
+                                          for (_, rows, _), keep in zip(soft, kept)])
+    upper = np.concatenate([box.upper] + [rows.upper[keep]
+                                          for (_, rows, _), keep in zip(soft, kept)])
+    sense = np.full(len(lower), SOFT, np.int32)
+    sense[:J] = 0
+    if warm and all(len(warm.get(name, ())) == len(rows.lower) for name, rows, _ in soft):
+        start = np.concatenate([warm["box"]] + [warm[name][keep]
+                                                for (name, _, _), keep in zip(soft, kept)])
+        sense[start != 0] |= ACTIVE
+        sense[start < 0] |= LOWER
+    problem = (_identity(J), -target, A, np.minimum(upper, 1e30), np.maximum(lower, -1e30),
+               sense)
+    weights = {weight for (_, _, weight), keep in zip(soft, kept) if len(keep)}
+    if len(weights) <= 1:  # one weight: DAQP's setting (1 / rho_soft weighs a soft row)
+        x, _, flag, info = daqp.solve(*problem, rho_soft=1.0 / max(weights, default=1.0))
+    else:  # per-row weights need a workspace
+        model = daqp.Model()
+        model.setup(*problem)
+        rho = np.concatenate([np.ones(J)] + [np.full(len(keep), 1.0 / weight)
+                                             for (_, _, weight), keep in zip(soft, kept)])
+        model.soft_weights(rho_l=rho, rho_u=rho)
+        x, _, flag, info = model.solve()
+    if flag <= 0:
+        raise RuntimeError(f"DAQP failed on the joint limiter's QP (exit flag {flag})")
+    side = np.sign(info["lam"]).astype(np.int8)
+    values = A @ x
+    excess = np.maximum(values - upper[J:], lower[J:] - values)
+    active, relaxed, offset = {"box": side[:J]}, None, 0
+    for (name, rows, _), keep in zip(soft, kept):
+        active[name] = np.zeros(len(rows.lower), np.int8)
+        active[name][keep] = side[J + offset:J + offset + len(keep)]
+        part = excess[offset:offset + len(keep)]
+        offset += len(keep)
+        if len(part) and part.max() > RELAXED and (relaxed is None
+                                                   or part.max() > relaxed["relaxed_by"]):
+            worst = int(np.argmax(part))
+            relaxed = {"limit": name, "where": rows.labels[keep[worst]],
+                       "relaxed_by": float(part[worst])}
+    return x, active, relaxed
 
 
 def uniform_frame_period(times: np.ndarray) -> float | None:
