@@ -64,6 +64,8 @@ RELAXED = 1e-4
 SOFT, ACTIVE, LOWER = 8, 1, 2  # DAQP's constraint sense bits
 #: Nonlinear re-checks of the joint limiter's back-off (bisection towards the previous point)
 BACK_OFF_CHECKS = 3
+#: Linearized solves that project the stream's first posture onto the torque and collision rows
+START_SOLVES = 20
 
 
 @dataclass
@@ -77,7 +79,7 @@ class StreamSettings:
     torque_points: int = 4  # parameters per segment where the joint limiter bounds torque
     collision_samples: int = 2  # parameters per segment checked for collision
     look_ahead: bool = True  # joint limiter: keep the stopping continuation feasible too
-    relinearizations: int = 2  # joint limiter: QP solves (then secant-updated rows)
+    relinearizations: int = 1  # joint limiter: QP solves per point (later ones: secant rows)
     collision: bool = False  # runs: limit the run's collision model too (slow with the default)
 
     def check(self) -> None:
@@ -272,24 +274,29 @@ class Stream:
         model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit
         bound = self.torque.online_margin * limit
         box = self.angle.linearized(np.zeros((4, self.robot.n_joints)))
-        x = posture.copy()
-        for _ in range(5):
-            rows = []
+        x, binding = posture.copy(), set()  # a limit once violated keeps its rows
+        for _ in range(START_SOLVES):
+            rows, violated = [], False
             if self.settings.torque:
                 gravity = pin.computeGeneralizedGravity(model, data, x)
-                if (np.abs(gravity) > limit * (1.0 + self.torque.online_tolerance)).any():
+                over = (np.abs(gravity) > limit * (1.0 + self.torque.online_tolerance)).any()
+                if over or "torque" in binding:
                     slope = pin.computeGeneralizedGravityDerivatives(model, data, x)
                     offset = gravity - slope @ x
                     rows.append(("torque", Rows(slope, -bound - offset, bound - offset,
                                                 list(self.robot.joint_names)),
                                  TORQUE_SLACK_WEIGHT))
+                violated |= over
             if self.collision:
                 clear = self.collision.posture_rows(np.zeros((1, len(x))), np.ones(1), x,
                                                     self.collision.activation)
-                if (clear.A @ x < clear.lower).any():
+                over = bool((clear.A @ x < clear.lower).any())
+                if over or "collision" in binding:
                     rows.append(("collision", clear, COLLISION_SLACK_WEIGHT))
-            if not rows:
+                violated |= over
+            if not violated:
                 break
+            binding |= {name for name, _, _ in rows}
             x, _, _ = nearest_point(posture, box, rows)
         return x
 
@@ -348,7 +355,8 @@ class Stream:
             solution = window[3].copy()
             window[3] = hold
             # repeating the previous point passes when its continuation was checked
-            if self._hold_passes or self._excess(soft, window, inside) <= 0.0:
+            held = 0.0 if self._hold_passes else self._excess(soft, window, inside)
+            if held <= 0.0:
                 low, high = 0.0, 1.0  # back off towards it
                 for _ in range(BACK_OFF_CHECKS):
                     middle = 0.5 * (low + high)
@@ -358,8 +366,11 @@ class Stream:
                     else:
                         high = middle
                 window[3], excess = hold + low * (solution - hold), 0.0
-            else:  # even repeating the previous point breaks a limit: say so
-                window[3] = solution
+            else:  # even repeating the previous point breaks a limit: the lesser evil
+                if excess < held:
+                    window[3] = solution
+                else:
+                    excess = held
                 relaxed = {"limit": "/".join(limit.name for limit, _ in soft),
                            "where": "previous point infeasible", "relaxed_by": excess}
         if relaxed is not None and excess > 0.0:
