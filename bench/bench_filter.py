@@ -1,9 +1,12 @@
 """Filtering approach speed and quality on the CMU clips (Talos, 18 joints).
 
     python bench/bench_filter.py [--clips DIR] [--torque-scale 0.5] [--collision]
+                                 [--mode sweep|paper]
 
-Prints one row per clip: motion length, filter compute time and its split, milliseconds of
-compute per second of motion, and the 1 kHz verifier's worst ratios.
+Prints one markdown row per clip: motion length, filter compute time, milliseconds of compute
+per second of motion, points relaxed (sweep) or soft-limit passes (paper), the 1 kHz
+verifier's worst angle excess and velocity / torque ratios, the capsule model's least
+clearance (checked with or without the collision filter) and the RMS tracking error.
 """
 
 from __future__ import annotations
@@ -12,6 +15,8 @@ import argparse
 import platform
 import time
 from pathlib import Path
+
+import numpy as np
 
 from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
@@ -29,32 +34,35 @@ def main() -> None:
     parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
     parser.add_argument("--torque-scale", type=float, default=1.0)
     parser.add_argument("--collision", action="store_true")
+    parser.add_argument("--mode", default="sweep", choices=("sweep", "paper"))
     args = parser.parse_args()
     robot = load_robot("talos", torque_scale=args.torque_scale)
-    model = default_model("talos") if args.collision else None
+    model = default_model("talos")
     print(f"machine: {platform.processor() or platform.machine()}, python "
-          f"{platform.python_version()}; torque x {args.torque_scale}, collision "
-          f"{'on' if args.collision else 'off'}")
-    print(f"{'clip':<11}{'motion s':>9}{'filter s':>10}{'ms per s':>10}{'vel+tq s':>10}"
-          f"{'coll s':>8}{'passes':>8}{'angle exc':>11}{'vel x':>8}{'torque x':>10}"
-          f"{'coll m':>9}")
+          f"{platform.python_version()}; mode {args.mode}, torque x {args.torque_scale}, "
+          f"collision filter {'on' if args.collision else 'off'}\n")
+    print("| clip | motion s | filter s | ms per s | relaxed / passes | angle exc | vel x | "
+          "torque x | capsules m | RMS err rad |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for clip in sorted(Path(args.clips).glob("*.bvh")):
         motion = retarget(load_clip(str(clip)), robot)
         started = time.perf_counter()
-        spline, report = filter_motion(motion.times, motion.angles, robot, model,
-                                       FilterSettings(collision=args.collision))
+        spline, report = filter_motion(motion.times, motion.angles, robot,
+                                       model if args.collision else None,
+                                       FilterSettings(mode=args.mode, collision=args.collision))
         elapsed = time.perf_counter() - started
         result = Result.from_robot(robot, spline, motion.times, motion.angles,
                                    collision_model=model)
         s = verify(result, 1000.0).summary()
         duration = motion.times[-1] - motion.times[0]
-        collision = s.get("min_capsule_clearance")
-        print(f"{clip.stem:<11}{duration:>9.2f}{elapsed:>10.3f}{1000 * elapsed / duration:>10.1f}"
-              f"{report.timings.get('velocity_torque_s', 0):>10.3f}"
-              f"{report.timings.get('collision_s', 0):>8.2f}{report.passes_run:>8d}"
-              f"{s['worst_angle_excess']:>11.1e}{s['worst_velocity_ratio']:>8.3f}"
-              f"{s['worst_torque_ratio']:>10.3f}"
-              f"{'' if collision is None else f'{collision:.3f}':>9}")
+        inside = (motion.times >= spline.start_time) & (motion.times <= spline.end_time)
+        error = np.sqrt(((spline.evaluate(motion.times[inside])
+                          - motion.angles[inside]) ** 2).mean())
+        count = len(report.relaxed) if args.mode == "sweep" else report.passes_run
+        print(f"| {clip.stem} | {duration:.2f} | {elapsed:.3f} | {1000 * elapsed / duration:.1f}"
+              f" | {count} | {s['worst_angle_excess']:.1e} | {s['worst_velocity_ratio']:.3f} | "
+              f"{s['worst_torque_ratio']:.3f} | {s['min_capsule_clearance']:.4f} | "
+              f"{error:.3f} |", flush=True)
 
 
 if __name__ == "__main__":

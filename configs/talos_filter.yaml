@@ -1,5 +1,5 @@
-# Talos, the bundled CMU 05_01 clip, the paper's filtering approach with half the torque
-# limits (the paper's Fig. 6 setting). Run: splinemotion run configs/talos_filter.yaml
+# Talos, the bundled CMU 05_01 clip, the filtering approach with half the torque limits (the
+# paper's Fig. 6 setting). Run: splinemotion run configs/talos_filter.yaml
 robot: talos
 motion:
   bvh: bundled
@@ -8,9 +8,10 @@ limits:
 collision: default
 approach: filter
 filter:
+  mode: sweep           # every limit together, point by point; "paper": Section 3's filters
   rate: 20              # control points per second (null: chosen by the error detector)
   fixed_end: false      # open end (Fig. 5); true pins the first/last three control points
-  velocity_check: peak  # eq. (5): holds for all t; "mid" is the paper's eq. (4)
-  fraction: 0.5         # iterative soft limits, eq. (9)
+  velocity_check: peak  # paper mode: eq. (5), for all t; "mid" is the paper's eq. (4)
+  fraction: 0.5         # paper mode: iterative soft limits, eq. (9)
   passes: 46
 output: ../out/talos_filter

@@ -5,17 +5,54 @@ import pytest
 
 from conftest import excerpt_motion, robot
 from splinemotion import bspline
+from splinemotion.collision import default_model
 from splinemotion.filtering import FilterSettings, filter_motion, pollard_baseline
 from splinemotion.result import Result
+from splinemotion.robot import load_robot
 from splinemotion.verify import verify
 
 
 def run_filter(name="talos", **settings):
     r, motion = robot(name), excerpt_motion(name)
     spline, report = filter_motion(motion.times, motion.angles, r, None,
-                                   FilterSettings(collision=False, **settings))
+                                   FilterSettings(**{"collision": False, "mode": "paper",
+                                                     **settings}))
     result = Result.from_robot(r, spline, motion.times, motion.angles)
     return spline, report, verify(result, 1000.0), motion
+
+
+def test_sweep_holds_every_limit_at_1khz_at_half_torque_with_collision():
+    """The default mode on the bundled clip with half Talos' torque and the capsule model:
+    angle, velocity, torque (<= 1.01 x) and capsule clearance all hold at 1 kHz, while the
+    paper's filter leaves torque and contacts (the numbers the sweep is there for)."""
+    r = load_robot("talos", torque_scale=0.5)
+    motion, model = excerpt_motion("talos"), default_model("talos")
+    checks = {}
+    for mode in ("sweep", "paper"):
+        spline, report = filter_motion(motion.times, motion.angles, r, model,
+                                       FilterSettings(mode=mode))
+        result = Result.from_robot(r, spline, motion.times, motion.angles,
+                                   collision_model=model)
+        checks[mode] = (verify(result, 1000.0).summary(), report)
+    summary, report = checks["sweep"]
+    assert summary["worst_angle_excess"] <= 1e-9
+    assert summary["worst_velocity_ratio"] <= 1.0 + 1e-9
+    assert summary["worst_torque_ratio"] <= 1.01
+    assert summary["min_capsule_clearance"] >= 0.0
+    assert report.relaxed == [] and "torque" in report.holds and "collision" in report.holds
+    paper = checks["paper"][0]
+    assert paper["worst_torque_ratio"] > 1.05 or paper["min_capsule_clearance"] < 0.0
+
+
+def test_sweep_keeps_a_fixed_end():
+    r, motion = robot("talos"), excerpt_motion("talos")
+    spline, _ = filter_motion(motion.times, motion.angles, r, None,
+                              FilterSettings(collision=False, fixed_end=True))
+    plain = bspline.decompose_redundant(motion.times, motion.angles, 20).control_points
+    expected = np.clip(plain, r.position_lower, r.position_upper)
+    assert np.array_equal(spline.control_points[:3], expected[:3])
+    assert np.array_equal(spline.control_points[-3:], expected[-3:])
+    assert not np.array_equal(spline.control_points[3:-3], expected[3:-3])
 
 
 def test_angle_and_velocity_hold_at_1khz_on_a_real_clip():
@@ -41,7 +78,7 @@ def test_the_paper_mid_period_check_leaves_between_knot_overshoot():
 def test_fixed_end_pins_three_control_points_unless_angle_wins():
     r, motion = robot("talos"), excerpt_motion("talos")
     spline, _ = filter_motion(motion.times, motion.angles, r, None,
-                              FilterSettings(collision=False, fixed_end=True))
+                              FilterSettings(collision=False, fixed_end=True, mode="paper"))
     plain = bspline.decompose_redundant(motion.times, motion.angles, 20).control_points
     expected = np.clip(plain, r.position_lower, r.position_upper)
     assert np.array_equal(spline.control_points[:3], expected[:3])

@@ -1,10 +1,9 @@
 """The CI constraint check: every instance in problems/ solved with each approach and
 re-checked at 1 kHz by the verifier; the table is printed at the end of the test run.
 
-Each approach must meet what it guarantees (its report's ``guarantees``): the optimization and
-the real-time joint limiter every limit (angle, velocity, torque); the filter angle and
-velocity (its torque holds at knots only, linearized, and its collision step does not always
-converge: both are reported in the table, not asserted).
+Every approach must meet every limit (angle, velocity, torque; the filter's default sweep and
+the real-time joint limiter also the capsule model where the instance has one): the run
+exits 0 only when the verifier passes.
 """
 
 from pathlib import Path
@@ -34,8 +33,4 @@ def test_problem_is_solved_within_the_limits(path, approach, tmp_path):
         f"  torque {limits['worst_torque_ratio']:.4f} x  capsules "
         f"{'  -   ' if capsules is None else f'{capsules:+.3f}'} m  tracking RMS "
         f"{report['tracking_error']['rms']:.4f} rad  {report['timings']['total_s']:6.1f} s")
-    if approach == "filter":
-        assert limits["worst_angle_excess"] <= 1e-6
-        assert limits["worst_velocity_ratio"] <= 1.005
-    else:
-        assert code == 0, limits["failures"]
+    assert code == 0, limits["failures"]

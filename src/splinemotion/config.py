@@ -172,7 +172,7 @@ def load_config(path: str | Path) -> RunConfig:
     settings = _fill(FilterSettings, content.get("filter"), f"{where}: filter")
     for key, allowed_values in (("decomposition", ("redundant", "conventional")),
                                 ("velocity_check", ("peak", "mid")),
-                                ("mode", ("paper", "pollard"))):
+                                ("mode", ("sweep", "paper", "pollard"))):
         if getattr(settings, key) not in allowed_values:
             raise UserError(f"{where}: filter.{key} must be one of "
                             f"{', '.join(allowed_values)}, got {getattr(settings, key)!r}")

@@ -1,10 +1,20 @@
 """The filtering approach (Section 3): decompose, then filter the control points.
 
-Order (Section 3.2): angle, then collision, then velocity and torque together under the
-iterative soft limits (Section 2.6): each pass removes ``fraction`` of every remaining excess,
-knot by knot, alternately forward and backward. Angle and collision win over a fixed end.
-Collisions that survive (between the checked samples, or created by the velocity/torque
-passes) raise the critical distance of their periods and the filter runs again.
+Modes:
+
+- ``paper``: the paper's order (Section 3.2): angle, then collision, then velocity and torque
+  together under the iterative soft limits (Section 2.6): each pass removes ``fraction`` of
+  every remaining excess, knot by knot, alternately forward and backward. Angle and
+  collision win over a fixed end. Collisions that survive (between the checked samples, or
+  created by the velocity/torque passes) raise the critical distance of their periods and
+  the filter runs again. Its torque rule (p1 of one joint, M, C, G held) leaves sustained
+  overloads (gravity, Coriolis, coupling) and its collision step leaves contacts.
+- ``sweep`` (beyond the paper): one pass over the control points in time order, each moved by
+  the real-time joint limiter's QP (all joints of one point together: angle and velocity as
+  bounds, torque and capsule clearance at points of its segment and of the stopping
+  continuation as linearized rows, re-checked nonlinearly), so the four limits hold together
+  without soft-limit passes.
+- ``pollard``: the comparison baseline of Pollard et al. (2002).
 """
 
 from __future__ import annotations
@@ -19,12 +29,13 @@ from splinemotion.bspline import Spline
 from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
 from splinemotion.limits import AngleLimit, CollisionLimit, TorqueLimit, VelocityLimit
+from splinemotion.realtime import Stream, StreamSettings
 from splinemotion.robot import Robot
 
 
 @dataclass
 class FilterSettings:
-    mode: str = "paper"  # "paper" filters, or "pollard": the Pollard et al. 2002 baseline
+    mode: str = "sweep"  # "sweep", "paper" (Section 3), "pollard" (the 2002 baseline)
     decomposition: str = "redundant"  # "redundant" (Fig. 2) or "conventional" (Fig. 3a)
     rate: float | None = 20.0  # control points per second; None: chosen by eq. (11)
     threshold: float = 0.02  # thErr of eq. (11) when the rate is chosen
@@ -50,6 +61,7 @@ class FilterReport:
     unresolved_collisions: int = 0
     timings: dict = field(default_factory=dict)
     holds: dict = field(default_factory=dict)
+    relaxed: list = field(default_factory=list)  # sweep: points where a limit had to give
 
 
 def decompose(times, angles, settings: FilterSettings) -> tuple[Spline, float]:
@@ -91,6 +103,15 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
                     **({"collision": collision.holds} if collision else {})}
 
     p[:] = angle.clamp(p)  # angle wins over the fixed end
+    if settings.mode == "sweep":
+        stream = Stream(robot, StreamSettings(rate=1.0 / T, torque=settings.torque),
+                        collision_model if settings.collision else None)
+        tick = time.perf_counter()
+        p = stream.limit(p, settings.fixed_end, spline.start_time)
+        report.timings["sweep_s"] = time.perf_counter() - tick
+        report.holds, report.relaxed = stream.guarantees(), stream.status.relaxed
+        report.timings["total_s"] = time.perf_counter() - started
+        return Spline(p, T, spline.start_time), report
     if settings.mode == "pollard":
         report.timings["total_s"] = time.perf_counter() - started
         return Spline(p, T, spline.start_time), report

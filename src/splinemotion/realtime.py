@@ -66,6 +66,7 @@ SOFT, ACTIVE, LOWER = 8, 1, 2  # DAQP's constraint sense bits
 BACK_OFF_CHECKS = 3
 #: Linearized solves that project the stream's first posture onto the torque and collision rows
 START_SOLVES = 20
+START_STEP = 0.1  # rad: the largest change per solve
 
 
 @dataclass
@@ -234,6 +235,36 @@ class Stream:
         end = self._start + (len(self._points) - 4) * self.knot_period
         return Commands.concatenate([commands, self._commands(end, final_at, last=True)])
 
+    def limit(self, control_points: np.ndarray, fixed_end: bool = False,
+              start_time: float = 0.0) -> np.ndarray:
+        """Offline use (the filter's ``sweep`` mode): the limiter on a decomposed curve's
+        control points in time order, each the incoming point of one step. The redundant
+        start and end points are rebuilt as the stream builds them, or, with ``fixed_end``,
+        the first and last three points are kept as they are (the stream then starts from
+        them as given). Returns the limited control points (as many as given); the status
+        times are those of each point's knot (``start_time`` + (index - 1) x period)."""
+        if self._points or self._finished:
+            raise UserError("Stream.limit needs a fresh stream")
+        points = np.asarray(control_points, float)
+        if len(points) < 7:
+            raise UserError(f"Stream.limit needs at least 7 control points, got {len(points)}")
+        self._start = start_time
+        self._last = (start_time + (len(points) - 3) * self.knot_period, points[-2])
+        if fixed_end:
+            self._points = [p.copy() for p in points[:3]]
+            targets = points[3:-3]
+        else:
+            self._samples = [points[1], points[2]]
+            self._points = self._seeds(points[1], points[2])
+            targets = points[2:-1]
+        for target in targets:
+            self._add(target, start_time + (len(self._points) - 1) * self.knot_period)
+        if fixed_end:
+            self._finished = True
+            return np.vstack([self._points, points[-3:]])
+        self.finish()
+        return np.array(self._points)
+
     # --- decomposition (Section 5.1) -------------------------------------------------------
 
     def _sample(self, sample: np.ndarray, final_at: float) -> Commands:
@@ -270,7 +301,21 @@ class Stream:
     def _feasible_start(self, posture: np.ndarray) -> np.ndarray:
         """The posture nearest ``posture`` in the angle limits that the robot can hold: its
         gravity torque within the torque rows' margin and (with a collision model) every
-        pair clear; linearized rows, a few re-solves."""
+        pair clear. Linearized rows, re-solved; when the full steps cycle (gravity and
+        clearance pull apart), again in steps of at most ``START_STEP`` (a trust region);
+        the better of the two."""
+        full = self._projected_start(posture, None)
+        if self._start_excess(full) <= 0.0:
+            return full
+        return min((full, self._projected_start(posture, START_STEP)), key=self._start_excess)
+
+    def _start_excess(self, x: np.ndarray) -> float:
+        """How far a held posture ``x`` is past the torque (relative) or collision (m) rows."""
+        window = np.array([x] * 4)
+        return max((limit.online_excess(window, True) for limit, _ in self._soft_limits()),
+                   default=0.0)
+
+    def _projected_start(self, posture: np.ndarray, step: float | None) -> np.ndarray:
         model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit
         bound = self.torque.online_margin * limit
         box = self.angle.linearized(np.zeros((4, self.robot.n_joints)))
@@ -297,7 +342,9 @@ class Stream:
             if not violated:
                 break
             binding |= {name for name, _, _ in rows}
-            x, _, _ = nearest_point(posture, box, rows)
+            region = box if step is None else Rows(  # the rows are linearized at x
+                None, np.maximum(box.lower, x - step), np.minimum(box.upper, x + step), [])
+            x, _, _ = nearest_point(posture, region, rows)
         return x
 
     # --- limiting (Section 5.2) ------------------------------------------------------------
@@ -366,11 +413,8 @@ class Stream:
                     else:
                         high = middle
                 window[3], excess = hold + low * (solution - hold), 0.0
-            else:  # even repeating the previous point breaks a limit: the lesser evil
-                if excess < held:
-                    window[3] = solution
-                else:
-                    excess = held
+            else:  # even repeating the previous point breaks a limit: say so
+                window[3] = solution
                 relaxed = {"limit": "/".join(limit.name for limit, _ in soft),
                            "where": "previous point infeasible", "relaxed_by": excess}
         if relaxed is not None and excess > 0.0:
@@ -466,13 +510,15 @@ def nearest_point(target: np.ndarray, box: Rows, soft: list[tuple[str, Rows, flo
         x, _, flag, info = daqp.solve(*problem, rho_soft=1.0 / max(weights, default=1.0))
     else:  # per-row weights need a workspace
         model = daqp.Model()
-        model.setup(*problem)
+        if model.setup(*problem)[0] < 0:
+            raise RuntimeError("DAQP could not set up the joint limiter's QP")
         rho = np.concatenate([np.ones(J)] + [np.full(len(keep), 1.0 / weight)
                                              for (_, _, weight), keep in zip(soft, kept)])
         model.soft_weights(rho_l=rho, rho_u=rho)
         x, _, flag, info = model.solve()
     if flag <= 0:
         raise RuntimeError(f"DAQP failed on the joint limiter's QP (exit flag {flag})")
+    x = np.minimum(np.maximum(x, box.lower), box.upper)  # hard, past DAQP's 1e-6 tolerance
     side = np.sign(info["lam"]).astype(np.int8)
     values = A @ x
     excess = np.maximum(values - upper[J:], lower[J:] - values)

@@ -61,10 +61,13 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
                    "control_points": approach_report.control_points,
                    "passes": approach_report.passes_run,
                    "collision_rounds": approach_report.collision_rounds,
-                   "unresolved_collision_periods": approach_report.unresolved_collisions}
+                   "unresolved_collision_periods": approach_report.unresolved_collisions,
+                   "relaxed": approach_report.relaxed}
         summary = (f"{approach_report.control_points} control points, "
-                   f"{approach_report.passes_run} soft-limit passes, "
-                   f"{approach_report.collision_rounds} critical-distance raises")
+                   + (f"{len(approach_report.relaxed)} relaxed by the sweep"
+                      if config.filter.mode == "sweep" else
+                      f"{approach_report.passes_run} soft-limit passes, "
+                      f"{approach_report.collision_rounds} critical-distance raises"))
         settings, holds, timings = vars(config.filter), approach_report.holds, \
             approach_report.timings
     elif config.approach == "stream":
