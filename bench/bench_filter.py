@@ -6,7 +6,9 @@
 Prints one markdown row per clip: motion length, filter compute time, milliseconds of compute
 per second of motion, points relaxed (sweep) or soft-limit passes (paper), the 1 kHz
 verifier's worst angle excess and velocity / torque ratios, the capsule model's least
-clearance (checked with or without the collision filter) and the RMS tracking error.
+clearance (checked with or without the collision filter) and the RMS tracking error; then
+Fig. 3 in numbers: the end-point error of the conventional and the redundant-point
+decompositions of every clip.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
 from splinemotion.filtering import FilterSettings, filter_motion
@@ -44,6 +47,7 @@ def main() -> None:
     print("| clip | motion s | filter s | ms per s | relaxed / passes | angle exc | vel x | "
           "torque x | capsules m | RMS err rad |")
     print("|---|---|---|---|---|---|---|---|---|---|")
+    ends = []
     for clip in sorted(Path(args.clips).glob("*.bvh")):
         motion = retarget(load_clip(str(clip)), robot)
         started = time.perf_counter()
@@ -63,6 +67,13 @@ def main() -> None:
               f" | {count} | {s['worst_angle_excess']:.1e} | {s['worst_velocity_ratio']:.3f} | "
               f"{s['worst_torque_ratio']:.3f} | {s['min_capsule_clearance']:.4f} | "
               f"{error:.3f} |", flush=True)
+        ends.append((clip.stem, [bspline.tracking_error(
+            bspline.DECOMPOSITIONS[method](motion.times, motion.angles, 20.0), motion.times,
+            motion.angles)[[0, -1]].max() for method in ("conventional", "redundant")]))
+    print("\nEnd-point error of the decomposition (Fig. 3), rad, worst joint at either end:\n")
+    print("| clip | conventional | redundant points |\n|---|---|---|")
+    for name, (conventional, redundant) in ends:
+        print(f"| {name} | {conventional:.4f} | {redundant:.1e} |")
 
 
 if __name__ == "__main__":
