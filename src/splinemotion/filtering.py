@@ -78,7 +78,7 @@ def decompose(times, angles, settings: FilterSettings) -> tuple[Spline, float]:
 def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
                   collision_model: CollisionModel | None,
                   settings: FilterSettings | None = None) -> tuple[Spline, FilterReport]:
-    """Decompose Theta(n) and apply the paper's constraint functions as filters."""
+    """Decompose Theta(n) and filter its control points (``settings.mode``, see above)."""
     settings = settings or FilterSettings()
     started = time.perf_counter()
     if settings.mode == "pollard":
@@ -89,19 +89,7 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
     report = FilterReport(rate, p.shape[0])
     report.timings["decompose_s"] = time.perf_counter() - started
 
-    free = np.ones(p.shape[0], dtype=bool)
-    if settings.fixed_end:
-        free[:3] = free[-3:] = False
     angle = AngleLimit(robot.position_lower, robot.position_upper)
-    velocity = VelocityLimit(robot.velocity_limit, T, angle, settings.velocity_check)
-    torque = TorqueLimit(robot, T, angle)
-    collision = None
-    if settings.collision and collision_model is not None:
-        collision = CollisionLimit(robot, collision_model, T, angle,
-                                   settings.samples_per_period, np.zeros(p.shape[0] - 3))
-    report.holds = {"angle": angle.holds, "velocity": velocity.holds, "torque": torque.holds,
-                    **({"collision": collision.holds} if collision else {})}
-
     p[:] = angle.clamp(p)  # angle wins over the fixed end
     if settings.mode == "sweep":
         stream = Stream(robot, StreamSettings(rate=1.0 / T, torque=settings.torque),
@@ -112,6 +100,18 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
         report.holds, report.relaxed = stream.guarantees(), stream.status.relaxed
         report.timings["total_s"] = time.perf_counter() - started
         return Spline(p, T, spline.start_time), report
+
+    free = np.ones(p.shape[0], dtype=bool)
+    if settings.fixed_end:
+        free[:3] = free[-3:] = False
+    velocity = VelocityLimit(robot.velocity_limit, T, angle, settings.velocity_check)
+    torque = TorqueLimit(robot, T, angle)
+    collision = None
+    if settings.collision and collision_model is not None:
+        collision = CollisionLimit(robot, collision_model, T, angle,
+                                   settings.samples_per_period, np.zeros(p.shape[0] - 3))
+    report.holds = {"angle": angle.holds, "velocity": velocity.holds, "torque": torque.holds,
+                    **({"collision": collision.holds} if collision else {})}
     if settings.mode == "pollard":
         report.timings["total_s"] = time.perf_counter() - started
         return Spline(p, T, spline.start_time), report

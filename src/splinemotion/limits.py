@@ -276,7 +276,7 @@ class TorqueLimit:
         model, data = self.robot.model, self.robot.data
         q, v, _ = self.knot_state(control_points)
         masses = np.array([pin.crba(model, data, qk) for qk in q])  # upper triangles
-        lower = np.tril_indices(q.shape[1], -1)
+        lower = _lower(q.shape[1])
         masses[:, lower[0], lower[1]] = masses[:, lower[1], lower[0]]
         self._held = {
             "mass": masses,
@@ -387,8 +387,9 @@ class TorqueLimit:
         is corrected along the step from its point to ``window[3]`` (Broyden's rank-one
         update: exact for the torque change along that step) instead of evaluated again."""
         limit, x0 = self.robot.torque_limit, window[3].copy()
+        segment = (inside, window[:3].tobytes())  # a secant only along the same segment
         previous = self._last_linear
-        if secant and previous is not None and previous[0] == inside:
+        if secant and previous is not None and previous[0] == segment:
             _, x_prev, slope, scaled_prev = previous
             scaled = self._online_torques(window, inside) / limit
             step = x0 - x_prev
@@ -398,7 +399,7 @@ class TorqueLimit:
                 slope = slope + miss[:, :, None] * (step / norm)
         else:
             scaled, slope = self._derivatives(window, inside)
-        self._last_linear = (inside, x0, slope, scaled)
+        self._last_linear = (segment, x0, slope, scaled)
         n, J = scaled.shape
         A = slope.reshape(n * J, J)
         offset = scaled.ravel() - A @ x0

@@ -254,7 +254,6 @@ class Stream:
             self._points = [p.copy() for p in points[:3]]
             targets = points[3:-3]
         else:
-            self._samples = [points[1], points[2]]
             self._points = self._seeds(points[1], points[2])
             targets = points[2:-1]
         for target in targets:
@@ -305,9 +304,11 @@ class Stream:
         clearance pull apart), again in steps of at most ``START_STEP`` (a trust region);
         the better of the two."""
         full = self._projected_start(posture, None)
-        if self._start_excess(full) <= 0.0:
+        full_excess = self._start_excess(full)
+        if full_excess <= 0.0:
             return full
-        return min((full, self._projected_start(posture, START_STEP)), key=self._start_excess)
+        damped = self._projected_start(posture, START_STEP)
+        return damped if self._start_excess(damped) < full_excess else full
 
     def _start_excess(self, x: np.ndarray) -> float:
         """How far a held posture ``x`` is past the torque (relative) or collision (m) rows."""
