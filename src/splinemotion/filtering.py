@@ -93,7 +93,7 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
     p[:] = angle.clamp(p)  # angle wins over the fixed end
     if settings.mode == "sweep":
         stream = Stream(robot, StreamSettings(rate=1.0 / T, torque=settings.torque),
-                        collision_model if settings.collision else None)
+                        collision_model if settings.collision else None, frame_period=T)
         tick = time.perf_counter()
         p = stream.limit(p, settings.fixed_end, spline.start_time)
         report.timings["sweep_s"] = time.perf_counter() - tick

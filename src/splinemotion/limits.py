@@ -335,10 +335,8 @@ class TorqueLimit:
             control_points[:] = self.angle.clamp(control_points + change)
         return needed
 
-    def _checks(self, inside: bool, look_ahead: bool | None = None):
-        return online_checks(inside, self.online_points,
-                             self.look_ahead if look_ahead is None else look_ahead,
-                             self.knot_period)
+    def _checks(self, inside: bool) -> OnlineChecks:
+        return online_checks(inside, self.online_points, self.look_ahead, self.knot_period)
 
     def online(self, window: np.ndarray, inside: bool = True) -> None:
         """Eq. (19): at the completed knot (u = 1), the newest point p2 of each joint over its
