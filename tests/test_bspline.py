@@ -45,6 +45,19 @@ def test_evaluate_at_knots_and_ends_matches_scipy(curve):
         assert np.allclose(curve.evaluate(t, d), scipy_curve(curve)(t, nu=d), atol=1e-10)
 
 
+def test_state_weights_match_scipy(curve):
+    """Angle, velocity and acceleration weights of one segment at once (the stream's drive
+    samples): the segment's 4 control points weighted equal scipy's curve there."""
+    u = np.linspace(0.0, 1.0, 11)
+    weights = bspline.state_weights(u, curve.knot_period)  # (3, N, 4)
+    segment = 5
+    times = curve.start_time + (segment + u) * curve.knot_period
+    for d in range(3):
+        values = weights[d] @ curve.control_points[segment:segment + 4]
+        ref = scipy_curve(curve)(times, nu=d)
+        assert np.abs(values - ref).max() <= 1e-11 * curve.knot_period ** -d
+
+
 def test_collocation_matrix_matches_evaluate(curve):
     t = interior_times(curve)
     for d in range(4):

@@ -153,29 +153,40 @@ def test_velocity_knots_mode_is_eq_3_and_leaves_the_mid_periods_open():
     assert "knots" in stream.velocity.holds
 
 
-def test_torque_rows_are_the_linearized_inverse_dynamics():
-    """The joint limiter's rows vs finite differences of pinocchio.rnea (the oracle)."""
+@pytest.mark.parametrize("stride", [1, 2])
+def test_torque_rows_are_the_linearized_inverse_dynamics(stride):
+    """The joint limiter's rows vs finite differences of pinocchio.rnea (the oracle): the
+    torques at every check, the slopes from the RNEA derivatives at every ``stride``-th
+    check (with each check's own eq. 1 weights of the newest point)."""
     rob = robot("talos")
     stream = Stream(rob)
+    stream.torque.online_derivative_stride = stride
     rng = np.random.default_rng(3)
     window = (0.5 * (rob.position_lower + rob.position_upper)
               + rng.normal(0.0, 0.05, (4, rob.n_joints)))
     rows = stream.torque.linearized(window, True)
     checks = online_checks(True, stream.torque.online_points, True, stream.knot_period)
+    q, v, a = online_states(window, window[3], checks)
+    n, J = q.shape
 
-    def scaled_torques(x):
-        q, v, a = online_states(window, x, checks)
-        return np.concatenate([pin.rnea(rob.model, rob.data, q[n], v[n], a[n])
-                               for n in range(len(q))]) / np.tile(rob.torque_limit, len(q))
+    def scaled_torque(state, weights, dx):
+        wq, wv, wa = weights
+        return pin.rnea(rob.model, rob.data, q[state] + wq * dx, v[state] + wv * dx,
+                        a[state] + wa * dx) / rob.torque_limit
 
-    x0, h = window[3], 1e-6
-    jacobian = np.column_stack([(scaled_torques(x0 + h * e) - scaled_torques(x0 - h * e))
-                                / (2 * h) for e in np.eye(rob.n_joints)])
-    np.testing.assert_allclose(rows.A, jacobian, atol=1e-6 * np.abs(jacobian).max())
-    margin = stream.torque.online_margin
-    np.testing.assert_allclose(rows.A @ x0 + margin - rows.upper, scaled_torques(x0),
-                               atol=1e-12)
-    np.testing.assert_allclose(rows.upper - rows.lower, 2 * margin)
+    h = 1e-6
+    for i in range(n):
+        serving = min((i // stride + 1) * stride, n) - 1
+        weights = checks.newest[:, i]
+        jacobian = np.column_stack([(scaled_torque(serving, weights, h * e)
+                                     - scaled_torque(serving, weights, -h * e)) / (2 * h)
+                                    for e in np.eye(J)])
+        block = rows.A[i * J:(i + 1) * J]
+        np.testing.assert_allclose(block, jacobian, atol=1e-6 * np.abs(jacobian).max())
+        margin = stream.torque.online_margin
+        np.testing.assert_allclose(block @ window[3] + margin - rows.upper[i * J:(i + 1) * J],
+                                   scaled_torque(i, weights, 0.0), atol=1e-12)
+    np.testing.assert_allclose(rows.upper - rows.lower, 2 * stream.torque.online_margin)
 
 
 def test_secant_rows_are_exact_at_both_points_of_the_step():

@@ -69,21 +69,27 @@ class Spline:
         return evaluate(self.control_points, self.knot_period, times, self.start_time, derivative)
 
 
-def power_row(u: np.ndarray, derivative: int) -> np.ndarray:
-    """``d^n/du^n [1, u, u^2, u^3]`` at each ``u``, shape (N, 4)."""
-    coeff = np.array([[1, 1, 1, 1], [0, 1, 2, 3], [0, 0, 2, 6], [0, 0, 0, 6]], dtype=float)
-    if not 0 <= derivative <= 3:
-        raise ValueError(f"derivative must be 0..3, got {derivative}")
-    powers = np.clip(np.arange(4) - derivative, 0, None)
-    rows = coeff[derivative] * u[:, None] ** powers
-    rows[:, : derivative] = 0.0
-    return rows
+#: ``[1, u, u^2, u^3] @ np.linalg.matrix_power(DIFFERENTIATE, d)`` is its d-th derivative in u.
+DIFFERENTIATE = np.diag([1.0, 2.0, 3.0], 1)
+_EXPONENTS = np.arange(4)
+_DERIVATIVE_BASIS = np.stack([np.linalg.matrix_power(DIFFERENTIATE, d) @ BASIS
+                              for d in range(4)])
 
 
 def basis_weights(u: np.ndarray, derivative: int = 0, knot_period: float = 1.0) -> np.ndarray:
     """Weights (N, 4) of a segment's 4 control points at local parameters ``u`` (eq. 1 and
     its time derivatives)."""
-    return power_row(np.atleast_1d(u), derivative) @ BASIS / knot_period**derivative
+    if not 0 <= derivative <= 3:
+        raise ValueError(f"derivative must be 0..3, got {derivative}")
+    powers = np.atleast_1d(np.asarray(u, float))[:, None] ** _EXPONENTS
+    return powers @ _DERIVATIVE_BASIS[derivative] / knot_period**derivative
+
+
+def state_weights(u: np.ndarray, knot_period: float = 1.0) -> np.ndarray:
+    """``basis_weights`` of the angle, velocity and acceleration at once, shape (3, N, 4)."""
+    powers = np.atleast_1d(np.asarray(u, float))[:, None] ** _EXPONENTS
+    scale = knot_period ** -_EXPONENTS[:3, None, None]
+    return powers @ _DERIVATIVE_BASIS[:3] * scale
 
 
 def locate(times: np.ndarray, start_time: float, knot_period: float, n_segments: int):

@@ -92,6 +92,14 @@ def _lower(size: int) -> tuple[np.ndarray, np.ndarray]:
     return np.tril_indices(size, -1)
 
 
+@functools.cache
+def _derived_checks(count: int, stride: int) -> dict[int, int]:
+    """Checks where the torque limit evaluates RNEA derivatives (every ``stride``-th and the
+    last), each mapped to its slot: the checks of slot g are g x stride .. (g+1) x stride - 1."""
+    slots = -(-count // stride)
+    return {min((g + 1) * stride, count) - 1: g for g in range(slots)}
+
+
 def online_states(window: np.ndarray, x: np.ndarray, checks) -> np.ndarray:
     """(3, N, J) posture, velocity, acceleration at the ``checks`` of ``online_checks``."""
     return checks.fixed @ window[:3] + checks.newest[:, :, None] * x
@@ -256,8 +264,9 @@ class TorqueLimit:
     knot_period: float
     angle: AngleLimit
     online_points: int = 3  # parameters per segment the online checks bound
-    online_margin: float = 0.985  # the rows aim at this fraction of the limit
+    online_margin: float = 0.9  # the rows aim at this fraction of the limit
     online_tolerance: float = 3e-3  # the online re-check accepts |tau| <= (1 + this) limit
+    online_derivative_stride: int = 2  # RNEA derivatives at every n-th online check
     look_ahead: bool = True  # online rows also bound the stopping continuation
     name: str = "torque"
     holds: str = "at knots only, with M, C, G linearized at the knot (small spikes remain)"
@@ -405,22 +414,33 @@ class TorqueLimit:
         return Rows(A, -bound - offset, bound - offset, list(self.robot.joint_names) * n)
 
     def _derivatives(self, window: np.ndarray, inside: bool):
-        """tau / limit (n, J) and its derivative in the newest point (n, J, J) at every
-        online check, from Pinocchio's RNEA derivatives (which fill ``data.tau`` too)."""
+        """tau / limit (n, J) at every online check and its derivative in the newest point
+        (n, J, J), from Pinocchio's RNEA derivatives (which fill ``data.tau`` too) at every
+        ``online_derivative_stride``-th check: each serves the checks before it (a fraction
+        of a period away; the re-check and the secant rows correct what that misses)."""
         model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit
         checks = self._checks(inside)
         q, v, a = online_states(window, window[3], checks)
         n, J = q.shape
-        partials, tau = np.empty((n, 3, J, J)), np.empty((n, J))
-        for i in range(n):  # copied at once: Pinocchio returns views of its data
-            partials[i] = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
-            tau[i] = data.tau
+        stride = self.online_derivative_stride
+        derived = _derived_checks(n, stride)
+        partials, tau = np.empty((len(derived), 3, J, J)), np.empty((n, J))
+        for i in range(n):
+            if i in derived:  # copied: Pinocchio returns views of its data
+                partial = partials[derived[i]]  # (a tuple assigned at once converts slowly)
+                partial[0], partial[1], partial[2] = pin.computeRNEADerivatives(
+                    model, data, q[i], v[i], a[i])
+                tau[i] = data.tau
+            else:
+                tau[i] = pin.rnea(model, data, q[i], v[i], a[i])
         self._last_online = ((window.tobytes(), inside), tau)
         mass = partials[:, 2]
         lower = _lower(J)
         mass[:, lower[0], lower[1]] = mass[:, lower[1], lower[0]]  # upper triangle filled
-        weights = checks.newest.T[:, None, :]  # (n, 1, 3): q, v, a
-        slope = (weights @ partials.reshape(n, 3, J * J)).reshape(n, J, J)
+        weights = np.zeros((len(derived) * stride, 3))  # (check, q/v/a), by serving check
+        weights[:n] = checks.newest.T
+        slope = (weights.reshape(len(derived), stride, 3)
+                 @ partials.reshape(len(derived), 3, J * J)).reshape(-1, J, J)[:n]
         return tau / limit, slope / limit[:, None]
 
     def torques(self, control_points: np.ndarray) -> np.ndarray:

@@ -188,7 +188,7 @@ class Problem:
         parts = self.tau_jacobian.map(n)(*state)  # 3 x (J, J n)
         flat = ca.vertcat(*[ca.vec(part) for part in parts])
         k, u = bspline.locate(at, self.start, self.T, K - 3)
-        weights = np.stack([bspline.basis_weights(u, d, self.T) for d in range(3)])  # (3, n, 4)
+        weights = bspline.state_weights(u, self.T)  # (3, n, 4)
         d, i, j, jp, r = np.meshgrid(np.arange(3), np.arange(n), np.arange(J), np.arange(J),
                                      np.arange(4), indexing="ij")
         row = (j * n + i).ravel()

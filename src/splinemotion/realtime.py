@@ -62,8 +62,11 @@ COLLISION_SLACK_WEIGHT = 1e8
 #: ~1e-6 even when the rows leave room).
 RELAXED = 1e-4
 SOFT, ACTIVE, LOWER = 8, 1, 2  # DAQP's constraint sense bits
-#: Nonlinear re-checks of the joint limiter's back-off (bisection towards the previous point)
+#: Nonlinear re-checks of the joint limiter's back-off towards the previous point, and the
+#: fraction of the chord estimate each one tries (the excess, a maximum of nearly linear
+#: functions of the step, is nearly convex: its chord lies above it)
 BACK_OFF_CHECKS = 3
+BACK_OFF_FRACTION = 0.9
 #: Linearized solves that project the stream's first posture onto the torque and collision rows
 START_SOLVES = 20
 START_STEP = 0.1  # rad: the largest change per solve
@@ -181,8 +184,7 @@ class Stream:
         self._last: tuple[float, np.ndarray] | None = None
         self._emitted = 0  # drive samples sent
         self._active: dict[str, np.ndarray] | None = None  # the joint limiter's last QP
-        self._hold_passes = False  # the next point may repeat this one (look-ahead checked)
-        self._drive_weights: dict[bytes, np.ndarray] = {}  # basis weights per drive grid
+        self._hold_excess: float | None = None  # repeating this point: at most this excess
         self._finished = False
 
     # --- the stream ------------------------------------------------------------------------
@@ -403,24 +405,33 @@ class Stream:
             solution = window[3].copy()
             window[3] = hold
             # repeating the previous point passes when its continuation was checked
-            held = 0.0 if self._hold_passes else self._excess(soft, window, inside)
+            held = self._excess(soft, window, inside) if self._hold_excess is None \
+                else self._hold_excess
             if held <= 0.0:
-                low, high = 0.0, 1.0  # back off towards it
-                for _ in range(BACK_OFF_CHECKS):
-                    middle = 0.5 * (low + high)
-                    window[3] = hold + middle * (solution - hold)
-                    if self._excess(soft, window, inside) <= 0.0:
-                        low = middle
-                    else:
-                        high = middle
-                window[3], excess = hold + low * (solution - hold), 0.0
+                window[3], excess = self._back_off(soft, window, inside, hold, held,
+                                                   solution, excess)
             else:  # even repeating the previous point breaks a limit: say so
                 window[3] = solution
                 relaxed = {"limit": "/".join(limit.name for limit, _ in soft),
                            "where": "previous point infeasible", "relaxed_by": excess}
         if relaxed is not None and excess > 0.0:
             self.status.relaxed.append({"time": final_at, **relaxed, "excess": excess})
-        self._hold_passes = inside and self.settings.look_ahead and excess <= 0.0
+        self._hold_excess = excess if inside and self.settings.look_ahead and excess <= 0.0 \
+            else None
+
+    def _back_off(self, soft, window, inside, hold, held, solution, excess):
+        """The point on the line from ``hold`` (excess ``held`` <= 0) to ``solution`` (excess
+        > 0) where the chord of the excess crosses zero, scaled by ``BACK_OFF_FRACTION``;
+        re-checked, and on failure again on the chord to the failed point. Returns the point
+        and its excess (the hold itself when every check fails)."""
+        step, reach, value = solution - hold, 1.0, excess
+        for _ in range(BACK_OFF_CHECKS):
+            reach *= BACK_OFF_FRACTION * held / (held - value)
+            window[3] = hold + reach * step
+            value = self._excess(soft, window, inside)
+            if value <= 0.0:
+                return window[3], value
+        return hold, held
 
     @staticmethod
     def _excess(soft, window, inside) -> float:
@@ -439,12 +450,8 @@ class Stream:
             return Commands.empty(self.robot.n_joints)
         times = self._start + np.arange(first, first + count) / rate
         self._emitted += count
-        u = np.round(np.clip((times - begin) / self.knot_period, 0.0, 1.0), 12)
-        key = u.tobytes()  # the same drive grid in every segment when rate x period is whole
-        if key not in self._drive_weights:
-            self._drive_weights[key] = np.stack([bspline.basis_weights(u, d, self.knot_period)
-                                                 for d in range(3)])
-        values = self._drive_weights[key] @ np.array(self._points[-4:])
+        u = np.clip((times - begin) / self.knot_period, 0.0, 1.0)
+        values = bspline.state_weights(u, self.knot_period) @ np.array(self._points[-4:])
         return Commands(times, np.full(count, final_at), *values)
 
     def report(self) -> dict:
@@ -477,44 +484,36 @@ def _identity(size: int) -> np.ndarray:
 
 
 def nearest_point(target: np.ndarray, box: Rows, soft: list[tuple[str, Rows, float]],
-           warm: dict[str, np.ndarray] | None = None):
+                  warm: dict[str, np.ndarray] | None = None):
     """min |x - target|^2 s.t. the box on x (hard: angle and velocity) and the soft rows,
     each relaxed only when they leave no room, at a cost of its weight times the squared
-    excess (DAQP's soft constraints: one QP either way). Rows that cannot reach their bounds
-    anywhere in the box are left out (exact: the box holds). ``warm``: the active set of a
+    excess (DAQP's soft constraints: one QP either way). ``warm``: the active set of a
     similar QP (per limit and row: +1 upper, -1 lower, 0 inactive) to start from. Returns x,
     the active set, and, when a row had to give, which limit gave most, where and by how
     much."""
-    centre, radius = 0.5 * (box.upper + box.lower), 0.5 * (box.upper - box.lower)
     J = len(target)
-    kept = []
-    for _, rows, _ in soft:
-        middle, reach = rows.A @ centre, np.abs(rows.A) @ radius
-        kept.append(np.flatnonzero((middle + reach > rows.upper)
-                                   | (middle - reach < rows.lower)))
-    A = np.concatenate([rows.A[keep] for (_, rows, _), keep in zip(soft, kept)])
-    lower = np.concatenate([box.lower] + [rows.lower[keep]
-                                          for (_, rows, _), keep in zip(soft, kept)])
-    upper = np.concatenate([box.upper] + [rows.upper[keep]
-                                          for (_, rows, _), keep in zip(soft, kept)])
+    A = soft[0][1].A if len(soft) == 1 else np.vstack([rows.A for _, rows, _ in soft])
+    lower = np.concatenate([box.lower] + [rows.lower for _, rows, _ in soft])
+    upper = np.concatenate([box.upper] + [rows.upper for _, rows, _ in soft])
     sense = np.full(len(lower), SOFT, np.int32)
     sense[:J] = 0
-    if warm and all(len(warm.get(name, ())) == len(rows.lower) for name, rows, _ in soft):
-        start = np.concatenate([warm["box"]] + [warm[name][keep]
-                                                for (name, _, _), keep in zip(soft, kept)])
+    if warm:
+        start = np.concatenate([warm["box"]] + [
+            warm[name] if len(warm.get(name, ())) == len(rows.lower)
+            else np.zeros(len(rows.lower), np.int8) for name, rows, _ in soft])
         sense[start != 0] |= ACTIVE
         sense[start < 0] |= LOWER
     problem = (_identity(J), -target, A, np.minimum(upper, 1e30), np.maximum(lower, -1e30),
                sense)
-    weights = {weight for (_, _, weight), keep in zip(soft, kept) if len(keep)}
-    if len(weights) <= 1:  # one weight: DAQP's setting (1 / rho_soft weighs a soft row)
-        x, _, flag, info = daqp.solve(*problem, rho_soft=1.0 / max(weights, default=1.0))
+    weights = {weight for _, _, weight in soft}
+    if len(weights) == 1:  # one weight: DAQP's setting (1 / rho_soft weighs a soft row)
+        x, _, flag, info = daqp.solve(*problem, rho_soft=1.0 / weights.pop())
     else:  # per-row weights need a workspace
         model = daqp.Model()
         if model.setup(*problem)[0] < 0:
             raise RuntimeError("DAQP could not set up the joint limiter's QP")
-        rho = np.concatenate([np.ones(J)] + [np.full(len(keep), 1.0 / weight)
-                                             for (_, _, weight), keep in zip(soft, kept)])
+        rho = np.concatenate([np.ones(J)] + [np.full(len(rows.lower), 1.0 / weight)
+                                             for _, rows, weight in soft])
         model.soft_weights(rho_l=rho, rho_u=rho)
         x, _, flag, info = model.solve()
     if flag <= 0:
@@ -523,17 +522,15 @@ def nearest_point(target: np.ndarray, box: Rows, soft: list[tuple[str, Rows, flo
     side = np.sign(info["lam"]).astype(np.int8)
     values = A @ x
     excess = np.maximum(values - upper[J:], lower[J:] - values)
-    active, relaxed, offset = {"box": side[:J]}, None, 0
-    for (name, rows, _), keep in zip(soft, kept):
-        active[name] = np.zeros(len(rows.lower), np.int8)
-        active[name][keep] = side[J + offset:J + offset + len(keep)]
-        part = excess[offset:offset + len(keep)]
-        offset += len(keep)
-        if len(part) and part.max() > RELAXED and (relaxed is None
-                                                   or part.max() > relaxed["relaxed_by"]):
-            worst = int(np.argmax(part))
-            relaxed = {"limit": name, "where": rows.labels[keep[worst]],
-                       "relaxed_by": float(part[worst])}
+    worst = int(np.argmax(excess)) if len(excess) else 0
+    active, relaxed, first = {"box": side[:J]}, None, 0
+    for name, rows, _ in soft:
+        last = first + len(rows.lower)
+        active[name] = side[J + first:J + last]
+        if first <= worst < last and excess[worst] > RELAXED:
+            relaxed = {"limit": name, "where": rows.labels[worst - first],
+                       "relaxed_by": float(excess[worst])}
+        first = last
     return x, active, relaxed
 
 
