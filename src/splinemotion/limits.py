@@ -377,9 +377,11 @@ class TorqueLimit:
         key = (window.tobytes(), inside)
         if self._last_online[0] != key:
             q, v, a = online_states(window, window[3], self._checks(inside))
-            model, data = self.robot.model, self.robot.data
-            self._last_online = (key, np.array([pin.rnea(model, data, q[n], v[n], a[n])
-                                                for n in range(len(q))]))
+            model, data, rnea = self.robot.model, self.robot.data, pin.rnea
+            tau = np.empty(q.shape)
+            for n in range(len(q)):
+                tau[n] = rnea(model, data, q[n], v[n], a[n])
+            self._last_online = (key, tau)
         return self._last_online[1]
 
     def online_excess(self, window: np.ndarray, inside: bool = True) -> float:

@@ -80,7 +80,7 @@ class StreamSettings:
     decomposition: str = "redundant"  # redundant (Fig. 9) | two_redundant (Fig. 10)
     velocity_check: str = "hull"  # hull (for all t) | knots (eq. 3, at knots only)
     torque: bool = True  # the joint limiter's torque rows
-    torque_points: int = 4  # parameters per segment where the joint limiter bounds torque
+    torque_points: int = 3  # parameters per segment where the joint limiter bounds torque
     collision_samples: int = 2  # parameters per segment checked for collision
     look_ahead: bool = True  # joint limiter: keep the stopping continuation feasible too
     relinearizations: int = 1  # joint limiter: QP solves per point (later ones: secant rows)
@@ -223,6 +223,8 @@ class Stream:
                 w = (due - last_time) / (time_s - last_time)
                 parts.append(self._sample((1 - w) * last_angles + w * angles, time_s))
         self._last = (float(time_s), angles)
+        if len(parts) == 1:
+            return parts[0]
         return Commands.concatenate(parts) if parts else Commands.empty(self.robot.n_joints)
 
     def finish(self) -> Commands:
@@ -364,8 +366,9 @@ class Stream:
                 limit.online(window, inside)
         self._points.append(window[3].copy())
         self.status.control_points = len(self._points)
-        commands = Commands.empty(self.robot.n_joints)
-        if len(self._points) >= 4:
+        if len(self._points) < 4:
+            commands = Commands.empty(self.robot.n_joints)
+        else:
             begin = self._start + (len(self._points) - 4) * self.knot_period
             if not closing:  # the closing segment is final when the stream ends
                 self.status.segment_lags.append(final_at - (begin + self.knot_period))
