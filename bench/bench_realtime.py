@@ -97,22 +97,33 @@ def main() -> None:
     if model is not None:
         limiters.append(("joint", model, True))
     clips = sorted(Path(args.clips).glob("*.bvh"))
+    motions = {clip.stem: retarget(load_clip(str(clip)), load_robot("talos")) for clip in clips}
+    # each (deterministic) stream several times, in rounds over every clip and limiter so the
+    # runs of one stream are seconds apart: the machine's noise only adds time (and comes in
+    # bursts), so the run with the lowest p99 is reported
+    best = {}
+    for _ in range(args.repeats):
+        for name, motion in motions.items():
+            for key in limiters:
+                limiter, collision, look_ahead = key
+                settings = StreamSettings(limiter=limiter, look_ahead=look_ahead)
+                stream = stream_motion(robot, motion.times, motion.angles, settings,
+                                       collision)[0]
+                p99 = np.percentile(stream.status.step_seconds, 99)
+                if (name, key) not in best or p99 < best[name, key][0]:
+                    best[name, key] = (p99, stream)
     for clip in clips:
-        motion = retarget(load_clip(str(clip)), load_robot("talos"))
-        times, angles = motion.times, motion.angles
-        for limiter, collision, look_ahead in limiters:
-            settings = StreamSettings(limiter=limiter, look_ahead=look_ahead)
-            # the same (deterministic) stream several times: the machine's noise only adds
-            # time, so the run with the lowest p99 is reported
-            streams = [stream_motion(robot, times, angles, settings, collision)[0]
-                       for _ in range(args.repeats)]
-            stream = min(streams, key=lambda s: np.percentile(s.status.step_seconds, 99))
+        times, angles = motions[clip.stem].times, motions[clip.stem].angles
+        for key in limiters:
+            limiter, collision, look_ahead = key
+            stream = best[clip.stem, key][1]
             spline = stream.spline
             result = Result.from_robot(robot, spline, times, angles, collision_model=collision)
             summary = verify(result, 1000.0).summary()
             inside = times <= spline.end_time
             error = np.sqrt(((spline.evaluate(times[inside]) - angles[inside]) ** 2).mean())
-            note = f"{len(stream.status.relaxed)} relaxed"
+            note = (f"{len(stream.status.relaxed)} relaxed, start "
+                    f"{1e3 * stream.status.start_seconds:.1f} ms")
             if collision is not None:
                 note += f", capsules {summary['min_capsule_clearance']:.3f} m"
             name = limiter + ("" if look_ahead else ", no look-ahead") + (
@@ -131,7 +142,7 @@ def main() -> None:
     print("\nOutput delay (clip " + clips[0].stem + ", joint limiter):\n")
     print("| decomposition | segment final after its end (ms) | curve shift vs input (ms) |")
     print("|---|---|---|")
-    motion = retarget(load_clip(str(clips[0])), load_robot("talos"))
+    motion = motions[clips[0].stem]
     for decomposition in ("redundant", "two_redundant"):
         stream, _ = stream_motion(robot, motion.times, motion.angles,
                                   StreamSettings(decomposition=decomposition))

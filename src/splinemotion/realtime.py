@@ -127,6 +127,7 @@ class Commands:
 class StreamStatus:
     control_points: int = 0
     step_seconds: list[float] = field(default_factory=list)  # limiter + commands, per point
+    start_seconds: float = 0.0  # once: the redundant start point(s) and the held posture
     relaxed: list[dict] = field(default_factory=list)  # joint limiter: rows it had to relax
     segment_lags: list[float] = field(default_factory=list)  # final_at - end, per segment
 
@@ -135,6 +136,7 @@ class StreamStatus:
         return {"control_points": self.control_points,
                 "step_ms": {"p50": float(np.percentile(steps, 50)),
                             "p99": float(np.percentile(steps, 99)), "max": float(steps.max())},
+                "start_ms": 1e3 * self.start_seconds,
                 "relaxed_steps": len(self.relaxed), "relaxed": self.relaxed[:20],
                 "segment_lag_s": {"min": float(min(self.segment_lags, default=0.0)),
                                   "max": float(max(self.segment_lags, default=0.0))}}
@@ -284,6 +286,7 @@ class Stream:
         (Fig. 9 / Fig. 10), within the angle limits and the velocity hull. The joint limiter
         shortens the line (halving it) until the robot could stop from it within the torque
         limits: the first control points are never limited again."""
+        tick = time.perf_counter()
         bound = self.robot.velocity_limit * self.knot_period
         slope = np.clip(first - second, -bound, bound)
         count = 1 if self.settings.decomposition == "redundant" else 2
@@ -299,6 +302,7 @@ class Stream:
             window = np.vstack([seeds[0]] * (3 - len(seeds)) + seeds + [seeds[-1]])
             if self._excess(self._soft_limits(), window, len(seeds) == 3) <= 0.0:
                 break
+        self.status.start_seconds = time.perf_counter() - tick
         return seeds
 
     def _feasible_start(self, posture: np.ndarray) -> np.ndarray:
