@@ -45,6 +45,32 @@ def test_evaluator_matches_forward_kinematics():
         assert clear[n, 0] == pytest.approx(expected, abs=1e-12)
 
 
+def test_default_model_clearances_match_forward_kinematics():
+    """Every point / capsule pair of the default Talos model (all pairs, and a subset asked
+    for by index) against the distances computed from Pinocchio's frame placements."""
+    r = robot("talos")
+    model = default_model("talos")
+    evaluator = Evaluator(r, model)
+    q = np.random.default_rng(2).uniform(r.position_lower, r.position_upper, (3, r.n_joints))
+    clear = evaluator.clearances(q)
+    subset = np.arange(5, len(model.pairs), 41)
+    np.testing.assert_allclose(evaluator.clearances(q, subset), clear[:, subset], atol=1e-15)
+    for n, qn in enumerate(q):
+        pin.framesForwardKinematics(r.model, r.data, qn)
+
+        def world(frame, offset):
+            return r.data.oMf[r.frame_id(frame)].act(np.array(offset))
+
+        for k in subset:
+            point, capsule = model.points[model.pairs[k][0]], model.capsules[model.pairs[k][1]]
+            p = world(point.frame, point.offset)
+            a, b = world(capsule.frame_a, capsule.offset_a), world(capsule.frame_b,
+                                                                   capsule.offset_b)
+            s = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+            expected = np.linalg.norm(p - (a + s * (b - a))) - point.radius - capsule.radius
+            assert clear[n, k] == pytest.approx(expected, abs=1e-12)
+
+
 @pytest.mark.parametrize("name", sorted(ROBOTS))
 def test_default_capsules_cover_the_arm_meshes(name):
     """At rest, most mesh vertices of each arm (all but the shoulder housing) lie inside one
@@ -57,10 +83,8 @@ def test_default_capsules_cover_the_arm_meshes(name):
     q = np.zeros(r.n_joints)
     pin.framesForwardKinematics(r.model, data, q)
     evaluator = Evaluator(r, model)
-    rot, pos = evaluator.placements(q)
-    ends = [(pos[0, evaluator.a_frame[k]] + rot[0, evaluator.a_frame[k]] @ c.offset_a,
-             pos[0, evaluator.b_frame[k]] + rot[0, evaluator.b_frame[k]] @ c.offset_b)
-            for k, c in enumerate(model.capsules)]
+    bodies = evaluator.bodies(q[None])
+    ends = list(zip(bodies.a[0], bodies.b[0]))
     for root, side in zip(arm_roots(r), ("left", "right")):
         joints = subtree(r.model, root)
         vertices = np.vstack([

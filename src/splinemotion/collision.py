@@ -117,6 +117,23 @@ def segment_clearance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
     return np.linalg.norm(points - (a + s[..., None] * ab), axis=-1)
 
 
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Row-wise u x v of (M, 3) arrays (np.cross is several times slower on small rows)."""
+    return np.stack([u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1], u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
+                     u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]], axis=1)
+
+@dataclass
+class Bodies:
+    """The collision model placed at N postures: world positions of the check points and of
+    the capsules' ends, and (when asked) the joint Jacobians at the world origin."""
+
+    points: np.ndarray  # (N, points, 3)
+    a: np.ndarray  # (N, capsules, 3)
+    b: np.ndarray  # (N, capsules, 3)
+    jacobian: np.ndarray | None = None  # (N, 6, J): linear then angular rows (Pinocchio's J)
+
+
 class Evaluator:
     """Numeric clearances of a collision model for one robot (Pinocchio kinematics)."""
 
@@ -130,6 +147,8 @@ class Evaluator:
         column = {f: k for k, f in enumerate(frames)}
         self.point_frame = np.array([column[p.frame] for p in model.points], dtype=int)
         self.point_offset = np.array([p.offset for p in model.points]).reshape(-1, 3)
+        self._point_groups = [(k, np.flatnonzero(self.point_frame == k))
+                              for k in np.unique(self.point_frame)]
         self.a_frame = np.array([column[c.frame_a] for c in model.capsules], dtype=int)
         self.b_frame = np.array([column[c.frame_b] for c in model.capsules], dtype=int)
         self.a_offset = np.array([c.offset_a for c in model.capsules]).reshape(-1, 3)
@@ -138,84 +157,103 @@ class Evaluator:
         self.pair_point, self.pair_capsule = pairs[:, 0], pairs[:, 1]
         self.critical = (np.array([p.radius for p in model.points])[self.pair_point]
                          + np.array([c.radius for c in model.capsules])[self.pair_capsule])
+        self.pair_names = np.array([f"{model.points[i].name} / {model.capsules[j].name}"
+                                    for i, j in model.pairs], dtype=object)
+        # the joints (columns) that move each frame: its parent joint and that joint's ancestors
+        self.moves = np.zeros((len(frames), robot.model.nv), bool)
+        for k, frame in enumerate(self.frame_ids):
+            joint = robot.model.frames[frame].parentJoint
+            while joint > 0:
+                self.moves[k, robot.model.joints[joint].idx_v] = True
+                joint = robot.model.parents[joint]
 
-    def placements(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Rotations (N, F, 3, 3) and positions (N, F, 3) of the frames the model uses."""
+    def pair_movers(self, pairs: np.ndarray) -> np.ndarray:
+        """Which joints (columns) move each of ``pairs``, shape (P, J) boolean."""
+        point, capsule = self.pair_point[pairs], self.pair_capsule[pairs]
+        return (self.moves[self.point_frame[point]] | self.moves[self.a_frame[capsule]]
+                | self.moves[self.b_frame[capsule]])
+
+    def placements(self, q: np.ndarray, jacobians: bool = False):
+        """Rotations (N, F, 3, 3) and positions (N, F, 3) of the frames the model uses, and
+        with ``jacobians`` the joint Jacobians at the world origin (N, 6, J)."""
         q = np.atleast_2d(q)
-        rotations = np.zeros((len(q), len(self.frame_ids), 3, 3))
-        positions = np.zeros((len(q), len(self.frame_ids), 3))
+        homogeneous = np.empty((len(q), len(self.frame_ids), 4, 4))
+        jacobian = np.empty((len(q), 6, self.robot.model.nv)) if jacobians else None
         model, data = self.robot.model, self.data
         for n, qn in enumerate(q):
-            pin.framesForwardKinematics(model, data, qn)
-            for k, f in enumerate(self.frame_ids):
-                rotations[n, k] = data.oMf[f].rotation
-                positions[n, k] = data.oMf[f].translation
-        return rotations, positions
+            if jacobians:
+                jacobian[n] = pin.computeJointJacobians(model, data, qn)  # FK too
+            else:
+                pin.forwardKinematics(model, data, qn)
+            for k, f in enumerate(self.frame_ids):  # only the frames used
+                homogeneous[n, k] = pin.updateFramePlacement(model, data, f).homogeneous
+        return homogeneous[..., :3, :3], homogeneous[..., :3, 3], jacobian
+
+    def bodies(self, q: np.ndarray, jacobians: bool = False) -> Bodies:
+        """The check points and capsule ends in the world at postures ``q`` (N, J)."""
+        rot, pos, jacobian = self.placements(q, jacobians)
+        points = np.empty((len(pos), len(self.point_frame), 3))
+        for k, group in self._point_groups:  # the points of one frame at once
+            points[:, group] = self.point_offset[group] @ rot[:, k].transpose(0, 2, 1) \
+                + pos[:, k, None]
+
+        def ends(frame, offset):
+            return pos[:, frame] + np.einsum("nkij,kj->nki", rot[:, frame], offset)
+
+        return Bodies(points, ends(self.a_frame, self.a_offset),
+                      ends(self.b_frame, self.b_offset), jacobian)
 
     def clearances(self, q: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
         """Clearance (distance minus the critical distance) of the ``pairs`` (default all),
         shape (N, pairs)."""
-        rot, pos = self.placements(q)
+        return self.pair_clearances(self.bodies(q), pairs)
+
+    def pair_clearances(self, bodies: Bodies, pairs: np.ndarray | None = None) -> np.ndarray:
+        """``clearances`` of placed ``bodies``, shape (N, pairs)."""
         pairs = slice(None) if pairs is None else pairs
         point, capsule = self.pair_point[pairs], self.pair_capsule[pairs]
-
-        def world(frame, offset):
-            return pos[:, frame] + np.einsum("nkij,kj->nki", rot[:, frame], offset)
-
-        if isinstance(pairs, slice):  # every point and capsule, then pick the pairs
-            points = world(self.point_frame, self.point_offset)[:, point]
-            a = world(self.a_frame, self.a_offset)[:, capsule]
-            b = world(self.b_frame, self.b_offset)[:, capsule]
-        else:  # only those of the requested pairs
-            points = world(self.point_frame[point], self.point_offset[point])
-            a = world(self.a_frame[capsule], self.a_offset[capsule])
-            b = world(self.b_frame[capsule], self.b_offset[capsule])
-        return segment_clearance(points, a, b) - self.critical[pairs]
+        ab = bodies.b - bodies.a  # per capsule, then per pair
+        scale = 1.0 / np.maximum(np.einsum("nci,nci->nc", ab, ab), 1e-18)
+        p, ab = bodies.points[:, point] - bodies.a[:, capsule], ab[:, capsule]
+        s = np.clip(np.einsum("npi,npi->np", p, ab) * scale[:, capsule], 0.0, 1.0)
+        gap = p - s[..., None] * ab
+        return np.sqrt(np.einsum("npi,npi->np", gap, gap)) - self.critical[pairs]
 
     def clearance_gradients(self, q: np.ndarray, pairs: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray]:
-        """Clearances (P,) of ``pairs`` at one posture ``q`` and their gradients (P, J): the
-        unit normal between the witness points times the difference of their Jacobians (the
-        closest point's segment parameter held: its derivative does not change the
-        distance)."""
-        model, data = self.robot.model, self.data
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
+        """Clearances (P,) of ``pairs`` at one posture ``q`` and their gradients (P, J)."""
+        bodies = self.bodies(np.atleast_2d(q), jacobians=True)
+        return self.pair_gradients(bodies, np.zeros(len(pairs), int), pairs)
+
+    def pair_gradients(self, bodies: Bodies, postures: np.ndarray, pairs: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+        """Clearances (M,) and gradients (M, J) of pair ``pairs[m]`` at posture
+        ``postures[m]`` of ``bodies`` (placed with their Jacobians). Along the unit normal n
+        between the witness points (the closest point's segment parameter s held: its
+        derivative does not change the distance), a point x that joint j moves goes
+        n . (v_j + w_j x x) = n . v_j + (x x n) . w_j per unit of q_j, with (v_j, w_j) the
+        joint's twist at the world origin; the segment's point moves as (1 - s) a + s b."""
         point, capsule = self.pair_point[pairs], self.pair_capsule[pairs]
-        used = np.unique(np.concatenate([self.point_frame[point], self.a_frame[capsule],
-                                         self.b_frame[capsule]]))
-        rotation = np.zeros((len(self.frame_ids), 3, 3))
-        origin = np.zeros((len(self.frame_ids), 3))
-        jacobian = np.zeros((len(self.frame_ids), 6, model.nv))
-        for f in used:  # each frame's placement and Jacobian once
-            frame = self.frame_ids[f]
-            rotation[f], origin[f] = data.oMf[frame].rotation, data.oMf[frame].translation
-            jacobian[f] = pin.getFrameJacobian(model, data, frame, pin.LOCAL_WORLD_ALIGNED)
-
-        def world(frames, offsets):
-            """Points and their Jacobians: v = v_origin + w x lever = v_origin - lever x w."""
-            lever = np.einsum("nij,nj->ni", rotation[frames], offsets)
-            skew = np.zeros((len(frames), 3, 3))
-            skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -lever[:, 2], lever[:, 1], -lever[:, 0]
-            skew -= skew.transpose(0, 2, 1)
-            return origin[frames] + lever, jacobian[frames, :3] - skew @ jacobian[frames, 3:]
-
-        p, jac_p = world(self.point_frame[point], self.point_offset[point])
-        a, jac_a = world(self.a_frame[capsule], self.a_offset[capsule])
-        b, jac_b = world(self.b_frame[capsule], self.b_offset[capsule])
+        p = bodies.points[postures, point]
+        a, b = bodies.a[postures, capsule], bodies.b[postures, capsule]
         ab = b - a
-        s = np.clip(np.einsum("ni,ni->n", p - a, ab)
-                    / np.maximum(np.einsum("ni,ni->n", ab, ab), 1e-18), 0.0, 1.0)
+        s = np.clip(np.einsum("mi,mi->m", p - a, ab)
+                    / np.maximum(np.einsum("mi,mi->m", ab, ab), 1e-18), 0.0, 1.0)
         gap = p - (a + s[:, None] * ab)
-        distance = np.linalg.norm(gap, axis=1)
+        distance = np.sqrt(np.einsum("mi,mi->m", gap, gap))
         normal = gap / np.maximum(distance, 1e-12)[:, None]
-        relative = jac_p - (1.0 - s)[:, None, None] * jac_a - s[:, None, None] * jac_b
-        return (distance - self.critical[pairs],
-                np.einsum("ni,nij->nj", normal, relative))
+        linear, angular = bodies.jacobian[postures, :3], bodies.jacobian[postures, 3:]
+        along = np.einsum("mi,mij->mj", normal, linear)  # n . v_j, the same for every point
+        gradient = np.zeros_like(along)
+        for x, frame, share in ((p, self.point_frame[point], 1.0),
+                                (a, self.a_frame[capsule], s - 1.0),
+                                (b, self.b_frame[capsule], -s)):
+            turn = np.einsum("mi,mij->mj", _cross(x, normal), angular)
+            gradient += np.reshape(share, (-1, 1)) * self.moves[frame] * (along + turn)
+        return distance - self.critical[pairs], gradient
 
     def pair_name(self, k: int) -> str:
-        return (f"{self.model.points[self.pair_point[k]].name} / "
-                f"{self.model.capsules[self.pair_capsule[k]].name}")
+        return self.pair_names[k]
 
 
 # --- default models from the URDF collision meshes -------------------------------------------

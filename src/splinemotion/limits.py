@@ -26,6 +26,7 @@ Knot ``k`` is the start of segment ``k``; it is centred on control point ``k + 1
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -45,7 +46,7 @@ class Rows:
     A: np.ndarray | None
     lower: np.ndarray
     upper: np.ndarray
-    labels: list[str]
+    labels: Sequence[str]
 
 
 class OnlineChecks(NamedTuple):
@@ -521,18 +522,6 @@ class CollisionLimit:
 
     def __post_init__(self) -> None:
         self.evaluator = Evaluator(self.robot, self.model)
-        model = self.robot.model
-        self._movers = []  # joints (columns) moving each pair: ancestors of its frames
-        for i, j in self.model.pairs:
-            frames = (self.model.points[i].frame, self.model.capsules[j].frame_a,
-                      self.model.capsules[j].frame_b)
-            joints = set()
-            for frame in frames:
-                joint = model.frames[model.getFrameId(frame)].parentJoint
-                while joint > 0:
-                    joints.add(model.joints[joint].idx_v)
-                    joint = model.parents[joint]
-            self._movers.append(sorted(joints))
 
     def sample_times(self, n_segments: int) -> np.ndarray:
         """Local times (in knot periods from the start) where the limit is checked."""
@@ -574,7 +563,7 @@ class CollisionLimit:
             active = np.flatnonzero(clear < 0)
             if active.size == 0:
                 return True
-            joints = sorted({j for pair in active for j in self._movers[pair]})
+            joints = list(np.flatnonzero(self.evaluator.pair_movers(active).any(axis=0)))
             gradient = np.zeros((active.size, len(joints)))
             for c, j in enumerate(joints):
                 keep = p[n, j]
@@ -610,21 +599,17 @@ class CollisionLimit:
                      activation: float, candidates: np.ndarray | None = None) -> Rows:
         """clearance >= 0, linearized at ``x0``, of the pairs (among ``candidates``, default
         all) closer than ``activation`` at postures ``fixed + weight * x``."""
-        q = fixed + weight[:, None] * x0
+        evaluator = self.evaluator
+        bodies = evaluator.bodies(fixed + weight[:, None] * x0, jacobians=True)
         if candidates is None:
-            candidates = np.arange(len(self.evaluator.critical))
-        near = np.argwhere(self.evaluator.clearances(q, candidates) < activation)
-        blocks, lower, labels = [], [], []
-        for n in np.unique(near[:, 0]):
-            pairs = candidates[near[near[:, 0] == n, 1]]
-            clear, gradient = self.evaluator.clearance_gradients(q[n], pairs)
-            blocks.append(weight[n] * gradient)
-            lower.append(blocks[-1] @ x0 - clear + self.online_clearance)
-            labels += [self.evaluator.pair_name(k) for k in pairs]
-        J = len(x0)
-        A = np.vstack(blocks) if blocks else np.zeros((0, J))
-        lower = np.concatenate(lower) if lower else np.zeros(0)
-        return Rows(A, lower, np.full(len(lower), np.inf), labels)
+            candidates = np.arange(len(evaluator.critical))
+        postures, near = np.nonzero(evaluator.pair_clearances(bodies, candidates)
+                                    < activation)
+        pairs = candidates[near]
+        clear, gradient = evaluator.pair_gradients(bodies, postures, pairs)
+        A = weight[postures, None] * gradient
+        return Rows(A, A @ x0 - clear + self.online_clearance, np.full(len(pairs), np.inf),
+                    evaluator.pair_names[pairs])
 
     def online(self, window: np.ndarray, inside: bool = True) -> None:
         """Eq. (2) online: the colliding pairs at the completed segment's samples move the
@@ -632,7 +617,7 @@ class CollisionLimit:
         order, within the angle limits), a few steps."""
         for _ in range(10):
             rows = self._rows(window, inside, False, 0.0)
-            if not rows.labels:
+            if not len(rows.labels):
                 return
             goal = 1.05 * (rows.lower - rows.A @ window[3]) + 1e-3
             step = rows.A.T @ np.linalg.solve(rows.A @ rows.A.T + 1e-8 * np.eye(len(goal)),

@@ -186,7 +186,7 @@ class Stream:
         self._last: tuple[float, np.ndarray] | None = None
         self._emitted = 0  # drive samples sent
         self._active: dict[str, np.ndarray] | None = None  # the joint limiter's last QP
-        self._hold_excess: float | None = None  # repeating this point: at most this excess
+        self._hold_excess: np.ndarray | None = None  # repeating this point: at most these
         self._finished = False
 
     # --- the stream ------------------------------------------------------------------------
@@ -300,7 +300,7 @@ class Stream:
             if not joint:
                 break
             window = np.vstack([seeds[0]] * (3 - len(seeds)) + seeds + [seeds[-1]])
-            if self._excess(self._soft_limits(), window, len(seeds) == 3) <= 0.0:
+            if self._excesses(self._soft_limits(), window, len(seeds) == 3).max() <= 0.0:
                 break
         self.status.start_seconds = time.perf_counter() - tick
         return seeds
@@ -405,44 +405,51 @@ class Stream:
             rows = [(limit.name, limit.linearized(window, inside, secant=solve > 0), weight)
                     for limit, weight in soft]
             window[3], self._active, relaxed = nearest_point(target, box, rows, self._active)
-            excess = self._excess(soft, window, inside)
-            if excess <= 0.0:
+            excesses = self._excesses(soft, window, inside)
+            if excesses.max() <= 0.0:
                 break
         else:
             solution = window[3].copy()
             window[3] = hold
             # repeating the previous point passes when its continuation was checked
-            held = self._excess(soft, window, inside) if self._hold_excess is None \
+            held = self._excesses(soft, window, inside) if self._hold_excess is None \
                 else self._hold_excess
-            if held <= 0.0:
-                window[3], excess = self._back_off(soft, window, inside, hold, held,
-                                                   solution, excess)
+            if held.max() <= 0.0:
+                window[3], excesses = self._back_off(soft, window, inside, hold, held,
+                                                     solution, excesses)
             else:  # even repeating the previous point breaks a limit: say so
                 window[3] = solution
                 relaxed = {"limit": "/".join(limit.name for limit, _ in soft),
-                           "where": "previous point infeasible", "relaxed_by": excess}
+                           "where": "previous point infeasible",
+                           "relaxed_by": float(excesses.max())}
+        excess = float(excesses.max())
         if relaxed is not None and excess > 0.0:
             self.status.relaxed.append({"time": final_at, **relaxed, "excess": excess})
-        self._hold_excess = excess if inside and self.settings.look_ahead and excess <= 0.0 \
+        self._hold_excess = excesses if inside and self.settings.look_ahead and excess <= 0.0 \
             else None
 
-    def _back_off(self, soft, window, inside, hold, held, solution, excess):
-        """The point on the line from ``hold`` (excess ``held`` <= 0) to ``solution`` (excess
-        > 0) where the chord of the excess crosses zero, scaled by ``BACK_OFF_FRACTION``;
-        re-checked, and on failure again on the chord to the failed point. Returns the point
-        and its excess (the hold itself when every check fails)."""
-        step, reach, value = solution - hold, 1.0, excess
+    def _back_off(self, soft, window, inside, hold, held, solution, excesses):
+        """The point on the line from ``hold`` (excesses ``held`` <= 0, one per limit) to
+        ``solution`` where the chord of the first limit it breaks crosses zero (each limit's
+        excess, a maximum of nearly linear functions of the step, is nearly convex: its chord
+        lies above it), scaled by ``BACK_OFF_FRACTION``; re-checked, and on failure again on
+        the chords to the failed point. Returns the point and its excesses (the hold itself
+        when every check fails)."""
+        step, reach = solution - hold, 1.0
         for _ in range(BACK_OFF_CHECKS):
-            reach *= BACK_OFF_FRACTION * held / (held - value)
+            broken = excesses > 0.0
+            reach *= BACK_OFF_FRACTION * (held[broken] / (held[broken]
+                                                           - excesses[broken])).min()
             window[3] = hold + reach * step
-            value = self._excess(soft, window, inside)
-            if value <= 0.0:
-                return window[3], value
+            excesses = self._excesses(soft, window, inside)
+            if excesses.max() <= 0.0:
+                return window[3], excesses
         return hold, held
 
     @staticmethod
-    def _excess(soft, window, inside) -> float:
-        return max(limit.online_excess(window, inside) for limit, _ in soft)
+    def _excesses(soft, window, inside) -> np.ndarray:
+        """Each soft limit's online excess (<= 0: it holds)."""
+        return np.array([limit.online_excess(window, inside) for limit, _ in soft])
 
     # --- commands ---------------------------------------------------------------------------
 
