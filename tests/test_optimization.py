@@ -2,12 +2,14 @@
 
 from functools import cache
 
+import casadi as ca
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from conftest import excerpt_motion, robot
 from splinemotion import bspline
-from splinemotion.optimization import OptimizationSettings, optimize
+from splinemotion.optimization import OptimizationSettings, Problem, optimize
 from splinemotion.result import Result
 from splinemotion.robot import load_robot
 from splinemotion.verify import verify
@@ -136,3 +138,30 @@ def test_collision_constraint_is_active():
 
     assert worst(free) < -0.02
     assert worst(held) >= -1e-4
+
+
+def test_torque_constraint_jacobian_matches_rnea_finite_differences():
+    """The torque rows' Jacobian IPOPT gets (Pinocchio's RNEA derivatives through the
+    B-spline weights) against central differences of pinocchio.rnea along the curve."""
+    r = robot("talos")
+    motion = excerpt_motion("talos", 0.5)
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings())
+    at = problem.torque_times()
+    P = np.clip(problem.initial.control_points, r.position_lower, r.position_upper)
+    state = [ca.DM(bspline.collocation_matrix(at, problem.start, problem.T, problem.K, d)
+                   @ P).T for d in range(3)]
+    jacobian = np.array(ca.evalf(problem._torque_jacobian(at, state)))
+
+    def torques(points):  # vec(tau.T): joint-major rows
+        q, v, a = (bspline.evaluate(points, problem.T, at, problem.start, d) for d in range(3))
+        return np.array([pin.rnea(r.model, r.data, *s) for s in zip(q, v, a)]).T.ravel()
+
+    rng = np.random.default_rng(0)
+    h = 1e-6
+    for column in rng.choice(P.size, 25, replace=False):  # x is time-major: k J + j
+        step = np.zeros(P.size)
+        step[column] = h
+        step = step.reshape(P.shape)
+        numeric = (torques(P + step) - torques(P - step)) / (2 * h)
+        np.testing.assert_allclose(jacobian[:, column], numeric,
+                                   atol=1e-5 * max(1.0, np.abs(numeric).max()))

@@ -48,6 +48,7 @@ class FilterSettings:
     velocity: bool = True
     torque: bool = True
     samples_per_period: int = 4  # collision checks inside each period
+    torque_points: int = 4  # sweep: torque checks per period (the stream's default is 3)
     collision_rounds: int = 4  # critical-distance raises for periods that still collide
     dense_rate: float = 1000.0  # Hz of the collision re-check that drives the raises
 
@@ -92,7 +93,8 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
     angle = AngleLimit(robot.position_lower, robot.position_upper)
     p[:] = angle.clamp(p)  # angle wins over the fixed end
     if settings.mode == "sweep":
-        stream = Stream(robot, StreamSettings(rate=1.0 / T, torque=settings.torque),
+        stream = Stream(robot, StreamSettings(rate=1.0 / T, torque=settings.torque,
+                                              torque_points=settings.torque_points),
                         collision_model if settings.collision else None, frame_period=T)
         tick = time.perf_counter()
         p = stream.limit(p, settings.fixed_end, spline.start_time)

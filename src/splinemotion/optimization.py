@@ -19,11 +19,13 @@ the limits as hard constraints, solved by IPOPT.
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+import pinocchio as pin
 import scipy.sparse
 
 from splinemotion import bspline
@@ -33,6 +35,11 @@ from splinemotion.dynamics import frame_placements, inverse_dynamics
 from splinemotion.errors import UserError
 from splinemotion.robot import Robot
 from splinemotion.verify import sample_times, torques
+
+# MUMPS's BLAS (casadi's OpenBLAS, loaded with the IPOPT plugin at the first solve) spends
+# more in system time than its threads save on these banded KKT systems (2.4 s of 5.9 on a
+# 5 s clip, 2 cores): one thread, unless the user set it
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 AUTO_OBJECTIVE_ITERATIONS = 60  # "auto" Hessian: switch to L-BFGS after these
@@ -93,7 +100,6 @@ class Problem:
         self.T, self.start = self.initial.knot_period, self.initial.start_time
         self.hand_frames, self.hand_positions = hand_frames, hand_positions
         self.tau = inverse_dynamics(robot.model)
-        self.tau_jacobian = _state_jacobian(self.tau, self.J)
         self.extra_times = np.zeros(0)  # torque points added lazily (absolute times)
         self.collision = collision
         self.contacts: dict[int, np.ndarray] = {}  # pair -> times, added lazily
@@ -114,7 +120,11 @@ class Problem:
 
     def build(self, hessian: str = "exact", max_iter: int | None = None):
         s, robot = self.settings, self.robot
-        P = ca.MX.sym("P", self.K, self.J)
+        # decision variables time-major (each control point's joints together): the KKT
+        # system is then banded (a point couples 4 neighbouring control points), which
+        # MUMPS factors several times faster than the joint-major order
+        x = ca.MX.sym("x", self.K * self.J)
+        P = ca.reshape(x, self.J, self.K).T
         residual = self._matrix(self.times, 0) @ P - ca.DM(self.angles)
         objective = ca.sumsqr(residual) / len(self.times)
         if s.weight > 0 and self.hand_positions is not None:
@@ -125,7 +135,6 @@ class Problem:
             for h in range(len(self.hand_frames)):
                 error = positions[:, h::len(self.hand_frames)] - ca.DM(goal[:, h].T)
                 objective += s.weight * ca.sumsqr(error) / len(at)
-        x = ca.vec(P)
         g, jacobian, lbg, ubg = [], [], [], []
 
         def bound(expression, low, high, jac=None):
@@ -175,24 +184,27 @@ class Problem:
             options["hess_lag"] = ca.Function("nlp_hess_l", [x, ca.MX.sym("p", 0), lam_f,
                                                               lam_g], [lam_f * hessian])
         solver = ca.nlpsol("splinemotion", "ipopt", nlp, options)
-        bounds = dict(lbx=lbx.ravel(order="F"), ubx=ubx.ravel(order="F"),
+        bounds = dict(lbx=lbx.ravel(), ubx=ubx.ravel(),
                       lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
         return solver, bounds
 
     def _torque_jacobian(self, at: np.ndarray, state) -> ca.MX:
-        """d tau / d vec(P) at the points ``at``, assembled from the per-point Jacobians
-        d tau / d(q, qd, qdd) (one small SX function, mapped) and the constant B-spline
-        weights: each point depends on 4 control-point rows only. Rows follow
-        ``vec(tau.T)`` (joint-major), columns ``vec(P)``."""
+        """d tau / d x at the points ``at``, assembled from the per-point Jacobians
+        d tau / d(q, qd, qdd) (Pinocchio's analytic RNEA derivatives, 10x faster than the
+        symbolic Jacobian of the same dynamics) and the constant B-spline weights: each point
+        depends on 4 control-point rows only. Rows follow ``vec(tau.T)`` (joint-major),
+        columns x (time-major: control point k, joint j at k J + j)."""
         n, J, K = len(at), self.J, self.K
-        parts = self.tau_jacobian.map(n)(*state)  # 3 x (J, J n)
+        # kept on the problem: CasADi holds no reference to the Python object it calls
+        self._rnea_derivatives = RneaDerivatives(self.robot, n)
+        parts = self._rnea_derivatives(*state)  # 3 x (J, J n)
         flat = ca.vertcat(*[ca.vec(part) for part in parts])
         k, u = bspline.locate(at, self.start, self.T, K - 3)
         weights = bspline.state_weights(u, self.T)  # (3, n, 4)
         d, i, j, jp, r = np.meshgrid(np.arange(3), np.arange(n), np.arange(J), np.arange(J),
                                      np.arange(4), indexing="ij")
         row = (j * n + i).ravel()
-        col = (jp * K + k[i] + r).ravel()
+        col = ((k[i] + r) * J + jp).ravel()
         source = (d * J * J * n + (i * J + jp) * J + j).ravel()
         value = weights[d, i, r].ravel()
         keys, nz = np.unique(col * (n * J) + row, return_inverse=True)
@@ -232,9 +244,9 @@ class Problem:
             if self.frozen is not None:
                 warm[self.frozen] = self.initial.control_points[self.frozen]
         started = time.perf_counter()
-        out = solver(x0=warm.ravel(order="F"), **bounds)
+        out = solver(x0=warm.ravel(), **bounds)
         stats = solver.stats()
-        x = np.array(out["x"]).reshape(self.K, self.J, order="F")
+        x = np.array(out["x"]).reshape(self.K, self.J)
         return x, stats, time.perf_counter() - started
 
 
@@ -323,12 +335,40 @@ def _contact_check(evaluator: Evaluator, spline: Spline) -> dict[int, np.ndarray
     return out
 
 
-def _state_jacobian(tau: ca.Function, J: int) -> ca.Function:
-    """(q, qd, qdd) -> (d tau/dq, d tau/dqd, d tau/dqdd), one SX function."""
-    q, v, a = (ca.SX.sym(n, J) for n in ("q", "qd", "qdd"))
-    out = tau(q, v, a)
-    return ca.Function("tau_jacobian", [q, v, a],
-                       [ca.densify(ca.jacobian(out, z)) for z in (q, v, a)])
+class RneaDerivatives(ca.Callback):
+    """(q, qd, qdd), each (J, n): the n points' d tau/dq, d tau/dqd, d tau/dqdd side by side,
+    each (J, J n), from ``pinocchio.computeRNEADerivatives`` (armature included, as in
+    ``dynamics.inverse_dynamics``)."""
+
+    def __init__(self, robot: Robot, points: int):
+        ca.Callback.__init__(self)
+        self.model, self.data = robot.model, robot.model.createData()
+        self.joints, self.points = robot.n_joints, points
+        self.construct("rnea_derivatives", {"enable_fd": False})
+
+    def get_n_in(self) -> int:
+        return 3
+
+    def get_n_out(self) -> int:
+        return 3
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.joints, self.points)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self.joints, self.joints * self.points)
+
+    def eval(self, arg):
+        q, v, a = (x.full() for x in arg)  # dense (inputs may come structurally sparse)
+        J, n = self.joints, self.points
+        out = np.empty((3, n, J, J))
+        for i in range(n):  # copied: Pinocchio returns views of its data
+            block = out[:, i]
+            block[0], block[1], block[2] = pin.computeRNEADerivatives(
+                self.model, self.data, q[:, i], v[:, i], a[:, i])
+        lower = np.tril_indices(J, -1)  # the mass matrix comes upper-triangular
+        out[2][:, lower[0], lower[1]] = out[2][:, lower[1], lower[0]]
+        return [ca.DM(part.transpose(1, 0, 2).reshape(J, n * J)) for part in out]
 
 
 def _torque_check(robot: Robot, spline: Spline, tolerance: float):
