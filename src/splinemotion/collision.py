@@ -147,8 +147,12 @@ class Evaluator:
         column = {f: k for k, f in enumerate(frames)}
         self.point_frame = np.array([column[p.frame] for p in model.points], dtype=int)
         self.point_offset = np.array([p.offset for p in model.points]).reshape(-1, 3)
-        self._point_groups = [(k, np.flatnonzero(self.point_frame == k))
-                              for k in np.unique(self.point_frame)]
+        # the points sorted by frame: each frame's points are placed by one product
+        order = np.argsort(self.point_frame, kind="stable")
+        self._sorted_offset, self._unsort = self.point_offset[order], np.argsort(order)
+        by_frame = self.point_frame[order]
+        cuts = [0, *(np.flatnonzero(np.diff(by_frame)) + 1), len(by_frame)]
+        self._point_groups = [(by_frame[s], s, e) for s, e in zip(cuts, cuts[1:])]
         self.a_frame = np.array([column[c.frame_a] for c in model.capsules], dtype=int)
         self.b_frame = np.array([column[c.frame_b] for c in model.capsules], dtype=int)
         self.a_offset = np.array([c.offset_a for c in model.capsules]).reshape(-1, 3)
@@ -193,9 +197,10 @@ class Evaluator:
         """The check points and capsule ends in the world at postures ``q`` (N, J)."""
         rot, pos, jacobian = self.placements(q, jacobians)
         points = np.empty((len(pos), len(self.point_frame), 3))
-        for k, group in self._point_groups:  # the points of one frame at once
-            points[:, group] = self.point_offset[group] @ rot[:, k].transpose(0, 2, 1) \
-                + pos[:, k, None]
+        for k, first, last in self._point_groups:  # the points of one frame at once
+            points[:, first:last] = (self._sorted_offset[first:last]
+                                     @ rot[:, k].transpose(0, 2, 1) + pos[:, k, None])
+        points = points[:, self._unsort]
 
         def ends(frame, offset):
             return pos[:, frame] + np.einsum("nkij,kj->nki", rot[:, frame], offset)
@@ -212,12 +217,15 @@ class Evaluator:
         """``clearances`` of placed ``bodies``, shape (N, pairs)."""
         pairs = slice(None) if pairs is None else pairs
         point, capsule = self.pair_point[pairs], self.pair_capsule[pairs]
-        ab = bodies.b - bodies.a  # per capsule, then per pair
-        scale = 1.0 / np.maximum(np.einsum("nci,nci->nc", ab, ab), 1e-18)
-        p, ab = bodies.points[:, point] - bodies.a[:, capsule], ab[:, capsule]
-        s = np.clip(np.einsum("npi,npi->np", p, ab) * scale[:, capsule], 0.0, 1.0)
-        gap = p - s[..., None] * ab
-        return np.sqrt(np.einsum("npi,npi->np", gap, gap)) - self.critical[pairs]
+        # one coordinate at a time, (3, N, ...): elementwise products instead of einsum
+        a, ab = bodies.a.transpose(2, 0, 1), (bodies.b - bodies.a).transpose(2, 0, 1)
+        scale = 1.0 / np.maximum(ab[0] ** 2 + ab[1] ** 2 + ab[2] ** 2, 1e-18)  # (N, capsules)
+        gap = bodies.points.transpose(2, 0, 1)[:, :, point] - a[:, :, capsule]
+        ab = ab[:, :, capsule]
+        s = np.clip((gap[0] * ab[0] + gap[1] * ab[1] + gap[2] * ab[2]) * scale[:, capsule],
+                    0.0, 1.0)
+        gap -= s * ab
+        return np.sqrt(gap[0] ** 2 + gap[1] ** 2 + gap[2] ** 2) - self.critical[pairs]
 
     def clearance_gradients(self, q: np.ndarray, pairs: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray]:
