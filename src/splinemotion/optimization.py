@@ -361,17 +361,23 @@ class RneaDerivatives(ca.Callback):
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(self.joints, self.joints * self.points)
 
-    def eval(self, arg):
-        q, v, a = (x.full() for x in arg)  # dense (inputs may come structurally sparse)
+    def has_eval_buffer(self) -> bool:
+        return True
+
+    def eval_buffer(self, arg, res) -> int:
+        """On CasADi's own (column-major) buffers: no DM conversions (7 ms per output for
+        375 points otherwise)."""
         J, n = self.joints, self.points
-        out = np.empty((3, n, J, J))
-        for i in range(n):  # copied: Pinocchio returns views of its data
-            block = out[:, i]
-            block[0], block[1], block[2] = pin.computeRNEADerivatives(
-                self.model, self.data, q[:, i], v[:, i], a[:, i])
-        lower = np.tril_indices(J, -1)  # the mass matrix comes upper-triangular
-        out[2][:, lower[0], lower[1]] = out[2][:, lower[1], lower[0]]
-        return [ca.DM(part.transpose(1, 0, 2).reshape(J, n * J)) for part in out]
+        q, v, a = (np.frombuffer(x, dtype=np.float64).reshape(n, J) for x in arg)
+        # output (J, J n) column-major: point i's block at [i], stored transposed
+        out = [np.frombuffer(x, dtype=np.float64).reshape(n, J, J) for x in res]
+        for i in range(n):
+            partials = pin.computeRNEADerivatives(self.model, self.data, q[i], v[i], a[i])
+            for block, partial in zip(out, partials):
+                block[i] = partial.T
+        lower = np.tril_indices(J, -1)  # the mass matrix comes upper-triangular (here: lower)
+        out[2][:, lower[1], lower[0]] = out[2][:, lower[0], lower[1]]
+        return 0
 
 
 def _torque_check(robot: Robot, spline: Spline, tolerance: float):
