@@ -58,7 +58,9 @@ def test_each_constraint_is_active():
 
 
 def test_paper_knot_velocity_mode_overshoots_between_knots():
-    _, _, _, report, check = solved(velocity_mode="knots", torque=False)
+    """Solved tightly (the optimum presses on the bounds), knot-only velocity constraints
+    leave the curve faster than the limit between the knots."""
+    _, _, _, report, check = solved(velocity_mode="knots", torque=False, tolerance=1e-6)
     assert report.holds["velocity"] == "at knots (eq. 3) and mid-periods (eq. 4) only"
     assert check.summary()["worst_velocity_ratio"] > 1.0 + 1e-3
 

@@ -65,7 +65,7 @@ class OptimizationSettings:
     lazy_tolerance: float = 1.005  # torque ratio that triggers adding a point
     torque_tolerance: float = 1.01  # torque ratio the result must meet (the verifier's)
     max_iter: int = 500
-    tolerance: float = 1e-6
+    tolerance: float = 1e-4  # IPOPT tol: 1e-6 took 5-10x the iterations for < 0.3 % RMS
     print_level: int = 0
 
 
@@ -119,7 +119,8 @@ class Problem:
     def _matrix(self, at: np.ndarray, derivative: int) -> ca.DM:
         return ca.DM(bspline.collocation_matrix(at, self.start, self.T, self.K, derivative))
 
-    def build(self, hessian: str = "exact", max_iter: int | None = None):
+    def build(self, hessian: str = "exact", max_iter: int | None = None,
+              warm_start: bool = False):
         s, robot = self.settings, self.robot
         # decision variables time-major (each control point's joints together): the KKT
         # system is then banded (a point couples 4 neighbouring control points), which
@@ -137,29 +138,34 @@ class Problem:
                 error = positions[:, h::len(self.hand_frames)] - ca.DM(goal[:, h].T)
                 objective += s.weight * ca.sumsqr(error) / len(at)
         g, jacobian, lbg, ubg = [], [], [], []
+        self.row_keys = []  # (kind, row label, column label) of every constraint row
 
-        def bound(expression, low, high, jac=None):
+        def bound(expression, low, high, jac=None, kind="", rows=(), columns=()):
+            self.row_keys += [(kind, r, c) for c in columns for r in rows]  # vec order
             g.append(ca.vec(expression))
             jacobian.append(ca.jacobian(g[-1], x) if jac is None else jac)
             lbg.append(np.broadcast_to(low, expression.shape).ravel(order="F"))
             ubg.append(np.broadcast_to(high, expression.shape).ravel(order="F"))
 
-        v = robot.velocity_limit
+        v, joints, K = robot.velocity_limit, range(self.J), self.K
         if s.velocity_mode == "guaranteed":
-            bound((P[1:, :] - P[:-1, :]) / self.T, -v, v)
+            bound((P[1:, :] - P[:-1, :]) / self.T, -v, v, None, "velocity", range(K - 1),
+                  joints)
         else:
-            bound((P[2:, :] - P[:-2, :]) / (2 * self.T), -v, v)
+            bound((P[2:, :] - P[:-2, :]) / (2 * self.T), -v, v, None, "knot", range(K - 2),
+                  joints)
             bound((P[3:, :] + 5 * P[2:-1, :] - 5 * P[1:-2, :] - P[:-3, :]) / (8 * self.T),
-                  -v, v)
+                  -v, v, None, "mid", range(K - 3), joints)
         if s.torque and len(self.torque_times()):
             at = self.torque_times()
             state = [(self._matrix(at, d) @ P).T for d in range(3)]
             tau = self.tau.map(len(at))(*state)  # (J, points)
             bound(tau.T, -robot.torque_limit, robot.torque_limit,
-                  self._torque_jacobian(at, state))
+                  self._torque_jacobian(at, state), "torque", np.round(at, 9), joints)
         for pair, at in sorted(self.contacts.items()):
             clearance = self._clearance(pair).map(len(at))((self._matrix(at, 0) @ P).T)
-            bound(clearance.T, s.collision_margin, np.inf)
+            bound(clearance.T, s.collision_margin, np.inf, None, "contact", np.round(at, 9),
+                  [pair])
         lbx = np.tile(robot.position_lower, (self.K, 1))
         ubx = np.tile(robot.position_upper, (self.K, 1))
         if self.frozen is not None:
@@ -177,6 +183,11 @@ class Problem:
                                         [nlp["g"], ca.vertcat(*jacobian)])}
         if hessian == "lbfgs":
             options["ipopt.hessian_approximation"] = "limited-memory"
+        if warm_start:  # from a previous round's primal and dual solution: stay near it
+            options.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
+                            **{f"ipopt.warm_start_{push}": 1e-6 for push in (
+                                "bound_push", "bound_frac", "slack_bound_push",
+                                "slack_bound_frac", "mult_bound_push")}})
         if hessian == "objective":
             # the objective's Hessian only (exact for objective 12, a quadratic): IPOPT then
             # never differentiates the dynamics twice, the bulk of an exact Hessian's cost
@@ -235,20 +246,29 @@ class Problem:
                 "clearance", [q], [distance - point.radius - capsule.radius])
         return self._clearance_functions[pair]
 
-    def solve(self, warm: np.ndarray | None, hessian: str, max_iter: int | None = None):
+    def solve(self, warm: np.ndarray | None, hessian: str, max_iter: int | None = None,
+              duals: tuple | None = None):
         """Solve from ``warm`` (a previous round's control points) or from the clipped
-        decomposition."""
-        solver, bounds = self.build(hessian, max_iter)
+        decomposition; with ``duals`` (a previous solve's bound multipliers and its
+        constraint multipliers by row key) IPOPT warm-starts from them (new rows at 0).
+        Returns the control points, IPOPT's statistics, the time and this solve's duals."""
+        solver, bounds = self.build(hessian, max_iter, warm_start=duals is not None)
         if warm is None:
             warm = np.clip(self.initial.control_points, self.robot.position_lower,
                            self.robot.position_upper)
             if self.frozen is not None:
                 warm[self.frozen] = self.initial.control_points[self.frozen]
+        start = {"x0": warm.ravel()}
+        if duals is not None:
+            start["lam_x0"] = duals[0]
+            start["lam_g0"] = np.array([duals[1].get(key, 0.0) for key in self.row_keys])
         started = time.perf_counter()
-        out = solver(x0=warm.ravel(), **bounds)
+        out = solver(**start, **bounds)
         stats = solver.stats()
         x = np.array(out["x"]).reshape(self.K, self.J)
-        return x, stats, time.perf_counter() - started
+        lam_g = np.array(out["lam_g"]).ravel()
+        return (x, stats, time.perf_counter() - started,
+                (np.array(out["lam_x"]).ravel(), dict(zip(self.row_keys, lam_g))))
 
 
 def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
@@ -275,15 +295,16 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     if collision is not None:
         report.holds["collision"] = ("at the (pair, time) contacts the 1 kHz re-check found, "
                                      "added round by round")
-    warm = None
+    warm = duals = None
     for round_ in range(settings.lazy_rounds + 1):
         if settings.hessian == "auto":
-            x, stats, elapsed = problem.solve(warm, "objective", AUTO_OBJECTIVE_ITERATIONS)
+            x, stats, elapsed, duals = problem.solve(warm, "objective",
+                                                     AUTO_OBJECTIVE_ITERATIONS, duals)
             if stats["return_status"] not in GOOD_STATUS:
-                x, stats, more = problem.solve(x, "lbfgs")
+                x, stats, more, duals = problem.solve(x, "lbfgs", None, duals)
                 elapsed += more
         else:
-            x, stats, elapsed = problem.solve(warm, settings.hessian)
+            x, stats, elapsed, duals = problem.solve(warm, settings.hessian, None, duals)
         spline = Spline(x, problem.T, problem.start)
         worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance)
                           if settings.torque else (0.0, np.zeros(0)))
