@@ -61,7 +61,7 @@ class OptimizationSettings:
     # first, L-BFGS from there if it stalls (2-4x faster than the exact fallback on the hard
     # clips, bench/README.md)
     hessian: str = "auto"
-    lazy_rounds: int = 3  # re-solves adding the torque points the 1 kHz check flags
+    lazy_rounds: int = 6  # re-solves adding the torque points the 1 kHz check flags
     lazy_tolerance: float = 1.005  # torque ratio that triggers adding a point
     torque_tolerance: float = 1.01  # torque ratio the result must meet (the verifier's)
     max_iter: int = 500
