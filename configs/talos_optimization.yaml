@@ -11,7 +11,8 @@ optimization:
   rate: 20                  # control points per second
   velocity_mode: guaranteed # bounds on the derivative control points: holds for all t
   torque_points: 2          # torque constrained at each knot and mid-period ...
-  lazy_rounds: 3            # ... plus where the 1 kHz re-check finds a violation
+  lazy_rounds: 6            # ... plus where the 1 kHz re-check finds a violation
+  tolerance: 1.0e-4         # IPOPT tol (1e-6: 5-10x the iterations for < 0.3 % RMS)
   weight: 0.0               # w of objective (13): hand-position term
 output: ../out/talos_optimization
 hierarchy:
