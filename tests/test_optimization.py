@@ -9,7 +9,7 @@ import pytest
 
 from conftest import excerpt_motion, robot
 from splinemotion import bspline
-from splinemotion.optimization import OptimizationSettings, Problem, optimize
+from splinemotion.optimization import OptimizationSettings, Problem, _torque_check, optimize
 from splinemotion.result import Result
 from splinemotion.robot import load_robot
 from splinemotion.verify import verify
@@ -167,3 +167,24 @@ def test_torque_constraint_jacobian_matches_rnea_finite_differences():
         numeric = (torques(P + step) - torques(P - step)) / (2 * h)
         np.testing.assert_allclose(jacobian[:, column], numeric,
                                    atol=1e-5 * max(1.0, np.abs(numeric).max()))
+
+
+def test_warm_started_round_reaches_the_cold_solution():
+    """A lazy round warm-started from the previous round's primal and dual solution (its
+    rows matched by kind, time and joint; the torque points the 1 kHz check flagged added at
+    zero) ends where a cold solve of the same problem ends (the same tracking error, the
+    flagged overload gone), in fewer iterations."""
+    r = load_robot("talos", torque_scale=0.3)  # the torque rows bind on this excerpt
+    motion = excerpt_motion("talos", DURATION)
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings())
+    x, _, _, duals = problem.solve(None, "objective")
+    worst, problem.extra_times = _torque_check(r, bspline.Spline(x, problem.T, problem.start),
+                                               1.0)
+    assert worst > 1.0 and len(problem.extra_times)  # between the first round's points
+    warm, warm_stats, _, _ = problem.solve(x, "objective", None, duals)
+    cold, cold_stats, _, _ = problem.solve(None, "objective")
+    assert warm_stats["return_status"] == cold_stats["return_status"] == "Solve_Succeeded"
+    splines = [bspline.Spline(p, problem.T, problem.start) for p in (warm, cold)]
+    assert rms(splines[0], motion) == pytest.approx(rms(splines[1], motion), rel=1e-2)
+    assert _torque_check(r, splines[0], 1.0)[0] < worst
+    assert warm_stats["iter_count"] < cold_stats["iter_count"]
