@@ -104,7 +104,10 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
         free = np.zeros(fine.control_points.shape[0], dtype=bool)
         for k in np.flatnonzero(marks):  # coarse period k = fine periods 2k, 2k+1
             free[2 * k : 2 * k + 5] = True
+        # solved tightly: the start is the previous level's optimum (the same curve), and
+        # a loose interior-point stop can end a little above its error
         spline, report = optimize(robot, times, angles,
-                                  replace(settings, rate=1.0 / fine.knot_period),
+                                  replace(settings, rate=1.0 / fine.knot_period,
+                                          tolerance=min(settings.tolerance, 1e-6)),
                                   initial=fine, frozen=~free, **optimize_kw)
     return spline, report, levels
