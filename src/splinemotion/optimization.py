@@ -13,8 +13,10 @@ the limits as hard constraints, solved by IPOPT.
   squared hand-position error of objective (13) (forward kinematics at every
   ``hand_stride``-th sample).
 
-- self-collision: the capsule model's clearance >= 0 at every (pair, time) where the 1 kHz
-  re-check found a contact, added round after round (only those pairs and times).
+- self-collision: the capsule model's clearance >= 0 at the (pair, time) contacts of the
+  clip itself (from the first round, which then starts from the sweep filter's collision-free
+  curve) and wherever the 1 kHz re-check finds one, added round after round (at each
+  instant the pairs within ``contact_band`` of their capsule's deepest contact).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from splinemotion.bspline import Spline
 from splinemotion.collision import CollisionModel, Evaluator
 from splinemotion.dynamics import frame_placements, inverse_dynamics
 from splinemotion.errors import UserError
+from splinemotion.filtering import FilterSettings, filter_motion
 from splinemotion.robot import Robot
 from splinemotion.verify import sample_times, torques
 
@@ -53,6 +56,7 @@ class OptimizationSettings:
     torque_points: int = 2  # per period: the knot and evenly spaced points after it
     collision: bool = False  # the capsule model's contacts as constraints, added lazily
     collision_margin: float = 0.002  # m of clearance asked at those constraint points
+    contact_band: float = 0.01  # m: pairs this near their capsule's deepest contact count
     weight: float = 0.0  # w of objective (13)
     hand_stride: int = 4
     fixed_end: bool = False
@@ -293,9 +297,21 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         report.holds["torque"] = (f"at knots and {settings.torque_points - 1} more point(s) "
                                   "per period, plus the points the 1 kHz re-check added")
     if collision is not None:
-        report.holds["collision"] = ("at the (pair, time) contacts the 1 kHz re-check found, "
-                                     "added round by round")
+        report.holds["collision"] = ("at the (pair, time) contacts of the clip and those the "
+                                     "1 kHz re-check found, added round by round")
     warm = duals = None
+    if evaluator is not None:
+        # the contacts of the clip itself constrained from the first round, which starts
+        # from the sweep filter's curve (clear of them and within every limit): from a
+        # colliding start IPOPT needs several times the iterations (bench/README.md)
+        reference = Spline(np.clip(problem.initial.control_points, robot.position_lower,
+                                   robot.position_upper), problem.T, problem.start)
+        problem.contacts = _contact_check(evaluator, reference, settings.contact_band)
+        if initial is None and frozen is None:
+            swept, _ = filter_motion(times, angles, robot, collision,
+                                     FilterSettings(rate=settings.rate))
+            if swept.control_points.shape == problem.initial.control_points.shape:
+                warm = swept.control_points
     for round_ in range(settings.lazy_rounds + 1):
         if settings.hessian == "auto":
             x, stats, elapsed, duals = problem.solve(warm, "objective",
@@ -308,7 +324,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         spline = Spline(x, problem.T, problem.start)
         worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance)
                           if settings.torque else (0.0, np.zeros(0)))
-        contacts = _contact_check(evaluator, spline) if evaluator is not None else {}
+        contacts = (_contact_check(evaluator, spline, settings.contact_band)
+                    if evaluator is not None else {})
         report.rounds.append({
             "round": round_, "status": stats["return_status"], "iterations":
             stats["iter_count"], "solve_s": elapsed,
@@ -344,16 +361,25 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     return spline, report
 
 
-def _contact_check(evaluator: Evaluator, spline: Spline) -> dict[int, np.ndarray]:
+def _contact_check(evaluator: Evaluator, spline: Spline, band: float
+                   ) -> dict[int, np.ndarray]:
     """Per pair in contact at 1 kHz, constraint times covering each contact interval and a
     quarter period around it, a quarter period apart (the optimizer would otherwise slide
-    the contact to the next unconstrained instant)."""
+    the contact to the next unconstrained instant). At each sample only the pairs within
+    ``band`` of their capsule's deepest contact count (neighbouring check points follow it;
+    the next round's re-check adds any that do not): 3,000 constraints instead of 20,000
+    on CMU 93_03."""
     at = sample_times(spline, 1000.0)
     clear = evaluator.clearances(spline.evaluate(at))
     step = spline.knot_period / 4.0
     out = {}
-    for pair in np.flatnonzero(clear.min(axis=0) < 0):
-        grid = np.unique(np.round(at[clear[:, pair] < 0] / step))
+    contact = clear < 0
+    for capsule in np.unique(evaluator.pair_capsule):  # each capsule's worst contacts only
+        cols = np.flatnonzero(evaluator.pair_capsule == capsule)
+        worst = clear[:, cols].min(axis=1, keepdims=True)
+        contact[:, cols] &= clear[:, cols] <= worst + band
+    for pair in np.flatnonzero(contact.any(axis=0)):
+        grid = np.unique(np.round(at[contact[:, pair]] / step))
         grid = np.unique(np.concatenate([grid - 1, grid, grid + 1])) * step
         out[int(pair)] = np.clip(grid, spline.start_time, spline.end_time)
     return out
