@@ -126,9 +126,9 @@ class Problem:
     def build(self, hessian: str = "exact", max_iter: int | None = None,
               warm_start: bool = False):
         s, robot = self.settings, self.robot
-        # decision variables time-major (each control point's joints together): the KKT
-        # system is then banded (a point couples 4 neighbouring control points), which
-        # MUMPS factors several times faster than the joint-major order
+        # decision variables time-major (each control point's joints together, the numpy
+        # row-major layout of the control points); MUMPS's own ordering makes the KKT
+        # factorization as fast as with the joint-major layout (measured)
         x = ca.MX.sym("x", self.K * self.J)
         P = ca.reshape(x, self.J, self.K).T
         residual = self._matrix(self.times, 0) @ P - ca.DM(self.angles)
