@@ -35,7 +35,7 @@ import pinocchio as pin
 
 from splinemotion import bspline
 from splinemotion.collision import CollisionModel, Evaluator
-from splinemotion.robot import Robot
+from splinemotion.robot import Robot, mirror_upper_triangle
 
 
 @dataclass
@@ -86,11 +86,6 @@ def online_checks(inside: bool, count: int, look_ahead: bool, knot_period: float
         fixed.append(np.vstack(rows_d))
         newest.append(np.concatenate(x_d))
     return OnlineChecks(np.array(fixed), np.array(newest), segment)
-
-
-@functools.cache
-def _lower(size: int) -> tuple[np.ndarray, np.ndarray]:
-    return np.tril_indices(size, -1)
 
 
 @functools.cache
@@ -285,9 +280,7 @@ class TorqueLimit:
         """Evaluate M(q) and h(q, qd) = C qd + G at every knot and keep them for the pass."""
         model, data = self.robot.model, self.robot.data
         q, v, _ = self.knot_state(control_points)
-        masses = np.array([pin.crba(model, data, qk) for qk in q])  # upper triangles
-        lower = _lower(q.shape[1])
-        masses[:, lower[0], lower[1]] = masses[:, lower[1], lower[0]]
+        masses = mirror_upper_triangle(np.array([pin.crba(model, data, qk) for qk in q]))
         self._held = {
             "mass": masses,
             "bias": np.array([pin.nonLinearEffects(model, data, qk, vk) for qk, vk in zip(q, v)]),
@@ -437,9 +430,7 @@ class TorqueLimit:
             else:
                 tau[i] = pin.rnea(model, data, q[i], v[i], a[i])
         self._last_online = ((window.tobytes(), inside), tau)
-        mass = partials[:, 2]
-        lower = _lower(J)
-        mass[:, lower[0], lower[1]] = mass[:, lower[1], lower[0]]  # upper triangle filled
+        mirror_upper_triangle(partials[:, 2])  # the mass matrices
         weights = np.zeros((len(derived) * stride, 3))  # (check, q/v/a), by serving check
         weights[:n] = checks.newest.T
         slope = (weights.reshape(len(derived), stride, 3)

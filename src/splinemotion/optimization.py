@@ -36,7 +36,7 @@ from splinemotion.collision import CollisionModel, Evaluator
 from splinemotion.dynamics import frame_placements, inverse_dynamics
 from splinemotion.errors import UserError
 from splinemotion.filtering import FilterSettings, filter_motion
-from splinemotion.robot import Robot
+from splinemotion.robot import Robot, mirror_upper_triangle
 from splinemotion.verify import sample_times, torques
 
 # MUMPS's BLAS (casadi's OpenBLAS, loaded with the IPOPT plugin at the first solve) spends
@@ -422,8 +422,7 @@ class RneaDerivatives(ca.Callback):
             partials = pin.computeRNEADerivatives(self.model, self.data, q[i], v[i], a[i])
             for block, partial in zip(out, partials):
                 block[i] = partial.T
-        lower = np.tril_indices(J, -1)  # the mass matrix comes upper-triangular (here: lower)
-        out[2][:, lower[1], lower[0]] = out[2][:, lower[0], lower[1]]
+        mirror_upper_triangle(out[2].transpose(0, 2, 1))  # the mass matrices (untransposed)
         return 0
 
 

@@ -320,9 +320,7 @@ class Stream:
 
     def _start_excess(self, x: np.ndarray) -> float:
         """How far a held posture ``x`` is past the torque (relative) or collision (m) rows."""
-        window = np.array([x] * 4)
-        return max((limit.online_excess(window, True) for limit, _ in self._soft_limits()),
-                   default=0.0)
+        return float(self._excesses(self._soft_limits(), np.array([x] * 4), True).max())
 
     def _projected_start(self, posture: np.ndarray, step: float | None) -> np.ndarray:
         model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit

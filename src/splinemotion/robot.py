@@ -45,6 +45,19 @@ class RobotSpec:
     arms: tuple[ArmSpec, ArmSpec]
 
 
+def mirror_upper_triangle(matrices: np.ndarray) -> np.ndarray:
+    """Pinocchio's ``crba`` and RNEA derivatives fill only the upper triangle of the mass
+    matrix: copy it below the diagonal, in place, for a stack (..., J, J); returns it."""
+    lower = _lower_indices(matrices.shape[-1])
+    matrices[..., lower[0], lower[1]] = matrices[..., lower[1], lower[0]]
+    return matrices
+
+
+@cache
+def _lower_indices(size: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.tril_indices(size, -1)
+
+
 def _arm_joints(prefix: str, count: int, suffix: str = "_joint") -> tuple[str, ...]:
     return tuple(f"{prefix}{i}{suffix}" for i in range(1, count + 1))
 
