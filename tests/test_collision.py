@@ -6,6 +6,7 @@ import pytest
 
 from conftest import robot
 from splinemotion.collision import (
+    CHAIN_WAIST,
     Capsule,
     CheckPoint,
     CollisionModel,
@@ -98,9 +99,48 @@ def test_default_capsules_cover_the_arm_meshes(name):
                 inside |= segment_clearance(vertices, a, b) <= capsule.radius + 1e-9
         assert inside.mean() > 0.75, (side, inside.mean())
     # arm-vs-arm: points of one arm are checked against the other arm's capsules only
+    # (G1's hip points are named left_/right_ too: they are body points, checked against
+    # both arms)
     for i, j in model.pairs:
         point, capsule = model.points[i], model.capsules[j]
-        assert not point.name.startswith(capsule.side + "_")
+        assert not point.name.startswith((f"{capsule.side}_forearm_", f"{capsule.side}_hand_"))
+    if name == "g1":
+        assert any(model.points[i].name.startswith("left_hip")
+                   and model.capsules[j].side == "left" for i, j in model.pairs)
+
+
+def test_arm_chains_stand_for_their_capsules():
+    """Against the other arm's capsules, the chain of check points along a Talos forearm or
+    hand (each one rigid body) is at most CHAIN_WAIST less conservative than the capsule
+    itself: in random postures where the two capsules are 0-5 cm apart, the chain's least
+    clearance <= the capsule-capsule clearance (brute force along the segment) +
+    CHAIN_WAIST. Its two end points alone (the previous model) miss by 3 cm here."""
+    r = robot("talos")
+    model = default_model("talos")
+    evaluator = Evaluator(r, model)
+    q = np.random.default_rng(3).uniform(r.position_lower, r.position_upper, (400, r.n_joints))
+    bodies = evaluator.bodies(q)
+    clear = evaluator.clearances(q)
+    capsule_index = {c.name: j for j, c in enumerate(model.capsules)}
+    worst = -np.inf
+    for side, other in (("left", "right"), ("right", "left")):
+        for part in ("forearm", "hand"):
+            mine = capsule_index[f"{side}_{part}"]
+            for target in ("upper_arm", "forearm", "hand"):
+                theirs = capsule_index[f"{other}_{target}"]
+                pairs = [k for k, (i, j) in enumerate(model.pairs) if j == theirs
+                         and model.points[i].name.startswith(f"{side}_{part}_")]
+                if not pairs:
+                    continue
+                chain = clear[:, pairs].min(axis=1)
+                s = np.linspace(0, 1, 10001)[:, None, None]
+                a, b = bodies.a[:, mine], bodies.b[:, mine]
+                gap = segment_clearance(a + s * (b - a), bodies.a[:, theirs],
+                                        bodies.b[:, theirs]).min(axis=0)
+                exact = gap - model.capsules[mine].radius - model.capsules[theirs].radius
+                near = (exact >= 0) & (exact < 0.05)
+                worst = max(worst, float((chain - exact)[near].max(initial=-np.inf)))
+    assert worst <= CHAIN_WAIST + 1e-4, worst
 
 
 def test_round_trip_and_errors():

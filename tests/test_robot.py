@@ -35,6 +35,42 @@ def test_talos_limits_come_from_the_urdf():
     assert robot.armature[j] == pytest.approx(0.1)
 
 
+def test_talos_shoulder_limits_keep_its_meshes_apart():
+    """At the ends of the URDF's arm_*_1_joint range the shoulder mesh (arm_*_2_link)
+    intersects torso_2_link's (coal, exact mesh test); at the default limits, over
+    arm_*_2_joint's whole range, the convex hulls stay >= 1.5 mm apart."""
+    from splinemotion.verify import _convex_hulls, collision_model
+
+    robot = load_robot("talos")
+    geom, _ = collision_model(robot)
+    hulls = _convex_hulls(geom)
+    data, mesh_data, hull_data = (robot.model.createData(), pin.GeometryData(geom),
+                                  pin.GeometryData(hulls))
+    objects = geom.geometryObjects
+    names = [{objects[p.first].name, objects[p.second].name} for p in geom.collisionPairs]
+    urdf = robot.full_model
+    for side in ("left", "right"):
+        pair = names.index({"torso_2_link_0", f"arm_{side}_2_link_0"})
+        first, second = (robot.joint_names.index(f"arm_{side}_{k}_joint") for k in (1, 2))
+        full = urdf.joints[urdf.getJointId(f"arm_{side}_1_joint")].idx_q
+        for ours, theirs in ((robot.position_lower[first], urdf.lowerPositionLimit[full]),
+                             (robot.position_upper[first], urdf.upperPositionLimit[full])):
+            angles = np.linspace(robot.position_lower[second], robot.position_upper[second],
+                                 15)
+            q = np.zeros((len(angles), robot.n_joints))
+            q[:, second] = angles
+            q[:, first] = theirs
+            touching = False
+            for qn in q:
+                pin.updateGeometryPlacements(robot.model, data, geom, mesh_data, qn)
+                touching |= pin.computeCollision(geom, mesh_data, pair)
+            assert touching, (side, theirs)
+            q[:, first] = ours
+            for qn in q:
+                pin.computeDistances(robot.model, data, hulls, hull_data, qn)
+                assert hull_data.distanceResults[pair].min_distance >= 1.5e-3, (side, ours)
+
+
 def test_locked_joints_hold_the_half_sitting_posture():
     robot = load_robot("talos")
     model = robot.full_model

@@ -7,8 +7,9 @@ there); a *capsule* is the segment between two points fixed in robot frames, wit
     clearance = |point - closest point of the segment| - capsule radius - point radius >= 0,
 
 the critical distance of eq. (2) being ``capsule radius + point radius``. Check points also
-sit on each arm (elbow, forearm, wrist, hand tip) against the other arm's capsules, for
-dancers who cross their arms.
+sit on each arm against the other arm's capsules, for dancers who cross their arms: a chain
+of spheres along each forearm and hand, close enough that between two of them at most
+``CHAIN_WAIST`` of the capsule is uncovered.
 
 The default model of a bundled robot is built from its URDF collision meshes: every body
 mesh that is not on an arm is covered by a few bounding spheres (sliced along its longest
@@ -29,6 +30,9 @@ from splinemotion.robot import Robot
 
 #: Fraction of the upper arm, from the shoulder, left out of its capsule.
 SHOULDER_SKIP = 0.25
+#: Depth (m) of the capsule left uncovered between neighbouring spheres of an arm's chain of
+#: check points (the points one arm holds against the other arm's capsules).
+CHAIN_WAIST = 0.001
 
 
 @dataclass(frozen=True)
@@ -312,7 +316,8 @@ def default_model(robot_name: str) -> CollisionModel:
     pin.framesForwardKinematics(model, data, np.zeros(robot.n_joints))
     arm_joints = [subtree(model, root) for root in arm_roots(robot)]
 
-    points: list[tuple[CheckPoint, set[str]]] = []  # with the meshes each one stands for
+    # with the meshes each one stands for and its arm (None: on the body)
+    points: list[tuple[CheckPoint, set[str], str | None]] = []
     arm_meshes: dict[str, list[tuple[str, np.ndarray]]] = {a.side: [] for a in robot.spec.arms}
     for obj in objects:
         if not hasattr(obj.geometry, "vertices"):
@@ -325,7 +330,7 @@ def default_model(robot_name: str) -> CollisionModel:
             frame = _frame_name(model, obj.parentJoint)
             for k, (centre, radius) in enumerate(_bounding_spheres(in_joint)):
                 points.append((CheckPoint(f"{obj.name}_{k}", frame, tuple(centre), radius),
-                               {obj.name}))
+                               {obj.name}, None))
         else:
             pose = data.oMi[obj.parentJoint]
             arm_meshes[side].append((obj.name, in_joint @ pose.rotation.T + pose.translation))
@@ -336,23 +341,21 @@ def default_model(robot_name: str) -> CollisionModel:
         capsules += made
         points += arm_points
     pairs = []
-    for i, (point, point_meshes) in enumerate(points):
+    for i, (_, point_meshes, on_arm) in enumerate(points):
         for j, (capsule, capsule_meshes) in enumerate(capsules):
-            on_arm = next((a.side for a in robot.spec.arms
-                           if point.name.startswith(f"{a.side}_")), None)
             if on_arm == capsule.side:
                 continue
             if any(frozenset((a, b)) in checked for a in point_meshes for b in capsule_meshes):
                 pairs.append((i, j))
-    candidate = CollisionModel(tuple(p for p, _ in points), tuple(c for c, _ in capsules),
+    candidate = CollisionModel(tuple(p for p, _, _ in points), tuple(c for c, _ in capsules),
                                tuple(pairs))
     dropped = _structural_or_remote(robot, candidate)
     return replace(candidate, pairs=tuple(p for k, p in enumerate(pairs) if k not in dropped))
 
 
 def _arm_capsules(robot: Robot, data: pin.Data, arm, meshes: list[tuple[str, np.ndarray]]):
-    """Upper-arm, forearm and hand capsules of one arm, and check points on that arm (elbow,
-    mid-forearm, wrist, hand tip), each with the meshes it covers."""
+    """Upper-arm, forearm and hand capsules of one arm, and check points along that arm's
+    forearm and hand (against the other arm's capsules), each with the meshes it covers."""
     model = robot.model
     ends = [data.oMf[robot.frame_id(f)] for f in (arm.shoulder, arm.elbow, arm.wrist,
                                                   arm.hand)]
@@ -378,22 +381,49 @@ def _arm_capsules(robot: Robot, data: pin.Data, arm, meshes: list[tuple[str, np.
         if mine:
             mine = np.vstack(mine)
             inside = (mine - a) @ (b - a) > 0.0  # the shoulder housing is not the arm's
-            radius = float(np.percentile(segment_clearance(mine[inside], a, b), 95))
+            # the upper arm's meshes include the shoulder housing: its 95th percentile;
+            # forearm and hand capsules hold every vertex (a gripper's motors stick out)
+            reach = segment_clearance(mine[inside], a, b)
+            radius = float(np.percentile(reach, 95) if k == 0 else reach.max())
         (frame_a, pose_a), (frame_b, pose_b) = anchors[k]
         capsules.append((Capsule(f"{arm.side}_{name}", arm.side, frame_a,
                                  tuple(pose_a.rotation.T @ (a - pose_a.translation)), frame_b,
                                  tuple(pose_b.rotation.T @ (b - pose_b.translation)), radius),
                          {n for (n, _), o in zip(meshes, owner) if o == k}))
-    (_, fore_meshes), (hand, hand_meshes) = capsules[1], capsules[2]
-    mid = ends[1].rotation.T @ (0.5 * (p[1] + p[2]) - p[1])
-    points = [(CheckPoint(f"{arm.side}_{name}_point", frame, tuple(float(v) for v in offset),
-                          radius), covered)
-              for name, frame, offset, radius, covered in (
-                  ("elbow", arm.elbow, (0, 0, 0), capsules[1][0].radius, fore_meshes),
-                  ("forearm", arm.elbow, mid, capsules[1][0].radius, fore_meshes),
-                  ("wrist", arm.wrist, (0, 0, 0), hand.radius, hand_meshes),
-                  ("hand", arm.hand, hand.offset_b, hand.radius, hand_meshes))]
+    points = []
+    for k, name in ((1, "forearm"), (2, "hand")):
+        capsule, covered = capsules[k]
+        chain = _sphere_chain(*segments[k], capsule.radius)
+        for n, (frame, offset) in enumerate(_rigid_on(robot, capsule, anchors[k], chain)):
+            points.append((CheckPoint(f"{arm.side}_{name}_{n}", frame, offset, capsule.radius),
+                           covered, arm.side))
     return capsules, points
+
+
+def _rigid_on(robot: Robot, capsule: Capsule, anchors, chain: np.ndarray, samples: int = 64):
+    """Each of the ``chain`` points (at rest, world) fixed in the capsule end's frame where it
+    stays nearest the capsule's axis in random postures: on Talos' forearm (the wrist on the
+    forearm's roll axis) and hand every point rides one body; across a bending joint (G1's
+    wrist) each point rides the end it is nearer to."""
+    candidates = [(frame, tuple(float(v) for v in pose.rotation.T @ (x - pose.translation)))
+                  for x in chain for frame, pose in anchors]
+    trial = CollisionModel(tuple(CheckPoint(str(k), f, o, 0.0)
+                                 for k, (f, o) in enumerate(candidates)), (capsule,), ())
+    rng = np.random.default_rng(0)
+    bodies = Evaluator(robot, trial).bodies(
+        rng.uniform(robot.position_lower, robot.position_upper, (samples, robot.n_joints)))
+    off_axis = segment_clearance(bodies.points, bodies.a, bodies.b).max(axis=0)
+    choice = off_axis.reshape(len(chain), len(anchors)).argmin(axis=1)
+    return [candidates[len(anchors) * n + c] for n, c in enumerate(choice)]
+
+
+def _sphere_chain(a: np.ndarray, b: np.ndarray, radius: float,
+                  waist: float = CHAIN_WAIST) -> np.ndarray:
+    """Centres of spheres of ``radius`` evenly along [a, b] whose union leaves the capsule
+    uncovered by at most ``waist`` between two neighbours (spacing 2 sqrt(2 r w - w^2))."""
+    spacing = 2.0 * np.sqrt(2.0 * radius * waist - waist**2)
+    count = int(np.ceil(np.linalg.norm(b - a) / spacing)) + 1
+    return a + np.linspace(0.0, 1.0, count)[:, None] * (b - a)
 
 
 def _structural_or_remote(robot: Robot, model: CollisionModel, samples: int = 1500,

@@ -43,6 +43,9 @@ class RobotSpec:
     torso_frame: str
     head_frame: str | None
     arms: tuple[ArmSpec, ArmSpec]
+    #: limits tighter than the URDF's (same layout as ``load_robot``'s ``overrides``, which
+    #: still win): where the URDF range lets a collision mesh into a neighbour's
+    limit_defaults: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
 
 def mirror_upper_triangle(matrices: np.ndarray) -> np.ndarray:
@@ -75,6 +78,10 @@ ROBOTS: dict[str, RobotSpec] = {
                       "gripper_left_base_link", "arm_left_4_joint"),
               ArmSpec("right", "arm_right_2_link", "arm_right_4_link", "arm_right_7_link",
                       "gripper_right_base_link", "arm_right_4_joint")),
+        # at both ends of the URDF's arm_*_1_joint range the shoulder's mesh (arm_*_2_link)
+        # reaches 0.4-1.2 mm into torso_2_link's, whatever arm_*_2_joint: stop 2 mm short
+        limit_defaults={"arm_left_1_joint": {"lower": -1.53, "upper": 0.49},
+                        "arm_right_1_joint": {"lower": -0.49, "upper": 1.53}},
     ),
     "romeo": RobotSpec(
         name="romeo",
@@ -253,13 +260,15 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
     velocity = np.array(model.velocityLimit)[idx]
     effort = np.array(model.effortLimit)[idx]
     armature = np.array(model.armature)[idx]
+    defaults = {j: v for j, v in spec.limit_defaults.items() if j in joints}
     for joint, values in (overrides or {}).items():
         _check_names("joint in limit overrides", [joint], joints, name)
         _check_names(f"limit field for joint {joint!r}", list(values), LIMIT_FIELDS, name)
-        j = joints.index(joint)
+    fields = {"lower": lower, "upper": upper, "velocity": velocity, "effort": effort,
+              "armature": armature}
+    for joint, values in (*defaults.items(), *(overrides or {}).items()):
         for key, value in values.items():
-            {"lower": lower, "upper": upper, "velocity": velocity, "effort": effort,
-             "armature": armature}[key][j] = float(value)
+            fields[key][joints.index(joint)] = float(value)
     for label, scale in (("velocity_scale", velocity_scale), ("torque_scale", torque_scale)):
         if not scale > 0:
             raise UserError(f"{label} must be > 0, got {scale}")
