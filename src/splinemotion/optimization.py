@@ -316,22 +316,25 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         if settings.hessian == "auto":
             x, stats, elapsed, duals = problem.solve(warm, "objective",
                                                      AUTO_OBJECTIVE_ITERATIONS, duals)
+            phases = [stats]
             if stats["return_status"] not in GOOD_STATUS:
                 x, stats, more, duals = problem.solve(x, "lbfgs", None, duals)
                 elapsed += more
+                phases.append(stats)
         else:
             x, stats, elapsed, duals = problem.solve(warm, settings.hessian, None, duals)
+            phases = [stats]
         spline = Spline(x, problem.T, problem.start)
         worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance)
                           if settings.torque else (0.0, np.zeros(0)))
         contacts = (_contact_check(evaluator, spline, settings.contact_band)
                     if evaluator is not None else {})
         report.rounds.append({
-            "round": round_, "status": stats["return_status"], "iterations":
-            stats["iter_count"], "solve_s": elapsed,
-            "function_evaluations_s": float(sum(stats.get(f"t_wall_{k}", 0.0) for k in
-                                                ("nlp_f", "nlp_g", "nlp_grad_f",
-                                                 "nlp_jac_g", "nlp_hess_l"))),
+            "round": round_, "status": stats["return_status"],
+            "iterations": sum(p["iter_count"] for p in phases), "solve_s": elapsed,
+            "function_evaluations_s": float(sum(p.get(f"t_wall_{k}", 0.0) for p in phases
+                                                for k in ("nlp_f", "nlp_g", "nlp_grad_f",
+                                                          "nlp_jac_g", "nlp_hess_l"))),
             "torque_points": int(len(problem.torque_times())) if settings.torque else 0,
             "worst_torque_ratio_1kHz": worst,
             "contact_constraints": int(sum(len(t) for t in problem.contacts.values())),
