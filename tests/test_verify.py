@@ -130,3 +130,37 @@ def test_hand_errors_against_the_symbolic_forward_kinematics():
     errors = hand_errors(result)
     assert errors[frames[0]]["rms"] == pytest.approx(0.01, abs=1e-9)
     assert errors[frames[1]]["max"] < 1e-9
+
+
+def test_against_clip_only():
+    """Issue 3's yardstick: a curve equal to the clipped fit scores 1; a curve 0.1 rad off on
+    every joint scores the RMS of the two errors combined over the clip-only one; with a
+    capsule model, the share of the clip-only fit in collision (1 with the arms hanging
+    straight, the hands in the thighs; 0 with the arms abducted 1 rad: 2.3 cm of clearance)."""
+    from dataclasses import replace
+
+    from splinemotion.collision import default_model
+    from splinemotion.verify import against_clip_only
+
+    r = robot("talos")
+    motion = excerpt_motion("talos", 1.0)
+    fit = bspline.decompose_redundant(motion.times, motion.angles, 20.0)
+    clipped = Spline(np.clip(fit.control_points, r.position_lower, r.position_upper),
+                     fit.knot_period, fit.start_time)
+    exact = against_clip_only(Result.from_robot(r, clipped, motion.times, motion.angles))
+    error = clipped.evaluate(motion.times) - motion.angles
+    assert exact["clip_only_rms"] == pytest.approx(np.sqrt((error**2).mean()), rel=1e-12)
+    assert exact["ratio"] == pytest.approx(1.0, abs=1e-12)
+    assert "clip_only_in_collision" not in exact
+    shifted = Spline(clipped.control_points + 0.1, fit.knot_period, fit.start_time)
+    moved = against_clip_only(Result.from_robot(r, shifted, motion.times, motion.angles))
+    assert moved["ratio"] == pytest.approx(
+        np.sqrt(((error + 0.1) ** 2).mean()) / exact["clip_only_rms"], rel=1e-9)
+    model = default_model("talos")
+    safe = safe_posture("talos")
+    for side, sign in (("left", 1), ("right", -1)):
+        safe[r.joint_names.index(f"arm_{side}_2_joint")] = sign * 1.0
+    hanging = np.zeros(r.n_joints)
+    for posture, share in ((safe, 0.0), (hanging, 1.0)):
+        result = replace(constant_result("talos", posture), collision_model=model)
+        assert against_clip_only(result)["clip_only_in_collision"] == share

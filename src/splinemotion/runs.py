@@ -22,7 +22,7 @@ from splinemotion.realtime import stream_motion
 from splinemotion.result import Result, atomic_write_json
 from splinemotion.retarget import RetargetedMotion, retarget
 from splinemotion.robot import Robot, load_robot
-from splinemotion.verify import hand_errors, verify
+from splinemotion.verify import against_clip_only, hand_errors, verify
 
 
 def load_motion(config: RunConfig, robot: Robot) -> RetargetedMotion:
@@ -118,7 +118,8 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
         config.approach: {**details, "knot_period": spline.knot_period},
         "tracking_error": {"rms": float(np.sqrt((error**2).mean())), "max": float(error.max()),
                            "per_joint_rms": dict(zip(robot.joint_names,
-                                                     np.sqrt((error**2).mean(0)).tolist()))},
+                                                     np.sqrt((error**2).mean(0)).tolist())),
+                           **against_clip_only(result)},
         "hand_error_m": hand_errors(result),
         "timings": {"retarget_s": retarget_s, "approach_s": approach_s,
                     **{f"{config.approach}_{k}": v for k, v in timings.items()},
@@ -141,8 +142,13 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
                            "limits may be infeasible; see the worst limits below)")
     echo(f"[4/4] wrote {output / 'trajectory.npz'}, report.json"
          f"{', figures/' if config.plots else ''}"
-         f"{', animation.gif' if config.animation else ''}; tracking error "
-         f"{report['tracking_error']['rms']:.4f} rad RMS")
+         f"{', animation.gif' if config.animation else ''}")
+    tracking = report["tracking_error"]
+    echo(f"      tracking error {tracking['rms']:.4f} rad RMS, "
+         + (f"{tracking['ratio']:.2f} x " if "ratio" in tracking else "")
+         + f"the fit clipped to the angle limits {tracking['clip_only_rms']:.4f}"
+         + (f", which collides in {100 * tracking['clip_only_in_collision']:.0f} % of the "
+            "clip" if "clip_only_in_collision" in tracking else ""))
     if failures:
         echo(f"limits NOT met ({len(failures)}), worst first:")
         for line in failures[:10]:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from splinemotion import bspline
 from splinemotion.collision import Evaluator
 from splinemotion.errors import UserError
 from splinemotion.result import Result
@@ -232,6 +233,31 @@ def hand_errors(result: Result) -> dict[str, dict[str, float]]:
     return {name: {"rms": float(np.sqrt((distance[:, h] ** 2).mean())),
                    "max": float(distance[:, h].max())}
             for h, name in enumerate(result.hand_frames)}
+
+
+def against_clip_only(result: Result) -> dict[str, float]:
+    """The result's RMS angle error against that of the fit that only clips to the angle
+    limits (the redundant decomposition at the result's rate, control points clipped: issue
+    3's yardstick), and the share of that fit's 100 Hz samples where the result's capsule
+    model finds a pair overlapping (a reference that collides must be left to be clear)."""
+    reference = bspline.decompose_redundant(result.reference_time, result.reference_angles,
+                                            1.0 / result.spline.knot_period)
+    clipped = bspline.Spline(np.clip(reference.control_points, result.position_lower,
+                                     result.position_upper), reference.knot_period,
+                             reference.start_time)
+
+    def rms(spline) -> float:
+        error = bspline.tracking_error(spline, result.reference_time, result.reference_angles)
+        return float(np.sqrt((error**2).mean()))
+
+    out = {"clip_only_rms": rms(clipped)}
+    if out["clip_only_rms"] > 0:  # (a reference within the limits and the spline's reach)
+        out["ratio"] = rms(result.spline) / out["clip_only_rms"]
+    if result.collision_model is not None:
+        clear = Evaluator(robot_of(result), result.collision_model).clearances(
+            clipped.evaluate(sample_times(clipped, 100.0)))
+        out["clip_only_in_collision"] = float((clear.min(axis=1) < 0).mean())
+    return out
 
 
 def arm_roots(robot: Robot) -> list[int]:
