@@ -14,9 +14,13 @@ optimization:
   lazy_rounds: 6            # ... plus where the 1 kHz re-check finds a violation
   tolerance: 1.0e-4         # IPOPT tol (1e-6: 5-10x the iterations for < 0.3 % RMS)
   weight: 0.0               # w of objective (13): hand-position term
+  collision: true           # the capsule model's contacts as hard constraints (false: 10x
+                            # faster or more, and no self-collision guarantee)
 output: ../out/talos_optimization
 hierarchy:
-  levels: 1                 # one refinement: marked periods get twice the control points
+  levels: 0                 # 1: marked periods get twice the control points and are
+                            # re-solved (here every period is marked: the limits, not the
+                            # knot density, hold the error; 3x the time for 0.2 % RMS)
   error_threshold: 0.05     # eq. (11) on the reference clipped to the angle limits, rad
   fir_taps: 9               # linear-phase FIR of the knot-density detector (eqs. 14-15)
   fir_cutoff: 6.0           # Hz

@@ -54,7 +54,10 @@ class OptimizationSettings:
     velocity_mode: str = "guaranteed"  # "guaranteed" (all t) or "knots" (eqs. 3-4)
     torque: bool = True
     torque_points: int = 2  # per period: the knot and evenly spaced points after it
-    collision: bool = False  # the capsule model's contacts as constraints, added lazily
+    # the run's capsule model's contacts as constraints, added lazily (``splinemotion run``;
+    # ``optimize`` takes the model itself): false trades the self-collision guarantee for
+    # speed (bench/README.md)
+    collision: bool = True
     collision_margin: float = 0.002  # m of clearance asked at those constraint points
     contact_band: float = 0.01  # m: pairs this near their capsule's deepest contact count
     weight: float = 0.0  # w of objective (13)
@@ -341,9 +344,14 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             "contacts_found_1kHz": int(sum(len(t) for t in contacts.values()))})
         report.status = stats["return_status"]
         report.success = stats["return_status"] in GOOD_STATUS
-        if (not flagged.size and not contacts) or not report.success:
+        # out of iterations: one more round from there (warm, with what the check flags)
+        resume = stats["return_status"] == "Maximum_Iterations_Exceeded"
+        if not (report.success or resume) or (report.success and not flagged.size
+                                              and not contacts):
             break
         if round_ == settings.lazy_rounds:  # the solver used gaps the rounds did not close
+            if not report.success:
+                break
             if worst <= settings.torque_tolerance and not contacts:
                 break  # points still flagged, but within what the result must meet
             report.success = False
