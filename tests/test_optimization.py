@@ -188,3 +188,17 @@ def test_warm_started_round_reaches_the_cold_solution():
     assert rms(splines[0], motion) == pytest.approx(rms(splines[1], motion), rel=1e-2)
     assert _torque_check(r, splines[0], 1.0)[0] < worst
     assert warm_stats["iter_count"] < cold_stats["iter_count"]
+
+
+def test_a_round_out_of_iterations_resumes_warm():
+    """IPOPT stopped by max_iter in a round: the next round goes on from its primal and dual
+    point (and what the 1 kHz check flags) instead of giving up, and reaches the optimum a
+    single unbounded solve reaches."""
+    r = load_robot("talos", torque_scale=0.5)
+    motion = excerpt_motion("talos", DURATION)
+    short, report = optimize(r, motion.times, motion.angles,
+                             OptimizationSettings(hessian="objective", max_iter=8))
+    assert report.rounds[0]["status"] == "Maximum_Iterations_Exceeded"
+    assert report.success and len(report.rounds) > 1
+    full, _ = optimize(r, motion.times, motion.angles, OptimizationSettings(hessian="objective"))
+    assert rms(short, motion) == pytest.approx(rms(full, motion), rel=2e-2)
