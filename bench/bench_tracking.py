@@ -25,7 +25,7 @@ from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
-from splinemotion.verify import sample_times
+from splinemotion.verify import clip_only_fit, sample_times
 
 ROOT = Path(__file__).resolve().parents[1]
 VELOCITY_TOLERANCE = 1.005  # the verifier's
@@ -33,12 +33,6 @@ VELOCITY_TOLERANCE = 1.005  # the verifier's
 
 def rms(spline: bspline.Spline, times: np.ndarray, angles: np.ndarray) -> float:
     return float(np.sqrt((bspline.tracking_error(spline, times, angles) ** 2).mean()))
-
-
-def clip_only(robot, times, angles, rate: float) -> bspline.Spline:
-    fit = bspline.decompose_redundant(times, angles, rate)
-    return bspline.Spline(np.clip(fit.control_points, robot.position_lower,
-                                  robot.position_upper), fit.knot_period, fit.start_time)
 
 
 def lower_bound(robot, times, angles, rate: float) -> float:
@@ -81,8 +75,8 @@ def main() -> None:
     print("|---|---|" + "---|" * len(args.rates))
     for path in sorted(Path(args.clips).glob("*.bvh")):
         motion = retarget(load_clip(str(path)), robot)
-        reference = rms(clip_only(robot, motion.times, motion.angles, 20.0), motion.times,
-                        motion.angles)
+        reference = rms(clip_only_fit(motion.times, motion.angles, robot.position_lower,
+                                      robot.position_upper, 20.0), motion.times, motion.angles)
         bounds = [lower_bound(robot, motion.times, motion.angles, r) for r in args.rates]
         print(f"| {path.stem} | {reference:.4f} | "
               + " | ".join(f"{b:.4f} ({b / reference:.3f})" for b in bounds) + " |", flush=True)

@@ -235,16 +235,22 @@ def hand_errors(result: Result) -> dict[str, dict[str, float]]:
             for h, name in enumerate(result.hand_frames)}
 
 
+def clip_only_fit(times: np.ndarray, angles: np.ndarray, lower: np.ndarray,
+                  upper: np.ndarray, rate: float) -> bspline.Spline:
+    """Issue 3's tracking yardstick: the redundant decomposition at ``rate`` with its control
+    points clipped to the angle limits (no other limit)."""
+    fit = bspline.decompose_redundant(times, angles, rate)
+    return bspline.Spline(np.clip(fit.control_points, lower, upper), fit.knot_period,
+                          fit.start_time)
+
+
 def against_clip_only(result: Result) -> dict[str, float]:
-    """The result's RMS angle error against that of the fit that only clips to the angle
-    limits (the redundant decomposition at the result's rate, control points clipped: issue
-    3's yardstick), and the share of that fit's 100 Hz samples where the result's capsule
-    model finds a pair overlapping (a reference that collides must be left to be clear)."""
-    reference = bspline.decompose_redundant(result.reference_time, result.reference_angles,
-                                            1.0 / result.spline.knot_period)
-    clipped = bspline.Spline(np.clip(reference.control_points, result.position_lower,
-                                     result.position_upper), reference.knot_period,
-                             reference.start_time)
+    """The result's RMS angle error against that of ``clip_only_fit`` at the result's rate,
+    and the share of that fit's 100 Hz samples where the result's capsule model finds a pair
+    overlapping (a reference that collides must be left to be clear)."""
+    clipped = clip_only_fit(result.reference_time, result.reference_angles,
+                            result.position_lower, result.position_upper,
+                            1.0 / result.spline.knot_period)
 
     def rms(spline) -> float:
         error = bspline.tracking_error(spline, result.reference_time, result.reference_angles)
