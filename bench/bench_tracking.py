@@ -31,10 +31,6 @@ ROOT = Path(__file__).resolve().parents[1]
 VELOCITY_TOLERANCE = 1.005  # the verifier's
 
 
-def rms(spline: bspline.Spline, times: np.ndarray, angles: np.ndarray) -> float:
-    return float(np.sqrt((bspline.tracking_error(spline, times, angles) ** 2).mean()))
-
-
 def lower_bound(robot, times, angles, rate: float) -> float:
     """The RMS error of the best curve whose angle and velocity pass at 1 kHz (see module)."""
     fit = bspline.decompose_redundant(times, angles, rate)
@@ -75,8 +71,9 @@ def main() -> None:
     print("|---|---|" + "---|" * len(args.rates))
     for path in sorted(Path(args.clips).glob("*.bvh")):
         motion = retarget(load_clip(str(path)), robot)
-        reference = rms(clip_only_fit(motion.times, motion.angles, robot.position_lower,
-                                      robot.position_upper, 20.0), motion.times, motion.angles)
+        fit = clip_only_fit(motion.times, motion.angles, robot.position_lower,
+                            robot.position_upper, 20.0)
+        reference = bspline.rms_error(fit, motion.times, motion.angles)
         bounds = [lower_bound(robot, motion.times, motion.angles, r) for r in args.rates]
         print(f"| {path.stem} | {reference:.4f} | "
               + " | ".join(f"{b:.4f} ({b / reference:.3f})" for b in bounds) + " |", flush=True)

@@ -256,6 +256,11 @@ def tracking_error(spline: Spline, times: np.ndarray, angles: np.ndarray) -> np.
     return np.abs(spline.evaluate(times) - np.asarray(angles, float).reshape(len(times), -1))
 
 
+def rms_error(spline: Spline, times: np.ndarray, angles: np.ndarray) -> float:
+    """Root mean square of eq. (11)'s error over every sample and joint, rad."""
+    return float(np.sqrt((tracking_error(spline, times, angles) ** 2).mean()))
+
+
 def choose_rate(times: np.ndarray, angles: np.ndarray, threshold: float,
                 method: str = "redundant", start: float = 2.0, step: float = 1.0,
                 maximum: float | None = None, per_joint: bool = False,

@@ -251,14 +251,10 @@ def against_clip_only(result: Result) -> dict[str, float]:
     clipped = clip_only_fit(result.reference_time, result.reference_angles,
                             result.position_lower, result.position_upper,
                             1.0 / result.spline.knot_period)
-
-    def rms(spline) -> float:
-        error = bspline.tracking_error(spline, result.reference_time, result.reference_angles)
-        return float(np.sqrt((error**2).mean()))
-
-    out = {"clip_only_rms": rms(clipped)}
+    reference = result.reference_time, result.reference_angles
+    out = {"clip_only_rms": bspline.rms_error(clipped, *reference)}
     if out["clip_only_rms"] > 0:  # (a reference within the limits and the spline's reach)
-        out["ratio"] = rms(result.spline) / out["clip_only_rms"]
+        out["ratio"] = bspline.rms_error(result.spline, *reference) / out["clip_only_rms"]
     if result.collision_model is not None:
         clear = Evaluator(robot_of(result), result.collision_model).clearances(
             clipped.evaluate(sample_times(clipped, 100.0)))
