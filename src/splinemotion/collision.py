@@ -33,6 +33,8 @@ SHOULDER_SKIP = 0.25
 #: Depth (m) of the capsule left uncovered between neighbouring spheres of an arm's chain of
 #: check points (the points one arm holds against the other arm's capsules).
 CHAIN_WAIST = 0.001
+#: Postures per block in ``Evaluator.clearances``.
+CHUNK = 64
 
 
 @dataclass(frozen=True)
@@ -121,11 +123,11 @@ def segment_clearance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
     return np.linalg.norm(points - (a + s[..., None] * ab), axis=-1)
 
 
-
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Row-wise u x v of (M, 3) arrays (np.cross is several times slower on small rows)."""
     return np.stack([u[:, 1] * v[:, 2] - u[:, 2] * v[:, 1], u[:, 2] * v[:, 0] - u[:, 0] * v[:, 2],
                      u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]], axis=1)
+
 
 @dataclass
 class Bodies:
@@ -214,8 +216,11 @@ class Evaluator:
 
     def clearances(self, q: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
         """Clearance (distance minus the critical distance) of the ``pairs`` (default all),
-        shape (N, pairs)."""
-        return self.pair_clearances(self.bodies(q), pairs)
+        shape (N, pairs). Postures go CHUNK at a time: the temporaries then stay in cache
+        (5,000 postures x 2,027 pairs: 1.8 -> 0.5 s)."""
+        q = np.atleast_2d(q)
+        return np.concatenate([self.pair_clearances(self.bodies(q[n : n + CHUNK]), pairs)
+                               for n in range(0, len(q), CHUNK)])
 
     def pair_clearances(self, bodies: Bodies, pairs: np.ndarray | None = None) -> np.ndarray:
         """``clearances`` of placed ``bodies``, shape (N, pairs)."""

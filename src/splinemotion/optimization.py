@@ -228,9 +228,13 @@ class Problem:
         value = weights[d, i, r].ravel()
         keys, nz = np.unique(col * (n * J) + row, return_inverse=True)
         mix = scipy.sparse.csc_matrix((value, (nz, source)), shape=(len(keys), 3 * J * J * n))
+        mix.sort_indices()
         pattern = ca.Sparsity.triplet(n * J, K * J, (keys % (n * J)).tolist(),
                                       (keys // (n * J)).tolist())
-        return ca.MX(pattern, ca.DM(mix) @ flat)
+        # the DM from the CSC arrays themselves (CasADi's scipy conversion: 0.7 s here)
+        mix = ca.DM(ca.Sparsity(*mix.shape, mix.indptr.tolist(), mix.indices.tolist()),
+                    mix.data)
+        return ca.MX(pattern, mix @ flat)
 
     def _clearance(self, pair: int) -> ca.Function:
         """q -> clearance of one (check point, capsule) pair, an SX function."""
