@@ -1,11 +1,14 @@
 """Optimization approach speed on Talos (18 joints), CMU clips of about 5, 10 and 30 s.
 
     python bench/bench_optimize.py [--clips DIR] [--torque-scale 0.5] [--durations 5 10 30]
+                                   [--no-collision]
     python bench/bench_optimize.py --drake [--durations 5 10 30]
 
 The 30 s motion is CMU 05_02, 05_05, 05_10 and 05_01 retargeted and played one after the
-other. Prints wall time, IPOPT iterations, time in function evaluations (IPOPT's own
-statistics), re-check rounds and the 1 kHz verifier's worst ratios.
+other. All four limits, as ``splinemotion run`` solves them: angle, velocity, torque and the
+default capsule model's contacts (``--no-collision``: without the contacts). Prints wall
+time, IPOPT iterations, time in function evaluations (IPOPT's own statistics), re-check
+rounds and the 1 kHz verifier's worst ratios (capsules: the least clearance).
 
 With ``--drake`` (pip ``drake``, the bench extra): the kinematic-only problem (objective 12,
 angle bounds, velocity bounds for all t, no torque, no collision) solved by ``optimize`` with
@@ -24,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from splinemotion.bvh import load_clip
+from splinemotion.collision import default_model
 from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
 from splinemotion.retarget import retarget
@@ -101,6 +105,8 @@ def main() -> None:
     parser.add_argument("--durations", type=float, nargs="+", default=[5.0, 10.0, 30.0])
     parser.add_argument("--drake", action="store_true",
                         help="the kinematic-only problem, side by side with Drake")
+    parser.add_argument("--no-collision", action="store_true",
+                        help="without the capsule model's contact constraints")
     args = parser.parse_args()
     robot = load_robot("talos", torque_scale=args.torque_scale)
     if args.drake:
@@ -108,21 +114,26 @@ def main() -> None:
               "kinematic-only problem (no torque, no collision)")
         compare_with_drake(robot, Path(args.clips), args.durations)
         return
+    collision = None if args.no_collision else default_model("talos")
     print(f"machine: {platform.machine()}, 2 cores; python {platform.python_version()}; "
-          f"torque x {args.torque_scale}; settings: {OptimizationSettings()}")
+          f"torque x {args.torque_scale}; collision {'off' if collision is None else 'on'}; "
+          f"settings: {OptimizationSettings()}")
     print(f"{'motion s':>9}{'wall s':>9}{'rounds':>7}{'iters':>7}{'f-eval s':>10}"
-          f"{'status':>26}{'vel x':>8}{'torque x':>10}")
+          f"{'status':>26}{'vel x':>8}{'torque x':>10}{'capsules m':>12}")
     for duration in args.durations:
         times, angles = motion_of(robot, Path(args.clips), duration)
         started = time.perf_counter()
-        spline, report = optimize(robot, times, angles)
+        spline, report = optimize(robot, times, angles, collision=collision)
         wall = time.perf_counter() - started
-        s = verify(Result.from_robot(robot, spline, times, angles), 1000.0).summary()
+        s = verify(Result.from_robot(robot, spline, times, angles, collision_model=collision),
+                   1000.0).summary()
+        clearance = s.get("min_capsule_clearance")
         print(f"{times[-1] - times[0]:>9.2f}{wall:>9.1f}{len(report.rounds):>7d}"
               f"{sum(r['iterations'] for r in report.rounds):>7d}"
               f"{sum(r['function_evaluations_s'] for r in report.rounds):>10.1f}"
               f"{report.status[:25]:>26}{s['worst_velocity_ratio']:>8.3f}"
-              f"{s['worst_torque_ratio']:>10.3f}", flush=True)
+              f"{s['worst_torque_ratio']:>10.3f}"
+              f"{'-' if clearance is None else f'{clearance:.4f}':>12}", flush=True)
 
 
 if __name__ == "__main__":

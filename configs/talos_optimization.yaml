@@ -12,6 +12,8 @@ optimization:
   velocity_mode: guaranteed # bounds on the derivative control points: holds for all t
   torque_points: 2          # torque constrained at each knot and mid-period ...
   lazy_rounds: 6            # ... plus where the 1 kHz re-check finds a violation
+  lazy_reach: 10            # later rounds re-solve the control points this near to what
+                            # they add, the rest held (0: the whole curve every round)
   tolerance: 1.0e-4         # IPOPT tol (1e-6: 5-10x the iterations for < 0.3 % RMS)
   weight: 0.0               # w of objective (13): hand-position term
   collision: true           # the capsule model's contacts as hard constraints (false: 10x

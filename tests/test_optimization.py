@@ -9,7 +9,13 @@ import pytest
 
 from conftest import excerpt_motion, robot
 from splinemotion import bspline
-from splinemotion.optimization import OptimizationSettings, Problem, _torque_check, optimize
+from splinemotion.optimization import (
+    OptimizationSettings,
+    Problem,
+    _held_rows,
+    _torque_check,
+    optimize,
+)
 from splinemotion.result import Result
 from splinemotion.robot import load_robot
 from splinemotion.verify import verify
@@ -202,3 +208,54 @@ def test_a_round_out_of_iterations_resumes_warm():
     assert report.success and len(report.rounds) > 1
     full, _ = optimize(r, motion.times, motion.angles, OptimizationSettings(hessian="objective"))
     assert rms(short, motion) == pytest.approx(rms(full, motion), rel=2e-2)
+
+
+def test_local_round_holds_the_rest_and_reaches_the_whole_re_solve():
+    """A round after a solved one re-solves only the control points within ``lazy_reach``
+    of the torque points it adds: the others stay bit-identical, the flagged overload goes,
+    and the tracking error is the one re-solving the whole curve reaches."""
+    r = load_robot("talos", torque_scale=0.3)  # the torque rows bind on this excerpt
+    motion = excerpt_motion("talos", 3.0)
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings())
+    x, _, _, duals = problem.solve(None, "objective")
+    worst, flagged = _torque_check(r, bspline.Spline(x, problem.T, problem.start), 1.0)
+    assert worst > 1.0 and len(flagged)
+    problem.extra_times = flagged
+    problem.frozen = _held_rows(problem, flagged, 3, None)
+    k, _ = bspline.locate(flagged, problem.start, problem.T, problem.K - 3)
+    near = np.unique((k[:, None] + np.arange(-3, 7)).clip(0, problem.K - 1))
+    assert not problem.frozen[near].any() and problem.frozen.sum() == problem.K - len(near)
+    local, stats, _, _ = problem.solve(x, "objective", None, duals)
+    problem.frozen = None
+    whole, _, _, _ = problem.solve(x, "objective", None, duals)
+    assert stats["return_status"] == "Solve_Succeeded"
+    held = _held_rows(problem, flagged, 3, None)
+    assert np.array_equal(local[held], x[held])
+    splines = [bspline.Spline(p, problem.T, problem.start) for p in (local, whole)]
+    assert _torque_check(r, splines[0], 1.0)[0] < worst
+    assert rms(splines[0], motion) == pytest.approx(rms(splines[1], motion), rel=1e-2)
+
+
+def test_feasible_start_keeps_ipopt_near_it():
+    """From the sweep filter's curve (within every limit, clear of every capsule pair) the
+    small barrier parameter of ``feasible`` reaches the optimum IPOPT's default barrier
+    reaches from the same start, in far fewer iterations (the default pushes the start
+    away from the contacts it touches, then comes back)."""
+    from splinemotion.collision import Evaluator, default_model
+    from splinemotion.filtering import FilterSettings, filter_motion
+    from splinemotion.optimization import _contact_check
+
+    r = load_robot("talos")
+    motion = excerpt_motion("talos", 3.0)
+    model = default_model("talos")
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(), collision=model)
+    clipped = bspline.Spline(np.clip(problem.initial.control_points, r.position_lower,
+                                     r.position_upper), problem.T, problem.start)
+    problem.contacts = _contact_check(Evaluator(r, model), clipped, 0.01)
+    sweep, _ = filter_motion(motion.times, motion.angles, r, model, FilterSettings(rate=20.0))
+    runs = [problem.solve(sweep.control_points, "objective", None, None, feasible=near)
+            for near in (True, False)]
+    assert [run[1]["return_status"] for run in runs] == ["Solve_Succeeded"] * 2
+    splines = [bspline.Spline(run[0], problem.T, problem.start) for run in runs]
+    assert rms(splines[0], motion) == pytest.approx(rms(splines[1], motion), rel=1e-2)
+    assert 2 * runs[0][1]["iter_count"] < runs[1][1]["iter_count"]

@@ -63,12 +63,17 @@ class OptimizationSettings:
     weight: float = 0.0  # w of objective (13)
     hand_stride: int = 4
     fixed_end: bool = False
-    # "objective": the objective's Hessian only (cheap iterations); "exact": with the
-    # dynamics' curvature; "lbfgs": IPOPT's limited-memory quasi-Newton; "auto": objective
-    # first, L-BFGS from there if it stalls (2-4x faster than the exact fallback on the hard
-    # clips, bench/README.md)
+    # "objective": the objective's Hessian only (cheap iterations, but a long tail where the
+    # constraints' curvature matters); "exact": with the dynamics' curvature; "lbfgs":
+    # IPOPT's limited-memory quasi-Newton (about 3x the cost per iteration); "auto":
+    # objective first, L-BFGS from there if it has not converged in 60 iterations (the 12
+    # CMU runs with collision: "objective" and a switch at 200 each won on some clips and
+    # lost up to 7x on others, bench/README.md)
     hessian: str = "auto"
     lazy_rounds: int = 6  # re-solves adding the torque points the 1 kHz check flags
+    # control points either side of the points a round adds that the next round re-solves,
+    # the others held (the B-spline's support is local; 0: the whole curve every round)
+    lazy_reach: int = 10
     lazy_tolerance: float = 1.005  # torque ratio that triggers adding a point
     torque_tolerance: float = 1.01  # torque ratio the result must meet (the verifier's)
     max_iter: int = 500
@@ -103,7 +108,7 @@ class Problem:
         self.times, self.angles = np.asarray(times, float), np.asarray(angles, float)
         self.initial = initial or bspline.decompose_redundant(self.times, self.angles,
                                                               settings.rate)
-        self.frozen = frozen  # rows of control points held at their initial values
+        self.frozen = frozen  # rows of control points held (at the start values of a solve)
         self.K, self.J = self.initial.control_points.shape
         self.T, self.start = self.initial.knot_period, self.initial.start_time
         self.hand_frames, self.hand_positions = hand_frames, hand_positions
@@ -123,27 +128,46 @@ class Problem:
             local = np.concatenate([(np.arange(segments)[:, None] + per).ravel(), [segments]])
         return np.unique(np.concatenate([self.start + local * self.T, self.extra_times]))
 
-    def _matrix(self, at: np.ndarray, derivative: int) -> ca.DM:
-        return ca.DM(bspline.collocation_matrix(at, self.start, self.T, self.K, derivative))
+    def _counted(self, first: np.ndarray, width: int = 4) -> np.ndarray:
+        """Which terms, each on the rows ``first .. first + width - 1`` of control points,
+        the problem counts: those a free row moves (the others are constants)."""
+        if self.frozen is None:
+            return np.ones(len(first), bool)
+        return ~self.frozen[np.asarray(first)[:, None] + np.arange(width)].all(axis=1)
 
-    def build(self, hessian: str = "exact", max_iter: int | None = None,
-              warm_start: bool = False):
+    def _moving(self, at: np.ndarray) -> np.ndarray:
+        """The times among ``at`` whose rows the problem counts."""
+        return at[self._counted(bspline.locate(at, self.start, self.T, self.K - 3)[0])]
+
+    def _matrix(self, at: np.ndarray, derivative: int) -> ca.DM:
+        return _dm(bspline.collocation_matrix(at, self.start, self.T, self.K, derivative))
+
+    def build(self, start: np.ndarray, hessian: str = "exact", max_iter: int | None = None,
+              warm_start: bool = False, feasible: bool = False):
+        """The IPOPT solver and its bounds; the held rows stay at ``start``. ``feasible``:
+        ``start`` is within the limits (the sweep filter's curve): a small barrier
+        parameter keeps IPOPT near it (2-3x fewer iterations on CMU 05_01, 05_05, 05_10,
+        93_03, bench/README.md); ``warm_start``: from a previous solve's duals too."""
         s, robot = self.settings, self.robot
         # decision variables time-major (each control point's joints together, the numpy
         # row-major layout of the control points); MUMPS's own ordering makes the KKT
         # factorization as fast as with the joint-major layout (measured)
         x = ca.MX.sym("x", self.K * self.J)
         P = ca.reshape(x, self.J, self.K).T
-        residual = self._matrix(self.times, 0) @ P - ca.DM(self.angles)
+        # the samples the free rows move (the others' error is a constant)
+        counted = self._counted(bspline.locate(self.times, self.start, self.T, self.K - 3)[0])
+        residual = self._matrix(self.times[counted], 0) @ P - ca.DM(self.angles[counted])
         objective = ca.sumsqr(residual) / len(self.times)
         if s.weight > 0 and self.hand_positions is not None:
-            stride = slice(None, None, s.hand_stride)
+            stride = np.zeros(len(self.times), bool)
+            stride[:: s.hand_stride] = True
+            stride &= counted
             at, goal = self.times[stride], self.hand_positions[stride]
             fk = frame_placements(robot.model, self.hand_frames).map(len(at))
             positions, _ = fk((self._matrix(at, 0) @ P).T)
             for h in range(len(self.hand_frames)):
                 error = positions[:, h::len(self.hand_frames)] - ca.DM(goal[:, h].T)
-                objective += s.weight * ca.sumsqr(error) / len(at)
+                objective += s.weight * ca.sumsqr(error) / len(self.times[:: s.hand_stride])
         g, jacobian, lbg, ubg = [], [], [], []
         self.row_keys = []  # (kind, row label, column label) of every constraint row
 
@@ -154,29 +178,36 @@ class Problem:
             lbg.append(np.broadcast_to(low, expression.shape).ravel(order="F"))
             ubg.append(np.broadcast_to(high, expression.shape).ravel(order="F"))
 
-        v, joints, K = robot.velocity_limit, range(self.J), self.K
-        if s.velocity_mode == "guaranteed":
-            bound((P[1:, :] - P[:-1, :]) / self.T, -v, v, None, "velocity", range(K - 1),
-                  joints)
-        else:
-            bound((P[2:, :] - P[:-2, :]) / (2 * self.T), -v, v, None, "knot", range(K - 2),
-                  joints)
-            bound((P[3:, :] + 5 * P[2:-1, :] - 5 * P[1:-2, :] - P[:-3, :]) / (8 * self.T),
-                  -v, v, None, "mid", range(K - 3), joints)
-        if s.torque and len(self.torque_times()):
-            at = self.torque_times()
+        v, joints = robot.velocity_limit, range(self.J)
+        stencils = ({"velocity": [-1, 1]} if s.velocity_mode == "guaranteed" else
+                    {"knot": [-0.5, 0, 0.5], "mid": [-0.125, -0.625, 0.625, 0.125]})
+        for kind, weights in stencils.items():  # eqs. (3)-(4), or the derivative points
+            first = np.flatnonzero(self._counted(np.arange(self.K - len(weights) + 1),
+                                                 len(weights)))
+            if len(first):
+                rows = scipy.sparse.csc_matrix(
+                    (np.tile(weights, len(first)) / self.T,
+                     (np.repeat(np.arange(len(first)), len(weights)),
+                      (first[:, None] + np.arange(len(weights))).ravel())),
+                    shape=(len(first), self.K))
+                bound(_dm(rows) @ P, -v, v, None, kind, first, joints)
+        if s.torque and len(self._moving(self.torque_times())):
+            at = self._moving(self.torque_times())
             state = [(self._matrix(at, d) @ P).T for d in range(3)]
             tau = self.tau.map(len(at))(*state)  # (J, points)
             bound(tau.T, -robot.torque_limit, robot.torque_limit,
                   self._torque_jacobian(at, state), "torque", np.round(at, 9), joints)
         for pair, at in sorted(self.contacts.items()):
+            at = self._moving(at)
+            if not len(at):
+                continue
             clearance = self._clearance(pair).map(len(at))((self._matrix(at, 0) @ P).T)
             bound(clearance.T, s.collision_margin, np.inf, None, "contact", np.round(at, 9),
                   [pair])
         lbx = np.tile(robot.position_lower, (self.K, 1))
         ubx = np.tile(robot.position_upper, (self.K, 1))
         if self.frozen is not None:
-            lbx[self.frozen] = ubx[self.frozen] = self.initial.control_points[self.frozen]
+            lbx[self.frozen] = ubx[self.frozen] = start[self.frozen]
         if s.fixed_end:
             pinned = np.clip(self.initial.control_points, robot.position_lower,
                              robot.position_upper)
@@ -190,11 +221,14 @@ class Problem:
                                         [nlp["g"], ca.vertcat(*jacobian)])}
         if hessian == "lbfgs":
             options["ipopt.hessian_approximation"] = "limited-memory"
+        pushes = ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac")
         if warm_start:  # from a previous round's primal and dual solution: stay near it
             options.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
                             **{f"ipopt.warm_start_{push}": 1e-6 for push in (
-                                "bound_push", "bound_frac", "slack_bound_push",
-                                "slack_bound_frac", "mult_bound_push")}})
+                                *pushes, "mult_bound_push")}})
+        elif feasible:
+            options.update({"ipopt.mu_init": 1e-4,
+                            **{f"ipopt.{push}": 1e-6 for push in pushes}})
         if hessian == "objective":
             # the objective's Hessian only (exact for objective 12, a quadratic): IPOPT then
             # never differentiates the dynamics twice, the bulk of an exact Hessian's cost
@@ -228,13 +262,9 @@ class Problem:
         value = weights[d, i, r].ravel()
         keys, nz = np.unique(col * (n * J) + row, return_inverse=True)
         mix = scipy.sparse.csc_matrix((value, (nz, source)), shape=(len(keys), 3 * J * J * n))
-        mix.sort_indices()
         pattern = ca.Sparsity.triplet(n * J, K * J, (keys % (n * J)).tolist(),
                                       (keys // (n * J)).tolist())
-        # the DM from the CSC arrays themselves (CasADi's scipy conversion: 0.7 s here)
-        mix = ca.DM(ca.Sparsity(*mix.shape, mix.indptr.tolist(), mix.indices.tolist()),
-                    mix.data)
-        return ca.MX(pattern, mix @ flat)
+        return ca.MX(pattern, _dm(mix) @ flat)
 
     def _clearance(self, pair: int) -> ca.Function:
         """q -> clearance of one (check point, capsule) pair, an SX function."""
@@ -258,17 +288,18 @@ class Problem:
         return self._clearance_functions[pair]
 
     def solve(self, warm: np.ndarray | None, hessian: str, max_iter: int | None = None,
-              duals: tuple | None = None):
+              duals: tuple | None = None, feasible: bool = False):
         """Solve from ``warm`` (a previous round's control points) or from the clipped
         decomposition; with ``duals`` (a previous solve's bound multipliers and its
-        constraint multipliers by row key) IPOPT warm-starts from them (new rows at 0).
-        Returns the control points, IPOPT's statistics, the time and this solve's duals."""
-        solver, bounds = self.build(hessian, max_iter, warm_start=duals is not None)
+        constraint multipliers by row key) IPOPT warm-starts from them (new rows at 0);
+        ``feasible``: ``warm`` is within the limits (``build``). Returns the control
+        points, IPOPT's statistics, the time and this solve's duals."""
         if warm is None:
             warm = np.clip(self.initial.control_points, self.robot.position_lower,
                            self.robot.position_upper)
             if self.frozen is not None:
                 warm[self.frozen] = self.initial.control_points[self.frozen]
+        solver, bounds = self.build(warm, hessian, max_iter, duals is not None, feasible)
         start = {"x0": warm.ravel()}
         if duals is not None:
             start["lam_x0"] = duals[0]
@@ -307,6 +338,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         report.holds["collision"] = ("at the (pair, time) contacts of the clip and those the "
                                      "1 kHz re-check found, added round by round")
     warm = duals = None
+    swept = False  # warm is the sweep filter's curve, within every limit
+    held = frozen  # rows of control points held in this round
     if evaluator is not None:
         # the contacts of the clip itself constrained from the first round, which starts
         # from the sweep filter's curve (clear of them and within every limit): from a
@@ -315,29 +348,29 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
                                    robot.position_upper), problem.T, problem.start)
         problem.contacts = _contact_check(evaluator, reference, settings.contact_band)
         if initial is None and frozen is None:
-            swept, _ = filter_motion(times, angles, robot, collision,
+            sweep, _ = filter_motion(times, angles, robot, collision,
                                      FilterSettings(rate=settings.rate))
-            if swept.control_points.shape == problem.initial.control_points.shape:
-                warm = swept.control_points
+            if sweep.control_points.shape == problem.initial.control_points.shape:
+                warm, swept = sweep.control_points, True
+    if warm is None:
+        warm = np.clip(problem.initial.control_points, robot.position_lower,
+                       robot.position_upper)
+        if frozen is not None:
+            warm[frozen] = problem.initial.control_points[frozen]
     for round_ in range(settings.lazy_rounds + 1):
-        if settings.hessian == "auto":
-            x, stats, elapsed, duals = problem.solve(warm, "objective",
-                                                     AUTO_OBJECTIVE_ITERATIONS, duals)
-            phases = [stats]
-            if stats["return_status"] not in GOOD_STATUS:
-                x, stats, more, duals = problem.solve(x, "lbfgs", None, duals)
-                elapsed += more
-                phases.append(stats)
-        else:
-            x, stats, elapsed, duals = problem.solve(warm, settings.hessian, None, duals)
-            phases = [stats]
+        x, phases, status, elapsed, duals = _solve_round(
+            problem, warm, duals if round_ else None, settings, swept and not round_)
+        if status not in GOOD_STATUS and problem.frozen is not held:
+            problem.frozen = held  # the local re-solve did not converge: the whole curve
+            x, more_phases, status, more, duals = _solve_round(problem, warm, duals, settings)
+            phases, elapsed = phases + more_phases, elapsed + more
         spline = Spline(x, problem.T, problem.start)
         worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance)
                           if settings.torque else (0.0, np.zeros(0)))
         contacts = (_contact_check(evaluator, spline, settings.contact_band)
                     if evaluator is not None else {})
         report.rounds.append({
-            "round": round_, "status": stats["return_status"],
+            "round": round_, "status": status,
             "iterations": sum(p["iter_count"] for p in phases), "solve_s": elapsed,
             "function_evaluations_s": float(sum(p.get(f"t_wall_{k}", 0.0) for p in phases
                                                 for k in ("nlp_f", "nlp_g", "nlp_grad_f",
@@ -346,10 +379,10 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             "worst_torque_ratio_1kHz": worst,
             "contact_constraints": int(sum(len(t) for t in problem.contacts.values())),
             "contacts_found_1kHz": int(sum(len(t) for t in contacts.values()))})
-        report.status = stats["return_status"]
-        report.success = stats["return_status"] in GOOD_STATUS
+        report.status = status
+        report.success = status in GOOD_STATUS
         # out of iterations: one more round from there (warm, with what the check flags)
-        resume = stats["return_status"] == "Maximum_Iterations_Exceeded"
+        resume = status == "Maximum_Iterations_Exceeded"
         if not (report.success or resume) or (report.success and not flagged.size
                                               and not contacts):
             break
@@ -359,11 +392,12 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             if worst <= settings.torque_tolerance and not contacts:
                 break  # points still flagged, but within what the result must meet
             report.success = False
-            report.status = (f"{stats['return_status']}, but the 1 kHz re-check still finds "
+            report.status = (f"{status}, but the 1 kHz re-check still finds "
                              f"torque up to {worst:.3f} x its limit and "
                              f"{sum(len(t) for t in contacts.values())} contact(s) between "
                              "the constrained points")
             break
+        added = [flagged]
         problem.extra_times = np.unique(np.concatenate([problem.extra_times, flagged]))
         for pair, at in contacts.items():
             known = problem.contacts.get(pair, np.zeros(0))
@@ -371,9 +405,56 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             if len(merged) == len(known):  # contacts between the points already there
                 merged = np.unique(np.concatenate([known, 0.5 * (known[1:] + known[:-1])]))
             problem.contacts[pair] = merged
+            added.append(np.setdiff1d(merged, known))
         warm = x
+        # a solved round: the next one re-solves only around what it adds (the rest of the
+        # curve is held where this round put it, within every limit there at 1 kHz)
+        problem.frozen = held if not (report.success and settings.lazy_reach) else (
+            _held_rows(problem, np.concatenate(added), settings.lazy_reach, held))
+    problem.frozen = held
     report.timings["total_s"] = time.perf_counter() - started
     return spline, report
+
+
+def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
+                 settings: OptimizationSettings, feasible: bool = False):
+    """One IPOPT solve from ``warm`` (with ``hessian: auto``: the objective's Hessian, then
+    L-BFGS from where it stopped if it did not converge). Returns the control points, the
+    statistics of each phase, the last phase's status, the solve time and the duals."""
+    if settings.hessian != "auto":
+        x, stats, elapsed, duals = problem.solve(warm, settings.hessian, None, duals,
+                                                 feasible)
+        return x, [stats], stats["return_status"], elapsed, duals
+    x, stats, elapsed, duals = problem.solve(warm, "objective", AUTO_OBJECTIVE_ITERATIONS,
+                                             duals, feasible)
+    phases = [stats]
+    if stats["return_status"] not in GOOD_STATUS:
+        x, stats, more, duals = problem.solve(x, "lbfgs", None, duals)
+        elapsed += more
+        phases.append(stats)
+    return x, phases, stats["return_status"], elapsed, duals
+
+
+def _dm(matrix: scipy.sparse.spmatrix) -> ca.DM:
+    """A sparse DM from a scipy matrix's CSC arrays (CasADi's own conversion of a 1M-entry
+    matrix: 0.7 s)."""
+    matrix = scipy.sparse.csc_matrix(matrix)
+    matrix.sum_duplicates()
+    matrix.sort_indices()
+    return ca.DM(ca.Sparsity(*matrix.shape, matrix.indptr.tolist(), matrix.indices.tolist()),
+                 matrix.data)
+
+
+def _held_rows(problem: Problem, at: np.ndarray, reach: int, held: np.ndarray | None
+               ) -> np.ndarray:
+    """Rows of control points farther than ``reach`` from the segments of the times ``at``
+    (and those ``held`` anyway)."""
+    k, _ = bspline.locate(at, problem.start, problem.T, problem.K - 3)
+    near = np.zeros(problem.K + 1, int)  # +1 / -1 at each window's ends, then a running sum
+    np.add.at(near, np.maximum(k - reach, 0), 1)
+    np.add.at(near, np.minimum(k + 4 + reach, problem.K), -1)
+    out = np.cumsum(near)[:-1] == 0
+    return out if held is None else out | held
 
 
 def _contact_check(evaluator: Evaluator, spline: Spline, band: float
