@@ -191,8 +191,8 @@ class Problem:
                       (first[:, None] + np.arange(len(weights))).ravel())),
                     shape=(len(first), self.K))
                 bound(_dm(rows) @ P, -v, v, None, kind, first, joints)
-        if s.torque and len(self._moving(self.torque_times())):
-            at = self._moving(self.torque_times())
+        at = self._moving(self.torque_times()) if s.torque else np.zeros(0)
+        if len(at):
             state = [(self._matrix(at, d) @ P).T for d in range(3)]
             tau = self.tau.map(len(at))(*state)  # (J, points)
             bound(tau.T, -robot.torque_limit, robot.torque_limit,
