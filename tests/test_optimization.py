@@ -34,8 +34,7 @@ def solved(torque_scale=0.5, **settings):
 
 
 def rms(spline, motion):
-    return float(np.sqrt((bspline.tracking_error(spline, motion.times, motion.angles) ** 2)
-                         .mean()))
+    return bspline.rms_error(spline, motion.times, motion.angles)
 
 
 def test_hard_limits_hold_at_1khz_with_half_torque():
@@ -249,8 +248,7 @@ def test_feasible_start_keeps_ipopt_near_it():
     motion = excerpt_motion("talos", 3.0)
     model = default_model("talos")
     problem = Problem(r, motion.times, motion.angles, OptimizationSettings(), collision=model)
-    clipped = bspline.Spline(np.clip(problem.initial.control_points, r.position_lower,
-                                     r.position_upper), problem.T, problem.start)
+    clipped = bspline.Spline(problem.clipped_start(), problem.T, problem.start)
     problem.contacts = _contact_check(Evaluator(r, model), clipped, 0.01)
     sweep, _ = filter_motion(motion.times, motion.angles, r, model, FilterSettings(rate=20.0))
     runs = [problem.solve(sweep.control_points, "objective", None, None, feasible=near)

@@ -128,6 +128,14 @@ class Problem:
             local = np.concatenate([(np.arange(segments)[:, None] + per).ravel(), [segments]])
         return np.unique(np.concatenate([self.start + local * self.T, self.extra_times]))
 
+    def clipped_start(self) -> np.ndarray:
+        """The decomposition clipped to the angle limits, the held rows as they are."""
+        start = np.clip(self.initial.control_points, self.robot.position_lower,
+                        self.robot.position_upper)
+        if self.frozen is not None:
+            start[self.frozen] = self.initial.control_points[self.frozen]
+        return start
+
     def _counted(self, first: np.ndarray, width: int = 4) -> np.ndarray:
         """Which terms, each on the rows ``first .. first + width - 1`` of control points,
         the problem counts: those a free row moves (the others are constants)."""
@@ -295,10 +303,7 @@ class Problem:
         ``feasible``: ``warm`` is within the limits (``build``). Returns the control
         points, IPOPT's statistics, the time and this solve's duals."""
         if warm is None:
-            warm = np.clip(self.initial.control_points, self.robot.position_lower,
-                           self.robot.position_upper)
-            if self.frozen is not None:
-                warm[self.frozen] = self.initial.control_points[self.frozen]
+            warm = self.clipped_start()
         solver, bounds = self.build(warm, hessian, max_iter, duals is not None, feasible)
         start = {"x0": warm.ravel()}
         if duals is not None:
@@ -344,8 +349,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         # the contacts of the clip itself constrained from the first round, which starts
         # from the sweep filter's curve (clear of them and within every limit): from a
         # colliding start IPOPT needs several times the iterations (bench/README.md)
-        reference = Spline(np.clip(problem.initial.control_points, robot.position_lower,
-                                   robot.position_upper), problem.T, problem.start)
+        reference = Spline(problem.clipped_start(), problem.T, problem.start)
         problem.contacts = _contact_check(evaluator, reference, settings.contact_band)
         if initial is None and frozen is None:
             sweep, _ = filter_motion(times, angles, robot, collision,
@@ -353,10 +357,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             if sweep.control_points.shape == problem.initial.control_points.shape:
                 warm, swept = sweep.control_points, True
     if warm is None:
-        warm = np.clip(problem.initial.control_points, robot.position_lower,
-                       robot.position_upper)
-        if frozen is not None:
-            warm[frozen] = problem.initial.control_points[frozen]
+        warm = problem.clipped_start()
     for round_ in range(settings.lazy_rounds + 1):
         x, phases, status, elapsed, duals = _solve_round(
             problem, warm, duals if round_ else None, settings, swept and not round_)
@@ -411,7 +412,6 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         # curve is held where this round put it, within every limit there at 1 kHz)
         problem.frozen = held if not (report.success and settings.lazy_reach) else (
             _held_rows(problem, np.concatenate(added), settings.lazy_reach, held))
-    problem.frozen = held
     report.timings["total_s"] = time.perf_counter() - started
     return spline, report
 
