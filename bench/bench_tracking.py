@@ -9,7 +9,10 @@ the velocity within 1.005 x its limit at every 1 kHz sample (what ``splinemotion
 checks). Its optimum is a lower bound on the RMS error of every curve of that rate that
 passes the verifier's angle and velocity checks, whatever its torque and collision: the
 torque and self-collision limits only add constraints. Solved with IPOPT to 1e-10 per joint.
-Prints, per clip, the clip-only fit's RMS error and the bound with its ratio to it.
+Prints, per clip, the clip-only fit's RMS error and the bound with its ratio to it; with
+``--collision`` also the optimizer's result within the angle, velocity and self-collision
+limits (the default capsule model; no torque): a local optimum, not a bound, but what
+staying clear of the robot's own body costs the tracking on that clip.
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ import numpy as np
 
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
+from splinemotion.collision import Evaluator, default_model
+from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
 from splinemotion.verify import clip_only_fit, sample_times
@@ -63,20 +68,34 @@ def main() -> None:
     parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
     parser.add_argument("--robot", default="talos")
     parser.add_argument("--rates", type=float, nargs="+", default=[20.0, 40.0, 80.0])
+    parser.add_argument("--collision", action="store_true",
+                        help="also optimize within angle, velocity and collision (no torque)")
     args = parser.parse_args()
     robot = load_robot(args.robot)
     print(f"{args.robot}, {robot.n_joints} joints; {platform.processor() or platform.machine()}")
+    extra = (["collision-free optimum at 20 cp/s: RMS rad (ratio)", "its capsules m"]
+             if args.collision else [])
     print("| clip | clip-only fit RMS rad (20 cp/s) | "
-          + " | ".join(f"bound at {r:g} cp/s: RMS rad (ratio)" for r in args.rates) + " |")
-    print("|---|---|" + "---|" * len(args.rates))
+          + " | ".join([f"bound at {r:g} cp/s: RMS rad (ratio)" for r in args.rates] + extra)
+          + " |")
+    print("|---|---|" + "---|" * (len(args.rates) + len(extra)))
     for path in sorted(Path(args.clips).glob("*.bvh")):
         motion = retarget(load_clip(str(path)), robot)
         fit = clip_only_fit(motion.times, motion.angles, robot.position_lower,
                             robot.position_upper, 20.0)
         reference = bspline.rms_error(fit, motion.times, motion.angles)
         bounds = [lower_bound(robot, motion.times, motion.angles, r) for r in args.rates]
-        print(f"| {path.stem} | {reference:.4f} | "
-              + " | ".join(f"{b:.4f} ({b / reference:.3f})" for b in bounds) + " |", flush=True)
+        cells = [f"{b:.4f} ({b / reference:.3f})" for b in bounds]
+        if args.collision:
+            model = default_model(args.robot)
+            spline, report = optimize(robot, motion.times, motion.angles,
+                                      OptimizationSettings(torque=False), collision=model)
+            error = bspline.rms_error(spline, motion.times, motion.angles)
+            clear = Evaluator(robot, model).clearances(spline.evaluate(sample_times(spline,
+                                                                                     1000.0)))
+            cells += [f"{error:.4f} ({error / reference:.3f})"
+                      + ("" if report.success else f" {report.status}"), f"{clear.min():.4f}"]
+        print(f"| {path.stem} | {reference:.4f} | " + " | ".join(cells) + " |", flush=True)
 
 
 if __name__ == "__main__":

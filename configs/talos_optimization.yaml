@@ -11,6 +11,8 @@ optimization:
   rate: 20                  # control points per second
   velocity_mode: guaranteed # bounds on the derivative control points: holds for all t
   torque_points: 2          # torque constrained at each knot and mid-period ...
+  torque_margin: 0.03       # ... within 0.97 x the limit there (room for the peaks between
+                            # them: fewer re-solves) ...
   lazy_rounds: 6            # ... plus where the 1 kHz re-check finds a violation
   lazy_reach: 10            # later rounds re-solve the control points this near to what
                             # they add, the rest held (0: the whole curve every round)
@@ -18,6 +20,8 @@ optimization:
   weight: 0.0               # w of objective (13): hand-position term
   collision: true           # the capsule model's contacts as hard constraints (false: 10x
                             # faster or more, and no self-collision guarantee)
+  contact_lookahead: 0.005  # m: pairs this near on the first round's start curves are
+                            # constrained from the first round
 output: ../out/talos_optimization
 hierarchy:
   levels: 0                 # 1: marked periods get twice the control points and are

@@ -12,13 +12,14 @@ from splinemotion import bspline
 from splinemotion.optimization import (
     OptimizationSettings,
     Problem,
+    _contact_check,
     _held_rows,
     _torque_check,
     optimize,
 )
 from splinemotion.result import Result
 from splinemotion.robot import load_robot
-from splinemotion.verify import verify
+from splinemotion.verify import sample_times, torques, verify
 
 DURATION = 1.0
 
@@ -181,7 +182,8 @@ def test_warm_started_round_reaches_the_cold_solution():
     flagged overload gone), in fewer iterations."""
     r = load_robot("talos", torque_scale=0.3)  # the torque rows bind on this excerpt
     motion = excerpt_motion("talos", DURATION)
-    problem = Problem(r, motion.times, motion.angles, OptimizationSettings())
+    # no margin: the peaks between the points then go over the limit
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(torque_margin=0.0))
     x, _, _, duals = problem.solve(None, "objective")
     worst, problem.extra_times = _torque_check(r, bspline.Spline(x, problem.T, problem.start),
                                                1.0)
@@ -215,7 +217,8 @@ def test_local_round_holds_the_rest_and_reaches_the_whole_re_solve():
     and the tracking error is the one re-solving the whole curve reaches."""
     r = load_robot("talos", torque_scale=0.3)  # the torque rows bind on this excerpt
     motion = excerpt_motion("talos", 3.0)
-    problem = Problem(r, motion.times, motion.angles, OptimizationSettings())
+    # no margin: the peaks between the points then go over the limit
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(torque_margin=0.0))
     x, _, _, duals = problem.solve(None, "objective")
     worst, flagged = _torque_check(r, bspline.Spline(x, problem.T, problem.start), 1.0)
     assert worst > 1.0 and len(flagged)
@@ -257,3 +260,41 @@ def test_feasible_start_keeps_ipopt_near_it():
     splines = [bspline.Spline(run[0], problem.T, problem.start) for run in runs]
     assert rms(splines[0], motion) == pytest.approx(rms(splines[1], motion), rel=1e-2)
     assert 2 * runs[0][1]["iter_count"] < runs[1][1]["iter_count"]
+
+
+def test_torque_margin_holds_at_the_constraint_points():
+    """With ``torque_margin`` m, |tau| (``pinocchio.rnea``) stays within (1 - m) x the limit
+    at the knots and mid-periods, and the bound is active there (this excerpt at half
+    torque reaches 0.96 x with no margin)."""
+    r, _, spline, report, _ = solved(torque_margin=0.2, lazy_rounds=0)
+    assert report.success, report.status
+    assert "within 0.8 x the limit" in report.holds["torque"]
+    segments = len(spline.control_points) - 3
+    at = spline.start_time + spline.knot_period * np.arange(0.0, segments + 0.25, 0.5)
+    tau = torques(r.model, *(spline.evaluate(at, d) for d in range(3)))
+    worst = (np.abs(tau) / r.torque_limit).max()
+    assert 0.79 < worst <= 0.8 + 1e-4
+
+
+def test_contact_check_takes_the_pairs_nearer_than_the_lookahead():
+    """Every capsule pair nearer than ``within`` somewhere at 1 kHz, and only those, gets
+    constraint times, one within an eighth of a period of each such sample; a look-ahead of
+    2 cm takes more pairs than the contacts alone."""
+    from splinemotion.collision import Evaluator, default_model
+
+    r = load_robot("talos")
+    motion = excerpt_motion("talos", DURATION)
+    spline = bspline.fit_least_squares(motion.times, np.clip(
+        motion.angles, r.position_lower, r.position_upper), 20.0)
+    evaluator = Evaluator(r, default_model("talos"))
+    at = sample_times(spline, 1000.0)
+    clear = evaluator.clearances(spline.evaluate(at))
+    found = {}
+    for within in (0.0, 0.02):
+        found[within] = _contact_check(evaluator, spline, np.inf, within)
+        near = clear < within
+        assert sorted(found[within]) == np.flatnonzero(near.any(axis=0)).tolist()
+        for pair, times in found[within].items():
+            gap = np.abs(at[near[:, pair], None] - times[None, :]).min(axis=1)
+            assert gap.max() <= spline.knot_period / 8 + 1e-9
+    assert len(found[0.02]) > len(found[0.0]) > 0

@@ -178,15 +178,13 @@ def load_config(path: str | Path) -> RunConfig:
                             f"{', '.join(allowed_values)}, got {getattr(settings, key)!r}")
     optimization = _fill(OptimizationSettings, content.get("optimization"),
                          f"{where}: optimization")
-    if optimization.velocity_mode not in ("guaranteed", "knots"):
-        raise UserError(f"{where}: optimization.velocity_mode must be one of guaranteed, "
-                        f"knots, got {optimization.velocity_mode!r}")
     hierarchy = _fill(HierarchySettings, content.get("hierarchy"), f"{where}: hierarchy")
     stream = _fill(StreamSettings, content.get("stream"), f"{where}: stream")
-    try:
-        stream.check()
-    except UserError as exc:
-        raise UserError(f"{where}: {exc}") from None
+    for checked in (optimization, stream):
+        try:
+            checked.check()
+        except UserError as exc:
+            raise UserError(f"{where}: {exc}") from None
     plots = _check_type(f"{where}: plots", content.get("plots", True), bool)
     animation = _check_type(f"{where}: animation", content.get("animation", True), bool)
     joints = content.get("joints")

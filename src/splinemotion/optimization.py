@@ -5,18 +5,20 @@ the limits as hard constraints, solved by IPOPT.
 - velocity: ``guaranteed`` bounds the derivative control points (p[k+1] - p[k]) / T, which
   holds for all t; ``knots`` is the paper's eqs. (3) and (4), at knots and mid-periods only;
 - torque: the symbolic inverse dynamics of ``dynamics`` (RNEA + armature) at every knot and
-  at ``torque_points - 1`` more points per period, |tau| <= limit there; points where the
-  1 kHz re-check still finds a violation are added and the problem re-solved (warm start);
+  at ``torque_points - 1`` more points per period, |tau| <= (1 - ``torque_margin``) x limit
+  there (the margin leaves room for the peaks between the points); points where the 1 kHz
+  re-check still finds a violation are added and the problem re-solved (warm start);
 - objective (12): the *squared* angle error at every reference sample (the paper's plain
   norm is not differentiable at zero error; the square keeps the kinematic part a convex QP
   and has the same minimizer when the limits are inactive), plus ``weight`` w times the
   squared hand-position error of objective (13) (forward kinematics at every
   ``hand_stride``-th sample).
 
-- self-collision: the capsule model's clearance >= 0 at the (pair, time) contacts of the
-  clip itself (from the first round, which then starts from the sweep filter's collision-free
-  curve) and wherever the 1 kHz re-check finds one, added round after round (at each
-  instant the pairs within ``contact_band`` of their capsule's deepest contact).
+- self-collision: the capsule model's clearance >= ``collision_margin`` at the (pair, time)
+  contacts (pairs nearer than ``contact_lookahead``) of the clip itself and of the sweep
+  filter's collision-free curve, from the first round (which starts from that curve), and
+  wherever the 1 kHz re-check finds a contact, added round after round (at each instant the
+  pairs within ``contact_band`` of their capsule's deepest contact).
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 AUTO_OBJECTIVE_ITERATIONS = 60  # "auto" Hessian: switch to L-BFGS after these
+HESSIANS = ("auto", "objective", "exact", "lbfgs")
+VELOCITY_MODES = ("guaranteed", "knots")
 
 
 @dataclass
@@ -54,12 +58,18 @@ class OptimizationSettings:
     velocity_mode: str = "guaranteed"  # "guaranteed" (all t) or "knots" (eqs. 3-4)
     torque: bool = True
     torque_points: int = 2  # per period: the knot and evenly spaced points after it
+    # share of the limit kept free at the constraint points, for the peaks between them:
+    # 0.03 halves the rounds the 1 kHz re-check asks for on the CMU clips (bench/README.md)
+    torque_margin: float = 0.03
     # the run's capsule model's contacts as constraints, added lazily (``splinemotion run``;
     # ``optimize`` takes the model itself): false trades the self-collision guarantee for
     # speed (bench/README.md)
     collision: bool = True
     collision_margin: float = 0.002  # m of clearance asked at those constraint points
     contact_band: float = 0.01  # m: pairs this near their capsule's deepest contact count
+    # m: pairs this near on the first round's start curves (the clipped decomposition and
+    # the sweep filter's curve) are constrained from the first round too
+    contact_lookahead: float = 0.005
     weight: float = 0.0  # w of objective (13)
     hand_stride: int = 4
     fixed_end: bool = False
@@ -80,6 +90,20 @@ class OptimizationSettings:
     tolerance: float = 1e-4  # IPOPT tol: 1e-6 took 5-10x the iterations for < 0.3 % RMS
     print_level: int = 0
 
+    def check(self) -> None:
+        for key, value, allowed in (("hessian", self.hessian, HESSIANS),
+                                    ("velocity_mode", self.velocity_mode, VELOCITY_MODES)):
+            if value not in allowed:
+                raise UserError(f"optimization.{key} must be one of {', '.join(allowed)}, "
+                                f"got {value!r}")
+        if not 0.0 <= self.torque_margin < 1.0:
+            raise UserError("optimization.torque_margin must be in [0, 1) (a share of the "
+                            f"limit), got {self.torque_margin}")
+        for key in ("collision_margin", "contact_band", "contact_lookahead"):
+            if getattr(self, key) < 0:
+                raise UserError(f"optimization.{key} must be >= 0 m, got "
+                                f"{getattr(self, key)}")
+
 
 @dataclass
 class OptimizationReport:
@@ -97,13 +121,7 @@ class Problem:
                  settings: OptimizationSettings, hand_frames=None, hand_positions=None,
                  collision: CollisionModel | None = None, initial: Spline | None = None,
                  frozen: np.ndarray | None = None):
-        if settings.hessian not in ("auto", "objective", "exact", "lbfgs"):
-            raise UserError("optimization.hessian must be 'auto', 'objective', 'exact' or "
-                            "'lbfgs', got "
-                            f"{settings.hessian!r}")
-        if settings.velocity_mode not in ("guaranteed", "knots"):
-            raise UserError("optimization.velocity_mode must be 'guaranteed' or 'knots', got "
-                            f"{settings.velocity_mode!r}")
+        settings.check()
         self.robot, self.settings = robot, settings
         self.times, self.angles = np.asarray(times, float), np.asarray(angles, float)
         self.initial = initial or bspline.decompose_redundant(self.times, self.angles,
@@ -203,7 +221,8 @@ class Problem:
         if len(at):
             state = [(self._matrix(at, d) @ P).T for d in range(3)]
             tau = self.tau.map(len(at))(*state)  # (J, points)
-            bound(tau.T, -robot.torque_limit, robot.torque_limit,
+            limit = (1.0 - s.torque_margin) * robot.torque_limit
+            bound(tau.T, -limit, limit,
                   self._torque_jacobian(at, state), "torque", np.round(at, 9), joints)
         for pair, at in sorted(self.contacts.items()):
             at = self._moving(at)
@@ -338,24 +357,34 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     }
     if settings.torque:
         report.holds["torque"] = (f"at knots and {settings.torque_points - 1} more point(s) "
-                                  "per period, plus the points the 1 kHz re-check added")
+                                  "per period (within "
+                                  f"{1 - settings.torque_margin:g} x the limit there), plus "
+                                  "the points the 1 kHz re-check added")
     if collision is not None:
-        report.holds["collision"] = ("at the (pair, time) contacts of the clip and those the "
-                                     "1 kHz re-check found, added round by round")
+        report.holds["collision"] = ("at the (pair, time) contacts (nearer than "
+                                     f"{settings.contact_lookahead:g} m) of the clip and of "
+                                     "the sweep filter's curve and those the 1 kHz re-check "
+                                     "found, added round by round")
     warm = duals = None
     swept = False  # warm is the sweep filter's curve, within every limit
     held = frozen  # rows of control points held in this round
     if evaluator is not None:
-        # the contacts of the clip itself constrained from the first round, which starts
-        # from the sweep filter's curve (clear of them and within every limit): from a
-        # colliding start IPOPT needs several times the iterations (bench/README.md)
-        reference = Spline(problem.clipped_start(), problem.T, problem.start)
-        problem.contacts = _contact_check(evaluator, reference, settings.contact_band)
+        # the contacts (pairs nearer than contact_lookahead) of the clip itself and of the
+        # sweep filter's curve constrained from the first round, which starts from that
+        # curve (clear of them and within every limit): from a colliding start IPOPT needs
+        # several times the iterations (bench/README.md)
+        starts = [Spline(problem.clipped_start(), problem.T, problem.start)]
         if initial is None and frozen is None:
             sweep, _ = filter_motion(times, angles, robot, collision,
                                      FilterSettings(rate=settings.rate))
             if sweep.control_points.shape == problem.initial.control_points.shape:
                 warm, swept = sweep.control_points, True
+                starts.append(sweep)
+        for curve in starts:
+            near = _contact_check(evaluator, curve, settings.contact_band,
+                                  settings.contact_lookahead)
+            for pair, at in near.items():
+                problem.contacts[pair] = np.union1d(problem.contacts.get(pair, []), at)
     if warm is None:
         warm = problem.clipped_start()
     for round_ in range(settings.lazy_rounds + 1):
@@ -457,19 +486,19 @@ def _held_rows(problem: Problem, at: np.ndarray, reach: int, held: np.ndarray | 
     return out if held is None else out | held
 
 
-def _contact_check(evaluator: Evaluator, spline: Spline, band: float
+def _contact_check(evaluator: Evaluator, spline: Spline, band: float, within: float = 0.0
                    ) -> dict[int, np.ndarray]:
-    """Per pair in contact at 1 kHz, constraint times covering each contact interval and a
-    quarter period around it, a quarter period apart (the optimizer would otherwise slide
-    the contact to the next unconstrained instant). At each sample only the pairs within
-    ``band`` of their capsule's deepest contact count (neighbouring check points follow it;
-    the next round's re-check adds any that do not): 3,000 constraints instead of 20,000
-    on CMU 93_03."""
+    """Per pair in contact (nearer than ``within``) at 1 kHz, constraint times covering each
+    contact interval and a quarter period around it, a quarter period apart (the optimizer
+    would otherwise slide the contact to the next unconstrained instant). At each sample
+    only the pairs within ``band`` of their capsule's deepest contact count (neighbouring
+    check points follow it; the next round's re-check adds any that do not): 3,000
+    constraints instead of 20,000 on CMU 93_03."""
     at = sample_times(spline, 1000.0)
     clear = evaluator.clearances(spline.evaluate(at))
     step = spline.knot_period / 4.0
     out = {}
-    contact = clear < 0
+    contact = clear < within
     for capsule in np.unique(evaluator.pair_capsule):  # each capsule's worst contacts only
         cols = np.flatnonzero(evaluator.pair_capsule == capsule)
         worst = clear[:, cols].min(axis=1, keepdims=True)
