@@ -175,6 +175,44 @@ def test_torque_constraint_jacobian_matches_rnea_finite_differences():
                                    atol=1e-5 * max(1.0, np.abs(numeric).max()))
 
 
+def test_contact_constraint_jacobian_matches_finite_differences():
+    """The contact rows IPOPT gets (a pair's CasADi clearance and its gradient in the joints
+    it moves with, through the B-spline weights) against the numpy capsule model
+    (``Evaluator.clearances``) and its central differences along the curve."""
+    from splinemotion.collision import Evaluator, default_model
+
+    r = robot("talos")
+    model = default_model("talos")
+    motion = excerpt_motion("talos", 0.5)
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(), collision=model)
+    at = problem.start + problem.T * np.arange(0.0, problem.K - 3, 0.25)  # knots and between
+    P = problem.clipped_start()
+    evaluator = Evaluator(r, model)
+
+    def clearances(points):
+        return evaluator.clearances(bspline.evaluate(points, problem.T, at, problem.start))
+
+    rng = np.random.default_rng(1)
+    reference = clearances(P)
+    q = ca.DM(bspline.collocation_matrix(at, problem.start, problem.T, problem.K) @ P).T
+    for pair in rng.choice(len(model.pairs), 4, replace=False):
+        function, joints = problem._clearance(int(pair))
+        assert 0 < len(joints) < r.n_joints  # only the joints the pair moves with
+        value, gradient = function.map(len(at))(q)
+        np.testing.assert_allclose(np.array(value).ravel(), reference[:, pair], atol=1e-9)
+        jacobian = np.array(ca.evalf(problem._chain(at, [gradient], 1, joints)))
+        h, largest = 1e-6, 0.0
+        columns = rng.integers(problem.K, size=8) * r.n_joints + rng.choice(joints, 8)
+        for column in columns:  # x is time-major: k J + j
+            step = np.zeros(P.size)
+            step[column] = h
+            step = step.reshape(P.shape)
+            numeric = (clearances(P + step)[:, pair] - clearances(P - step)[:, pair]) / (2 * h)
+            np.testing.assert_allclose(jacobian[:, column], numeric, atol=1e-6)
+            largest = max(largest, np.abs(numeric).max())
+        assert largest > 1e-3  # the columns tried move the pair
+
+
 def test_warm_started_round_reaches_the_cold_solution():
     """A lazy round warm-started from the previous round's primal and dual solution (its
     rows matched by kind, time and joint; the torque points the 1 kHz check flagged added at

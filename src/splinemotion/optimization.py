@@ -134,7 +134,7 @@ class Problem:
         self.extra_times = np.zeros(0)  # torque points added lazily (absolute times)
         self.collision = collision
         self.contacts: dict[int, np.ndarray] = {}  # pair -> times, added lazily
-        self._clearance_functions: dict[int, ca.Function] = {}
+        self._clearance_functions: dict[int, tuple[ca.Function, np.ndarray]] = {}
 
     def torque_times(self) -> np.ndarray:
         """Knots and ``torque_points - 1`` more points per period (none when 0: lazy only),
@@ -228,9 +228,10 @@ class Problem:
             at = self._moving(at)
             if not len(at):
                 continue
-            clearance = self._clearance(pair).map(len(at))((self._matrix(at, 0) @ P).T)
-            bound(clearance.T, s.collision_margin, np.inf, None, "contact", np.round(at, 9),
-                  [pair])
+            function, joints = self._clearance(pair)
+            clearance, gradient = function.map(len(at))((self._matrix(at, 0) @ P).T)
+            bound(clearance.T, s.collision_margin, np.inf,
+                  self._chain(at, [gradient], 1, joints), "contact", np.round(at, 9), [pair])
         lbx = np.tile(robot.position_lower, (self.K, 1))
         ubx = np.tile(robot.position_upper, (self.K, 1))
         if self.frozen is not None:
@@ -269,32 +270,42 @@ class Problem:
         return solver, bounds
 
     def _torque_jacobian(self, at: np.ndarray, state) -> ca.MX:
-        """d tau / d x at the points ``at``, assembled from the per-point Jacobians
-        d tau / d(q, qd, qdd) (Pinocchio's analytic RNEA derivatives, 10x faster than the
-        symbolic Jacobian of the same dynamics) and the constant B-spline weights: each point
-        depends on 4 control-point rows only. Rows follow ``vec(tau.T)`` (joint-major),
-        columns x (time-major: control point k, joint j at k J + j)."""
-        n, J, K = len(at), self.J, self.K
+        """d tau / d x at the points ``at`` from the per-point Jacobians d tau / d(q, qd, qdd)
+        (Pinocchio's analytic RNEA derivatives, 10x faster than the symbolic Jacobian of the
+        same dynamics). Rows follow ``vec(tau.T)`` (joint-major)."""
         # kept on the problem: CasADi holds no reference to the Python object it calls
-        self._rnea_derivatives = RneaDerivatives(self.robot, n)
-        parts = self._rnea_derivatives(*state)  # 3 x (J, J n)
+        self._rnea_derivatives = RneaDerivatives(self.robot, len(at))
+        return self._chain(at, self._rnea_derivatives(*state), self.J, np.arange(self.J))
+
+    def _chain(self, at: np.ndarray, parts, outputs: int, joints: np.ndarray) -> ca.MX:
+        """d y / d x of ``outputs`` values y per point at the points ``at`` from their
+        derivatives ``parts[d]`` with respect to the ``joints`` of the curve's d-th derivative
+        there (each an MX whose column-major entries run output, joint, point) and the
+        constant B-spline weights: each point depends on 4 control-point rows only. Rows:
+        output-major (``vec(y.T)``); columns x (time-major: control point k, joint j at
+        k J + j); only the ``joints`` columns are structural nonzeros."""
+        n, J, K, orders, m = len(at), self.J, self.K, len(parts), len(joints)
         flat = ca.vertcat(*[ca.vec(part) for part in parts])
         k, u = bspline.locate(at, self.start, self.T, K - 3)
         weights = bspline.state_weights(u, self.T)  # (3, n, 4)
-        d, i, j, jp, r = np.meshgrid(np.arange(3), np.arange(n), np.arange(J), np.arange(J),
-                                     np.arange(4), indexing="ij")
-        row = (j * n + i).ravel()
-        col = ((k[i] + r) * J + jp).ravel()
-        source = (d * J * J * n + (i * J + jp) * J + j).ravel()
+        d, i, o, jp, r = np.meshgrid(np.arange(orders), np.arange(n), np.arange(outputs),
+                                     np.arange(m), np.arange(4), indexing="ij")
         value = weights[d, i, r].ravel()
-        keys, nz = np.unique(col * (n * J) + row, return_inverse=True)
-        mix = scipy.sparse.csc_matrix((value, (nz, source)), shape=(len(keys), 3 * J * J * n))
-        pattern = ca.Sparsity.triplet(n * J, K * J, (keys % (n * J)).tolist(),
-                                      (keys // (n * J)).tolist())
+        kept = np.abs(value) > 1e-10  # the 4th row's weights vanish at a knot: no nonzero
+        row = (o * n + i).ravel()[kept]
+        col = ((k[i] + r) * J + joints[jp]).ravel()[kept]
+        source = (d * outputs * m * n + (i * m + jp) * outputs + o).ravel()[kept]
+        value = value[kept]
+        keys, nz = np.unique(col * (n * outputs) + row, return_inverse=True)
+        mix = scipy.sparse.csc_matrix((value, (nz, source)),
+                                      shape=(len(keys), orders * outputs * m * n))
+        pattern = ca.Sparsity.triplet(n * outputs, K * J, (keys % (n * outputs)).tolist(),
+                                      (keys // (n * outputs)).tolist())
         return ca.MX(pattern, _dm(mix) @ flat)
 
-    def _clearance(self, pair: int) -> ca.Function:
-        """q -> clearance of one (check point, capsule) pair, an SX function."""
+    def _clearance(self, pair: int) -> tuple[ca.Function, np.ndarray]:
+        """q -> (clearance, its gradient in the joints it depends on) of one (check point,
+        capsule) pair, an SX function, and those joints."""
         if pair not in self._clearance_functions:
             model = self.collision
             i, j = model.pairs[pair]
@@ -310,8 +321,11 @@ class Problem:
                                                                              capsule.offset_b)
             s = ca.fmin(ca.fmax(ca.dot(c - a, b - a) / ca.dot(b - a, b - a), 0.0), 1.0)
             distance = ca.sqrt(ca.sumsqr(c - (a + s * (b - a))) + 1e-12)
-            self._clearance_functions[pair] = ca.Function(
-                "clearance", [q], [distance - point.radius - capsule.radius])
+            clearance = distance - point.radius - capsule.radius
+            jacobian = ca.jacobian(clearance, q)
+            joints = np.array(jacobian.sparsity().get_col(), int)  # those the pair moves with
+            self._clearance_functions[pair] = (ca.Function(
+                "clearance", [q], [clearance, ca.densify(jacobian[:, joints]).T]), joints)
         return self._clearance_functions[pair]
 
     def solve(self, warm: np.ndarray | None, hessian: str, max_iter: int | None = None,
