@@ -48,6 +48,10 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 AUTO_OBJECTIVE_ITERATIONS = 60  # "auto" Hessian: switch to L-BFGS after these
+# L-BFGS pairs IPOPT keeps (its default 6): each costs two KKT backsolves per iteration, half
+# an L-BFGS iteration's time at 10 s of motion; 3 reaches the same optimum on the CMU clips at
+# half torque in 33 % less time (bench/README.md)
+LBFGS_HISTORY = 3
 HESSIANS = ("auto", "objective", "exact", "lbfgs")
 VELOCITY_MODES = ("guaranteed", "knots")
 
@@ -249,6 +253,7 @@ class Problem:
                                         [nlp["g"], ca.vertcat(*jacobian)])}
         if hessian == "lbfgs":
             options["ipopt.hessian_approximation"] = "limited-memory"
+            options["ipopt.limited_memory_max_history"] = LBFGS_HISTORY
         pushes = ("bound_push", "bound_frac", "slack_bound_push", "slack_bound_frac")
         if warm_start:  # from a previous round's primal and dual solution: stay near it
             options.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4,
