@@ -26,11 +26,12 @@ import numpy as np
 
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
-from splinemotion.collision import Evaluator, default_model
+from splinemotion.collision import default_model
 from splinemotion.optimization import OptimizationSettings, optimize
+from splinemotion.result import Result
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
-from splinemotion.verify import clip_only_fit, sample_times
+from splinemotion.verify import clip_only_fit, sample_times, verify
 
 ROOT = Path(__file__).resolve().parents[1]
 VELOCITY_TOLERANCE = 1.005  # the verifier's
@@ -73,6 +74,7 @@ def main() -> None:
     args = parser.parse_args()
     robot = load_robot(args.robot)
     print(f"{args.robot}, {robot.n_joints} joints; {platform.processor() or platform.machine()}")
+    model = default_model(args.robot) if args.collision else None
     extra = (["collision-free optimum at 20 cp/s: RMS rad (ratio)", "its capsules m"]
              if args.collision else [])
     print("| clip | clip-only fit RMS rad (20 cp/s) | "
@@ -86,15 +88,15 @@ def main() -> None:
         reference = bspline.rms_error(fit, motion.times, motion.angles)
         bounds = [lower_bound(robot, motion.times, motion.angles, r) for r in args.rates]
         cells = [f"{b:.4f} ({b / reference:.3f})" for b in bounds]
-        if args.collision:
-            model = default_model(args.robot)
+        if model is not None:
             spline, report = optimize(robot, motion.times, motion.angles,
                                       OptimizationSettings(torque=False), collision=model)
             error = bspline.rms_error(spline, motion.times, motion.angles)
-            clear = Evaluator(robot, model).clearances(spline.evaluate(sample_times(spline,
-                                                                                     1000.0)))
+            clear = verify(Result.from_robot(robot, spline, motion.times, motion.angles,
+                                             collision_model=model), 1000.0).summary()[
+                "min_capsule_clearance"]
             cells += [f"{error:.4f} ({error / reference:.3f})"
-                      + ("" if report.success else f" {report.status}"), f"{clear.min():.4f}"]
+                      + ("" if report.success else f" {report.status}"), f"{clear:.4f}"]
         print(f"| {path.stem} | {reference:.4f} | " + " | ".join(cells) + " |", flush=True)
 
 
