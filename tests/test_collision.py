@@ -4,7 +4,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from conftest import robot
+from conftest import excerpt_motion, robot
+from splinemotion import bspline
 from splinemotion.collision import (
     CHAIN_WAIST,
     Capsule,
@@ -70,6 +71,35 @@ def test_default_model_clearances_match_forward_kinematics():
             s = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
             expected = np.linalg.norm(p - (a + s * (b - a))) - point.radius - capsule.radius
             assert clear[n, k] == pytest.approx(expected, abs=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(ROBOTS))
+def test_close_pairs_find_every_sample_below(name):
+    """The pruned search returns exactly the (sample, pair) entries the full 1 kHz
+    evaluation finds below each threshold, on the unclipped B-spline of a real clip (faster
+    than any limit allows), and the lever bound it prunes with holds between the samples."""
+    r = robot(name)
+    evaluator = Evaluator(r, default_model(name))
+    motion = excerpt_motion(name, 2.0)
+    spline = bspline.decompose_redundant(motion.times, motion.angles, 20.0)
+    at = np.linspace(spline.start_time, spline.end_time, 2001)
+    q, qd, qdd = (spline.evaluate(at, d) for d in range(3))
+    clear = evaluator.clearances(q)
+    rate = np.abs(np.diff(clear, axis=0)) / np.diff(at)[:, None]
+    bound = np.maximum(np.abs(qd[1:]), np.abs(qd[:-1])) @ evaluator.pair_lever.T
+    assert (rate <= bound + 1e-9).all()
+    for below, stride in ((0.0, 10), (0.02, 50), (0.1, 50)):
+        samples, pairs, values = evaluator.close_pairs(q, qd, qdd, at[1] - at[0], below,
+                                                       stride)
+        rows, cols = np.nonzero(clear < below)
+        coarse = clear[::stride] < below  # entries below between two measured samples above
+        before = rows // stride
+        after = np.minimum(before + 1, len(coarse) - 1)
+        dips = ~coarse[before, cols] & ~coarse[after, cols]
+        assert len(rows) < clear.size and (below == 0.0 or dips.any())
+        np.testing.assert_array_equal(samples, rows)
+        np.testing.assert_array_equal(pairs, cols)
+        np.testing.assert_allclose(values, clear[rows, cols], atol=1e-15)
 
 
 @pytest.mark.parametrize("name", sorted(ROBOTS))

@@ -169,13 +169,31 @@ class Evaluator:
                          + np.array([c.radius for c in model.capsules])[self.pair_capsule])
         self.pair_names = np.array([f"{model.points[i].name} / {model.capsules[j].name}"
                                     for i, j in model.pairs], dtype=object)
-        # the joints (columns) that move each frame: its parent joint and that joint's ancestors
+        # the joints (columns) that move each frame: its parent joint and that joint's
+        # ancestors; and a bound on each frame origin's distance to each such joint's origin
+        # (the link lengths along the chain: a revolute joint moves a point at most that far
+        # per radian; a prismatic joint one metre per metre)
         self.moves = np.zeros((len(frames), robot.model.nv), bool)
+        lever = np.zeros((len(frames), robot.model.nv))
         for k, frame in enumerate(self.frame_ids):
             joint = robot.model.frames[frame].parentJoint
+            reach = np.linalg.norm(robot.model.frames[frame].placement.translation)
             while joint > 0:
-                self.moves[k, robot.model.joints[joint].idx_v] = True
+                idx = robot.model.joints[joint].idx_v
+                self.moves[k, idx] = True
+                lever[k, idx] = 1.0 if _prismatic(robot.model.joints[joint]) else reach
+                reach += np.linalg.norm(robot.model.jointPlacements[joint].translation)
                 joint = robot.model.parents[joint]
+        self._any_prismatic = any(_prismatic(j) for j in robot.model.joints[1:])
+
+        def element(frame, offset):  # (elements, J): lever of points fixed in the frames
+            return self.moves[frame] * (lever[frame] + np.linalg.norm(offset, axis=1)[:, None])
+
+        capsule_lever = np.maximum(element(self.a_frame, self.a_offset),
+                                   element(self.b_frame, self.b_offset))
+        # (pairs, J): m/s of clearance change per rad/s of each joint, at most
+        self.pair_lever = (element(self.point_frame, self.point_offset)[self.pair_point]
+                           + capsule_lever[self.pair_capsule])
 
     def pair_movers(self, pairs: np.ndarray) -> np.ndarray:
         """Which joints (columns) move each of ``pairs``, shape (P, J) boolean."""
@@ -221,6 +239,46 @@ class Evaluator:
         q = np.atleast_2d(q)
         return np.concatenate([self.pair_clearances(self.bodies(q[n : n + CHUNK]), pairs)
                                for n in range(0, len(q), CHUNK)])
+
+    def close_pairs(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sample_period: float,
+                    below: float, stride: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every (sample, pair) of a motion sampled every ``sample_period`` s (postures,
+        velocities and accelerations (N, J)) whose clearance is below ``below``: the same
+        entries as ``clearances(q) < below``, found with fewer evaluations. Every
+        ``stride``-th sample is measured for all pairs; between two of them a pair's
+        clearance falls at most at the rate ``pair_lever @ |qd|`` (its point and the nearest
+        point of its capsule each move at most |qd_j| times their lever to joint j), so only
+        the pairs that rate could bring below ``below`` are measured at the samples in
+        between. Returns the samples, pairs and clearances of those entries."""
+        q, qd, qdd = (np.atleast_2d(x) for x in (q, qd, qdd))
+        n = len(q)
+        if self._any_prismatic or n <= stride:
+            stride = 1  # the lever bound is for revolute chains
+        coarse = np.unique(np.append(np.arange(0, n, stride), n - 1))
+        clear = self.clearances(q[coarse])
+        rows, cols = np.nonzero(clear < below)
+        found = [(coarse[rows], cols, clear[rows, cols])]
+        # per interval between coarse samples: the joint speeds' bound (the samples' largest,
+        # plus what the acceleration adds within half a sample) and the clearance's floor
+        speed = np.abs(qd) + 0.5 * sample_period * np.abs(qdd)
+        top = np.maximum.reduceat(speed, coarse[:-1], axis=0)
+        top = np.maximum(top, speed[coarse[1:]])
+        span = np.diff(coarse) * sample_period
+        rate = 1.1 * top @ self.pair_lever.T  # (intervals, pairs), 10 % to spare
+        floor = np.minimum(0.5 * (clear[:-1] + clear[1:] - rate * span[:, None]),
+                           np.minimum(clear[:-1], clear[1:]))
+        candidate = floor < below
+        intervals = np.flatnonzero(candidate.any(axis=1) & (span > sample_period * 1.5))
+        step = max(CHUNK // stride, 1)
+        for block in (intervals[i : i + step] for i in range(0, len(intervals), step)):
+            pairs = np.flatnonzero(candidate[block].any(axis=0))
+            inside = np.concatenate([np.arange(coarse[i] + 1, coarse[i + 1]) for i in block])
+            values = self.pair_clearances(self.bodies(q[inside]), pairs)
+            rows, cols = np.nonzero(values < below)
+            found.append((inside[rows], pairs[cols], values[rows, cols]))
+        samples, pairs, values = (np.concatenate(parts) for parts in zip(*found))
+        order = np.lexsort((pairs, samples))
+        return samples[order], pairs[order], values[order]
 
     def pair_clearances(self, bodies: Bodies, pairs: np.ndarray | None = None) -> np.ndarray:
         """``clearances`` of placed ``bodies``, shape (N, pairs)."""
@@ -271,6 +329,10 @@ class Evaluator:
 
     def pair_name(self, k: int) -> str:
         return self.pair_names[k]
+
+
+def _prismatic(joint: pin.JointModel) -> bool:
+    return joint.shortname().startswith("JointModelP")
 
 
 # --- default models from the URDF collision meshes -------------------------------------------

@@ -514,18 +514,23 @@ def _contact_check(evaluator: Evaluator, spline: Spline, band: float, within: fl
     check points follow it; the next round's re-check adds any that do not): 3,000
     constraints instead of 20,000 on CMU 93_03."""
     at = sample_times(spline, 1000.0)
-    clear = evaluator.clearances(spline.evaluate(at))
+    samples, pairs, clear = evaluator.close_pairs(
+        *(spline.evaluate(at, d) for d in range(3)), float(np.diff(at).max()), within)
+    # each capsule's worst contacts only, per sample
+    group = np.unique(samples * len(evaluator.a_frame) + evaluator.pair_capsule[pairs],
+                      return_inverse=True)[1]
+    worst = np.full(group.max(initial=-1) + 1, np.inf)
+    np.minimum.at(worst, group, clear)
+    keep = clear <= worst[group] + band
     step = spline.knot_period / 4.0
+    grid = np.unique(np.stack([pairs[keep], np.round(at[samples[keep]] / step)], axis=1),
+                     axis=0)
+    grid = np.unique(np.concatenate([grid + [0, shift] for shift in (-1, 0, 1)]), axis=0)
     out = {}
-    contact = clear < within
-    for capsule in np.unique(evaluator.pair_capsule):  # each capsule's worst contacts only
-        cols = np.flatnonzero(evaluator.pair_capsule == capsule)
-        worst = clear[:, cols].min(axis=1, keepdims=True)
-        contact[:, cols] &= clear[:, cols] <= worst + band
-    for pair in np.flatnonzero(contact.any(axis=0)):
-        grid = np.unique(np.round(at[contact[:, pair]] / step))
-        grid = np.unique(np.concatenate([grid - 1, grid, grid + 1])) * step
-        out[int(pair)] = np.clip(grid, spline.start_time, spline.end_time)
+    cuts = np.flatnonzero(np.diff(grid[:, 0])) + 1
+    for block in np.split(grid, cuts) if len(grid) else []:
+        out[int(block[0, 0])] = np.clip(block[:, 1] * step, spline.start_time,
+                                        spline.end_time)
     return out
 
 
