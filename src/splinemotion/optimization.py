@@ -280,15 +280,18 @@ class Problem:
         same dynamics). Rows follow ``vec(tau.T)`` (joint-major)."""
         # kept on the problem: CasADi holds no reference to the Python object it calls
         self._rnea_derivatives = RneaDerivatives(self.robot, len(at))
-        return self._chain(at, self._rnea_derivatives(*state), self.J, np.arange(self.J))
+        return self._chain(at, self._rnea_derivatives(*state), self.J, np.arange(self.J),
+                           torque_structure(self.tau))
 
-    def _chain(self, at: np.ndarray, parts, outputs: int, joints: np.ndarray) -> ca.MX:
+    def _chain(self, at: np.ndarray, parts, outputs: int, joints: np.ndarray,
+               structure: np.ndarray | None = None) -> ca.MX:
         """d y / d x of ``outputs`` values y per point at the points ``at`` from their
         derivatives ``parts[d]`` with respect to the ``joints`` of the curve's d-th derivative
         there (each an MX whose column-major entries run output, joint, point) and the
         constant B-spline weights: each point depends on 4 control-point rows only. Rows:
         output-major (``vec(y.T)``); columns x (time-major: control point k, joint j at
-        k J + j); only the ``joints`` columns are structural nonzeros."""
+        k J + j); only the ``joints`` columns are structural nonzeros, and of those only
+        the (output, joint) entries ``structure`` marks (default all)."""
         n, J, K, orders, m = len(at), self.J, self.K, len(parts), len(joints)
         flat = ca.vertcat(*[ca.vec(part) for part in parts])
         k, u = bspline.locate(at, self.start, self.T, K - 3)
@@ -297,6 +300,8 @@ class Problem:
                                      np.arange(m), np.arange(4), indexing="ij")
         value = weights[d, i, r].ravel()
         kept = np.abs(value) > 1e-10  # the 4th row's weights vanish at a knot: no nonzero
+        if structure is not None:
+            kept &= structure[o, jp].ravel()
         row = (o * n + i).ravel()[kept]
         col = ((k[i] + r) * J + joints[jp]).ravel()[kept]
         source = (d * outputs * m * n + (i * m + jp) * outputs + o).ravel()[kept]
@@ -481,6 +486,16 @@ def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
         elapsed += more
         phases.append(stats)
     return x, phases, stats["return_status"], elapsed, duals
+
+
+def torque_structure(tau: ca.Function) -> np.ndarray:
+    """(J, J): which joints' angle, velocity or acceleration each joint's torque depends
+    on (its ancestors and its subtree: an arm's torques do not move with the other arm or
+    the head), from the symbolic dynamics' Jacobian sparsity."""
+    state = [ca.SX.sym(name, tau.size1_in(k)) for k, name in enumerate("qva")]
+    out = tau(*state)
+    return np.any([np.array(ca.DM(ca.jacobian(out, x).sparsity(), 1)) > 0 for x in state],
+                  axis=0)
 
 
 def _dm(matrix: scipy.sparse.spmatrix) -> ca.DM:
