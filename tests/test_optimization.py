@@ -9,6 +9,7 @@ import pytest
 
 from conftest import excerpt_motion, robot
 from splinemotion import bspline
+from splinemotion.dynamics import inverse_dynamics
 from splinemotion.optimization import (
     OptimizationSettings,
     Problem,
@@ -16,6 +17,7 @@ from splinemotion.optimization import (
     _held_rows,
     _torque_check,
     optimize,
+    torque_structure,
 )
 from splinemotion.result import Result
 from splinemotion.robot import load_robot
@@ -173,6 +175,25 @@ def test_torque_constraint_jacobian_matches_rnea_finite_differences():
         numeric = (torques(P + step) - torques(P - step)) / (2 * h)
         np.testing.assert_allclose(jacobian[:, column], numeric,
                                    atol=1e-5 * max(1.0, np.abs(numeric).max()))
+
+
+@pytest.mark.parametrize("name", ["talos", "romeo", "g1"])
+def test_torque_structure_is_pinocchios_derivative_pattern(name):
+    """The (joint, joint) entries the torque rows keep are exactly those where Pinocchio's
+    RNEA derivatives (angle, velocity or acceleration) are nonzero at random states: an
+    arm's torque has no entry for the other arm's or the head's joints."""
+    r = robot(name)
+    structure = torque_structure(inverse_dynamics(r.model))
+    rng = np.random.default_rng(3)
+    seen = np.zeros_like(structure)
+    for _ in range(5):
+        state = [rng.uniform(r.position_lower, r.position_upper),
+                 *rng.uniform(-1.0, 1.0, (2, r.n_joints))]
+        partials = pin.computeRNEADerivatives(r.model, r.data, *state)
+        seen |= np.any([np.abs(np.asarray(p)) > 0 for p in partials], axis=0)
+    mirror = np.triu(seen) | np.triu(seen).T  # Pinocchio fills the mass matrix's upper half
+    np.testing.assert_array_equal(structure, seen | mirror)
+    assert structure.sum() < structure.size  # sparser than dense
 
 
 def test_contact_constraint_jacobian_matches_finite_differences():
