@@ -172,7 +172,7 @@ class Evaluator:
         # the joints (columns) that move each frame: its parent joint and that joint's
         # ancestors; and a bound on each frame origin's distance to each such joint's origin
         # (the link lengths along the chain: a revolute joint moves a point at most that far
-        # per radian; a prismatic joint one metre per metre)
+        # per radian; with a prismatic joint the lengths change, see ``close_pairs``)
         self.moves = np.zeros((len(frames), robot.model.nv), bool)
         lever = np.zeros((len(frames), robot.model.nv))
         for k, frame in enumerate(self.frame_ids):
@@ -181,7 +181,7 @@ class Evaluator:
             while joint > 0:
                 idx = robot.model.joints[joint].idx_v
                 self.moves[k, idx] = True
-                lever[k, idx] = 1.0 if _prismatic(robot.model.joints[joint]) else reach
+                lever[k, idx] = reach
                 reach += np.linalg.norm(robot.model.jointPlacements[joint].translation)
                 joint = robot.model.parents[joint]
         self._any_prismatic = any(_prismatic(j) for j in robot.model.joints[1:])
@@ -253,7 +253,7 @@ class Evaluator:
         q, qd, qdd = (np.atleast_2d(x) for x in (q, qd, qdd))
         n = len(q)
         if self._any_prismatic or n <= stride:
-            stride = 1  # the lever bound is for revolute chains
+            stride = 1  # every sample measured: the lever bound holds for revolute chains
         coarse = np.unique(np.append(np.arange(0, n, stride), n - 1))
         clear = self.clearances(q[coarse])
         rows, cols = np.nonzero(clear < below)

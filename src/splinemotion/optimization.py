@@ -135,6 +135,7 @@ class Problem:
         self.T, self.start = self.initial.knot_period, self.initial.start_time
         self.hand_frames, self.hand_positions = hand_frames, hand_positions
         self.tau = inverse_dynamics(robot.model)
+        self.torque_structure = torque_structure(self.tau)
         self.extra_times = np.zeros(0)  # torque points added lazily (absolute times)
         self.collision = collision
         self.contacts: dict[int, np.ndarray] = {}  # pair -> times, added lazily
@@ -281,7 +282,7 @@ class Problem:
         # kept on the problem: CasADi holds no reference to the Python object it calls
         self._rnea_derivatives = RneaDerivatives(self.robot, len(at))
         return self._chain(at, self._rnea_derivatives(*state), self.J, np.arange(self.J),
-                           torque_structure(self.tau))
+                           self.torque_structure)
 
     def _chain(self, at: np.ndarray, parts, outputs: int, joints: np.ndarray,
                structure: np.ndarray | None = None) -> ca.MX:
