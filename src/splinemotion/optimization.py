@@ -135,7 +135,7 @@ class Problem:
         self.T, self.start = self.initial.knot_period, self.initial.start_time
         self.hand_frames, self.hand_positions = hand_frames, hand_positions
         self.tau = inverse_dynamics(robot.model)
-        self.torque_structure = torque_structure(self.tau)
+        self.torque_structure = torque_structure(self.tau) if settings.torque else None
         self.extra_times = np.zeros(0)  # torque points added lazily (absolute times)
         self.collision = collision
         self.contacts: dict[int, np.ndarray] = {}  # pair -> times, added lazily
@@ -533,7 +533,7 @@ def _contact_check(evaluator: Evaluator, spline: Spline, band: float, within: fl
     samples, pairs, clear = evaluator.close_pairs(
         *(spline.evaluate(at, d) for d in range(3)), float(np.diff(at).max()), within)
     # each capsule's worst contacts only, per sample
-    group = np.unique(samples * len(evaluator.a_frame) + evaluator.pair_capsule[pairs],
+    group = np.unique(samples * len(evaluator.model.capsules) + evaluator.pair_capsule[pairs],
                       return_inverse=True)[1]
     worst = np.full(group.max(initial=-1) + 1, np.inf)
     np.minimum.at(worst, group, clear)
