@@ -10,14 +10,11 @@ from conftest import excerpt_motion, robot
 from splinemotion import bspline
 from splinemotion.collision import Evaluator, default_model
 from splinemotion.errors import UserError
-from splinemotion.limits import Rows, online_checks, online_states
+from splinemotion.limits import online_checks, online_states
 from splinemotion.realtime import (
-    COLLISION_SLACK_WEIGHT,
-    TORQUE_SLACK_WEIGHT,
     Stream,
     StreamSettings,
     knot_period,
-    nearest_point,
     stream_motion,
 )
 from splinemotion.result import Result
@@ -215,27 +212,6 @@ def test_secant_rows_are_exact_at_both_points_of_the_step():
                                    atol=1e-10)
     # the exact rows at x0 miss the torque at x1 (the update is needed)
     assert np.abs(exact.A @ x1 + margin - exact.upper - scaled_torques(x1)).max() > 1e-3
-
-
-def test_joint_limiter_qp_relaxes_the_lighter_limit_and_says_where():
-    box = Rows(None, np.full(2, -2.0), np.full(2, 2.0), [])
-    target = np.array([1.0, 1.0])
-    # feasible: the projection of the target on x0 + x1 <= 0, nothing relaxed
-    half = Rows(np.array([[1.0, 1.0]]), np.array([-np.inf]), np.array([0.0]), ["j"])
-    x, _, relaxed = nearest_point(target, box, [("torque", half, TORQUE_SLACK_WEIGHT)])
-    np.testing.assert_allclose(x, [0.0, 0.0], atol=1e-5)
-    assert relaxed is None
-    # x0 <= -1 (torque) against x0 >= 1 (collision, 100 x heavier): the torque row gives
-    torque = Rows(np.array([[1.0, 0.0]]), np.array([-np.inf]), np.array([-1.0]), ["arm"])
-    clear = Rows(np.array([[1.0, 0.0]]), np.array([1.0]), np.array([np.inf]), ["pair"])
-    x, _, relaxed = nearest_point(target, box, [("torque", torque, TORQUE_SLACK_WEIGHT),
-                                         ("collision", clear, COLLISION_SLACK_WEIGHT)])
-    # min (x0 - 1)^2/2 + w_t (x0 + 1)^2/2 + w_c (x0 - 1)^2/2
-    w_t, w_c = TORQUE_SLACK_WEIGHT, COLLISION_SLACK_WEIGHT
-    x0 = (1.0 + w_c - w_t) / (1.0 + w_t + w_c)
-    np.testing.assert_allclose(x, [x0, 1.0], atol=1e-6)
-    assert relaxed["limit"] == "torque" and relaxed["where"] == "arm"
-    assert relaxed["relaxed_by"] == pytest.approx(x0 + 1.0, abs=1e-6)
 
 
 def test_online_checks_place_the_newest_point_by_eq_1():

@@ -34,11 +34,9 @@ Limiters:
 
 from __future__ import annotations
 
-import functools
 import time
 from dataclasses import dataclass, field
 
-import daqp
 import numpy as np
 import pinocchio as pin
 
@@ -47,6 +45,7 @@ from splinemotion.bspline import Spline
 from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
 from splinemotion.limits import AngleLimit, CollisionLimit, Rows, TorqueLimit, VelocityLimit
+from splinemotion.qp import nearest_point
 from splinemotion.robot import Robot
 
 LIMITERS = ("paper", "eq19", "joint")
@@ -58,10 +57,6 @@ VELOCITY_CHECKS = ("hull", "knots")
 #: practice, collision above torque.
 TORQUE_SLACK_WEIGHT = 1e6
 COLLISION_SLACK_WEIGHT = 1e8
-#: A soft row counts as relaxed past this excess (DAQP's quadratic penalty lets a row give
-#: ~1e-6 even when the rows leave room).
-RELAXED = 1e-4
-SOFT, ACTIVE, LOWER = 8, 1, 2  # DAQP's constraint sense bits
 #: Nonlinear re-checks of the joint limiter's back-off towards the previous point, and the
 #: fraction of the chord estimate each one tries (the excess, a maximum of nearly linear
 #: functions of the step, is nearly convex: its chord lies above it)
@@ -488,62 +483,6 @@ class Stream:
             holds["collision"] = (f"at {self.settings.collision_samples} points per period "
                                   "(unless relaxed)")
         return holds
-
-
-@functools.cache
-def _identity(size: int) -> np.ndarray:
-    return np.eye(size)
-
-
-def nearest_point(target: np.ndarray, box: Rows, soft: list[tuple[str, Rows, float]],
-                  warm: dict[str, np.ndarray] | None = None):
-    """min |x - target|^2 s.t. the box on x (hard: angle and velocity) and the soft rows,
-    each relaxed only when they leave no room, at a cost of its weight times the squared
-    excess (DAQP's soft constraints: one QP either way). ``warm``: the active set of a
-    similar QP (per limit and row: +1 upper, -1 lower, 0 inactive) to start from. Returns x,
-    the active set, and, when a row had to give, which limit gave most, where and by how
-    much."""
-    J = len(target)
-    A = soft[0][1].A if len(soft) == 1 else np.vstack([rows.A for _, rows, _ in soft])
-    lower = np.concatenate([box.lower] + [rows.lower for _, rows, _ in soft])
-    upper = np.concatenate([box.upper] + [rows.upper for _, rows, _ in soft])
-    sense = np.full(len(lower), SOFT, np.int32)
-    sense[:J] = 0
-    if warm:
-        start = np.concatenate([warm["box"]] + [
-            warm[name] if len(warm.get(name, ())) == len(rows.lower)
-            else np.zeros(len(rows.lower), np.int8) for name, rows, _ in soft])
-        sense[start != 0] |= ACTIVE
-        sense[start < 0] |= LOWER
-    problem = (_identity(J), -target, A, np.minimum(upper, 1e30), np.maximum(lower, -1e30),
-               sense)
-    weights = {weight for _, _, weight in soft}
-    if len(weights) == 1:  # one weight: DAQP's setting (1 / rho_soft weighs a soft row)
-        x, _, flag, info = daqp.solve(*problem, rho_soft=1.0 / weights.pop())
-    else:  # per-row weights need a workspace
-        model = daqp.Model()
-        if model.setup(*problem)[0] < 0:
-            raise RuntimeError("DAQP could not set up the joint limiter's QP")
-        rho = np.concatenate([np.ones(J)] + [np.full(len(rows.lower), 1.0 / weight)
-                                             for _, rows, weight in soft])
-        model.soft_weights(rho_l=rho, rho_u=rho)
-        x, _, flag, info = model.solve()
-    if flag <= 0:
-        raise RuntimeError(f"DAQP failed on the joint limiter's QP (exit flag {flag})")
-    x = np.minimum(np.maximum(x, box.lower), box.upper)  # hard, past DAQP's 1e-6 tolerance
-    side = np.sign(info["lam"]).astype(np.int8)
-    values = A @ x
-    excess = np.maximum(values - upper[J:], lower[J:] - values)
-    worst = int(np.argmax(excess)) if len(excess) else 0
-    active, relaxed, first = {"box": side[:J]}, None, 0
-    for name, rows, _ in soft:
-        last = first + len(rows.lower)
-        active[name] = side[J + first:J + last]
-        if first <= worst < last and excess[worst] > RELAXED:
-            relaxed = {"limit": name, "where": rows.labels[worst - first],
-                       "relaxed_by": float(excess[worst])}
-        first = last
-    return x, active, relaxed
 
 
 def uniform_frame_period(times: np.ndarray) -> float | None:
