@@ -184,7 +184,7 @@ class Evaluator:
                 lever[k, idx] = reach
                 reach += np.linalg.norm(robot.model.jointPlacements[joint].translation)
                 joint = robot.model.parents[joint]
-        self._any_prismatic = any(_prismatic(j) for j in robot.model.joints[1:])
+        self.any_prismatic = any(_prismatic(j) for j in robot.model.joints[1:])
 
         def element(frame, offset):  # (elements, J): lever of points fixed in the frames
             return self.moves[frame] * (lever[frame] + np.linalg.norm(offset, axis=1)[:, None])
@@ -252,7 +252,7 @@ class Evaluator:
         between. Returns the samples, pairs and clearances of those entries."""
         q, qd, qdd = (np.atleast_2d(x) for x in (q, qd, qdd))
         n = len(q)
-        if self._any_prismatic or n <= stride:
+        if self.any_prismatic or n <= stride:
             stride = 1  # every sample measured: the lever bound holds for revolute chains
         coarse = np.unique(np.append(np.arange(0, n, stride), n - 1))
         clear = self.clearances(q[coarse])

@@ -21,6 +21,7 @@ shoulder-to-wrist vector scaled by the ratio of arm lengths.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,8 +30,10 @@ import pinocchio as pin
 import scipy.ndimage
 
 from splinemotion import bvh
+from splinemotion.collision import CollisionModel, default_model
 from splinemotion.dynamics import joint_axis
 from splinemotion.errors import UserError
+from splinemotion.feasible import FeasibleIk, FeasibleSettings, feasible_settings
 from splinemotion.result import atomic_savez, load_npz
 from splinemotion.robot import Robot
 
@@ -135,6 +138,9 @@ class IkSettings:
     head: float = 0.7
     arm: float = 1.0
     hand: float = 0.3
+    #: scaled shoulder-to-wrist vector (per arm length; 0: not matched, the paper's Theta(n))
+    hand_position: float = 0.0
+    guide: float = 0.0  # pull (per squared rad) towards targets["guide"], when given
     previous: float = 1e-2  # pull towards the previous frame's solution (continuity)
     rest: float = 1e-4  # pull towards the initial posture (redundant directions)
     elbow: float = 1.0
@@ -147,9 +153,15 @@ class IkSettings:
     tolerance: float = 1e-9
 
 
+#: The arm segments whose directions the IK matches, in the order of ``arm_directions``.
+ARM_SEGMENTS = tuple(f"{side}_{segment}" for side in ("left", "right")
+                     for segment in ("upper_arm", "forearm", "hand"))
+
+
 @dataclass
 class RetargetedMotion:
-    """Raw joint-angle trajectories Theta(n) and scaled hand positions Pos(n) (motion.npz)."""
+    """The reference joint angles (feasible or the raw Theta(n)), the scaled hand positions
+    Pos(n) and the performer's arm directions (motion.npz)."""
 
     robot: str
     joint_names: list[str]
@@ -159,20 +171,28 @@ class RetargetedMotion:
     hand_positions: np.ndarray  # (N, H, 3), m, robot base frame
     source: str
     stats: dict = field(default_factory=dict)
+    mode: str = "raw"  # "feasible" (within the limits) or "raw" (the paper's Theta(n))
+    arm_directions: np.ndarray | None = None  # (N, 6, 3) performer's, ARM_SEGMENTS order
 
     def save(self, path: str | Path) -> None:
+        extra = {} if self.arm_directions is None else {"arm_directions": self.arm_directions}
         atomic_savez(path, robot=self.robot, joint_names=np.array(self.joint_names),
                      time=self.times, angles=self.angles,
                      hand_frames=np.array(self.hand_frames),
-                     hand_positions=self.hand_positions, source=self.source)
+                     hand_positions=self.hand_positions, source=self.source,
+                     mode=self.mode, **extra)
 
     @classmethod
     def load(cls, path: str | Path) -> RetargetedMotion:
         data = load_npz(path, ("robot", "joint_names", "time", "angles", "hand_frames",
                                "hand_positions", "source"))
+        mode = str(data.get("mode", "raw"))
+        if mode not in MODES:
+            raise UserError(f"{path}: mode {mode!r} unknown; allowed: {', '.join(MODES)}")
         return cls(str(data["robot"]), [str(n) for n in data["joint_names"]], data["time"],
                    data["angles"], [str(n) for n in data["hand_frames"]],
-                   data["hand_positions"], str(data["source"]))
+                   data["hand_positions"], str(data["source"]), mode=mode,
+                   arm_directions=data.get("arm_directions"))
 
 
 class _Ik:
@@ -196,6 +216,10 @@ class _Ik:
                                               - self.data.oMf[a].translation)
                                for a, b in zip(ids, ids[1:])] for side, ids in self.arms.items()}
         self.elbows = {arm.side: self._elbow(arm) for arm in spec.arms}
+
+    def arm_scale(self, side: str, human: HumanFeatures) -> float:
+        """Robot arm length (upper arm + forearm) over the performer's."""
+        return (self.lengths[side][0] + self.lengths[side][1]) / human.arm_length[side]
 
     def _elbow(self, arm):
         """(joint id, axis in the joint frame, sign) of the elbow: the sign makes
@@ -247,6 +271,12 @@ class _Ik:
                             * targets[f"{side}_{segment}"])
                 if with_jacobian:
                     jacs.append(weight * (jac[k + 1] - jac[k]))
+            if s.hand_position > 0.0:
+                length = self.lengths[side][0] + self.lengths[side][1]
+                rows.append(s.hand_position / length * (world[2] - world[0]
+                                                        - targets[f"{side}_hand_vector"]))
+                if with_jacobian:
+                    jacs.append(s.hand_position / length * (jac[2] - jac[0]))
             joint, axis, sign = self.elbows[side]
             flexion_axis = sign * data.oMi[joint].rotation @ axis
             rows.append(s.elbow * (flexion_axis - targets[f"{side}_elbow_axis"]))
@@ -261,17 +291,26 @@ class _Ik:
         if with_jacobian:
             jacs += [pull * eye, np.sqrt(s.rest) * eye,
                      np.sqrt(s.limits) * np.diag((beyond != 0.0).astype(float))]
+        if "guide" in targets and s.guide > 0.0:
+            rows.append(np.sqrt(s.guide) * (q - targets["guide"]))
+            if with_jacobian:
+                jacs.append(np.sqrt(s.guide) * eye)
         r = np.concatenate(rows)
         return (r, np.vstack(jacs)) if with_jacobian else r
 
-    def first_frame(self, targets) -> np.ndarray:
-        """Best of several starts (the q_init posture, then random postures in the limits):
-        the first frame picks the branch every later frame continues."""
+    def starts(self) -> list[np.ndarray]:
+        """The first frame's starting postures: q_init, then random postures in the limits
+        (the same every run)."""
         rng = np.random.default_rng(0)
+        return [self.q_init] + [rng.uniform(self.robot.position_lower,
+                                            self.robot.position_upper)
+                                for _ in range(self.s.first_starts - 1)]
+
+    def first_frame(self, targets) -> np.ndarray:
+        """Best of several starts (``starts``): the first frame picks the branch every later
+        frame continues."""
         best, best_cost = None, np.inf
-        for start in range(self.s.first_starts):
-            q0 = self.q_init if start == 0 else rng.uniform(self.robot.position_lower,
-                                                            self.robot.position_upper)
+        for q0 in self.starts():
             q = self.q_init.copy()
             for _ in range(3):  # re-centre the pull on the solution: only the task counts
                 targets["previous"] = q0
@@ -317,34 +356,81 @@ class _Ik:
         return q
 
 
-def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = None
-             ) -> RetargetedMotion:
-    """Theta(n) for the robot's controlled joints and Pos(n), one IK per BVH frame."""
+MODES = ("feasible", "raw")
+
+
+def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = None,
+             mode: str = "feasible", collision: CollisionModel | None = None,
+             feasible: FeasibleSettings | None = None) -> RetargetedMotion:
+    """One posture per BVH frame for the robot's controlled joints, and Pos(n).
+
+    ``mode="raw"``: the paper's Theta(n), the IK with no regard for the limits.
+    ``mode="feasible"``: within the angle limits and the capsule model ``collision`` (default:
+    the robot's own), see ``splinemotion.feasible``."""
+    if mode not in MODES:
+        raise UserError(f"retarget mode {mode!r} unknown; allowed: {', '.join(MODES)}")
     settings = settings or IkSettings()
     human = human_features(motion)
+    if mode == "feasible":
+        feasible = feasible or FeasibleSettings()
+        settings = feasible_settings(settings, feasible)
     ik = _Ik(robot, settings)
-    rotation = ik.rest_rotation
+    solver = None
+    if mode == "feasible":
+        solver = FeasibleIk(ik, collision or default_model(robot.spec.name), feasible)
     n = len(human.times)
     angles = np.zeros((n, robot.n_joints))
     bounds = step_bounds(human, settings)
+    frame_seconds = np.zeros(n)
     q = ik.q_init.copy()
     for i in range(n):
-        targets = {key: value[i] for key, value in human.directions.items()}
-        targets.update({f"{side}_elbow_axis": axes[i] for side, axes in human.elbow_axes.items()})
-        targets["torso"] = human.torso[i] @ rotation[ik.torso]
-        if ik.head is not None:
-            targets["head"] = human.head[i] @ rotation[ik.head]
-        targets["previous"] = q
-        q = ik.first_frame(targets) if i == 0 else ik.track(q, targets, bounds[i - 1])
+        tick = time.perf_counter()
+        targets = _frame_targets(ik, human, i, q)
+        if i == 0:
+            q = ik.first_frame(targets)
+            if solver is not None:
+                q = solver.first(targets, [q, *ik.starts()])
+        elif solver is None:
+            q = ik.track(q, targets, bounds[i - 1])
+        else:
+            q = solver.track(q, targets, bounds[i - 1])
         angles[i] = q
+        frame_seconds[i] = time.perf_counter() - tick
     points = _robot_points(robot, ik, angles)
     hand_frames, hand_positions = _hand_positions(ik, human, points)
     errors = direction_errors(human, points)
     stats = continuity(angles, human, settings)
     stats.update(arm_direction_error_rms_deg=float(np.degrees(np.sqrt((errors**2).mean()))),
-                 arm_direction_error_max_deg=float(np.degrees(errors.max())))
+                 arm_direction_error_max_deg=float(np.degrees(errors.max())),
+                 frame_ms_median=float(1e3 * np.median(frame_seconds[1:]))
+                 if n > 1 else 0.0,
+                 frame_ms_p99=float(1e3 * np.percentile(frame_seconds[1:], 99))
+                 if n > 1 else 0.0)
+    if solver is not None:
+        stats.update(rejected_steps=solver.rejected,
+                     relaxed_rows=len(solver.relaxed))
     return RetargetedMotion(robot.spec.name, list(robot.joint_names), human.times, angles,
-                            hand_frames, hand_positions, motion.path, stats)
+                            hand_frames, hand_positions, motion.path, stats, mode,
+                            _arm_directions(human))
+
+
+def _frame_targets(ik: _Ik, human: HumanFeatures, i: int, previous: np.ndarray) -> dict:
+    """What frame ``i``'s IK matches (see ``_Ik.residual``), pulled towards ``previous``."""
+    targets = {key: value[i] for key, value in human.directions.items()}
+    targets.update({f"{side}_elbow_axis": axes[i] for side, axes in human.elbow_axes.items()})
+    for side in ik.arms:
+        targets[f"{side}_hand_vector"] = (ik.arm_scale(side, human)
+                                          * human.shoulder_to_wrist[side][i])
+    targets["torso"] = human.torso[i] @ ik.rest_rotation[ik.torso]
+    if ik.head is not None:
+        targets["head"] = human.head[i] @ ik.rest_rotation[ik.head]
+    targets["previous"] = previous
+    return targets
+
+
+def _arm_directions(human: HumanFeatures) -> np.ndarray:
+    """The performer's arm-segment unit vectors (N, 6, 3), in ``ARM_SEGMENTS`` order."""
+    return np.stack([human.directions[name] for name in ARM_SEGMENTS], axis=1)
 
 
 def _robot_points(robot: Robot, ik: _Ik, angles: np.ndarray) -> dict[str, np.ndarray]:
@@ -358,12 +444,13 @@ def _robot_points(robot: Robot, ik: _Ik, angles: np.ndarray) -> dict[str, np.nda
 
 
 def _hand_positions(ik: _Ik, human: HumanFeatures, points: dict[str, np.ndarray]):
-    """Pos(n): robot shoulder at Theta(n) + performer's shoulder-to-wrist scaled to the robot."""
+    """Pos(n): robot shoulder at the reference posture + the performer's shoulder-to-wrist
+    vector scaled to the robot's arm."""
     frames, positions = [], []
     for side, ids in ik.arms.items():
         frames.append(ik.model.frames[ids[2]].name)
-        scale = (ik.lengths[side][0] + ik.lengths[side][1]) / human.arm_length[side]
-        positions.append(points[side][:, 0] + scale * human.shoulder_to_wrist[side])
+        positions.append(points[side][:, 0]
+                         + ik.arm_scale(side, human) * human.shoulder_to_wrist[side])
     return frames, np.stack(positions, axis=1)
 
 

@@ -1,0 +1,257 @@
+"""Feasible retargeting: per frame, the posture nearest the performer's within the robot's limits.
+
+The raw IK of ``retarget`` (the paper's Theta(n)) matches the performer's torso, head, arm
+directions and elbow axis with no regard for the robot's range: on the CMU clips Talos'
+shoulders sit up to 0.7 rad past their limits, and every approach then tracks those angles
+joint by joint, the shoulder held at its limit while elbow and wrist replay the raw angles and
+point the forearm elsewhere. Here each frame is instead a small sequence of QPs (Gauss-Newton
+on the same weighted residuals plus the scaled shoulder-to-wrist vector, mink-style
+velocity IK) subject to
+
+- the angle limits (hard bounds), and a step from the previous frame of at most the
+  performer's own step (``retarget.step_bounds``: hard bounds), so the reference is as
+  continuous as the dancer;
+- the capsule model (``collision``): every pair nearer than ``activation`` gets the row
+  clearance >= ``margin``, linearized at the iterate (soft, weighted far above the task);
+- optionally the posture's static gravity torque within ``gravity_ratio`` x the torque limit
+  (soft), so the robot could hold every frame of the reference.
+
+Where it holds: at every frame, angle limits exactly and capsule clearance >= 0 exactly (the
+frame's posture is accepted only after a nonlinear re-check of every pair; a failing step is
+shortened towards the previous frame's posture, which passed). The gravity rows are soft and
+checked only at the frames. A frame is solved from the previous frame's posture, so the
+same code runs online (``FeasibleIk.track``), one frame at a time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pinocchio as pin
+
+from splinemotion import qp
+from splinemotion.collision import CollisionModel, Evaluator
+from splinemotion.errors import UserError
+from splinemotion.limits import Rows
+from splinemotion.robot import Robot
+
+#: Weights of the soft rows (per squared metre of clearance, per squared relative torque)
+#: against the task's squared residuals: the limits first.
+COLLISION_WEIGHT = 1e10
+GRAVITY_WEIGHT = 1e6
+
+
+@dataclass
+class FeasibleSettings:
+    """How the feasible reference is found (``retarget.mode: feasible``)."""
+
+    #: weight of the scaled shoulder-to-wrist vector (per arm length) against the segment
+    #: directions' 1: where the limits keep the arm from the performer's directions, the
+    #: hand still goes where the performer's goes
+    hand_position: float = 10.0
+    margin: float = 0.01  # m: clearance the capsule rows ask for (room between frames)
+    activation: float = 0.05  # m: pairs nearer than this get a row
+    gravity: bool = True  # the posture's gravity torque within gravity_ratio x the limit
+    gravity_ratio: float = 0.9
+    iterations: int = 3  # QPs per frame, each linearized afresh
+    first_iterations: int = 60  # QPs for the first frame (from the raw IK's posture)
+    trust_region: float = 0.05  # rad: largest joint change of one QP (halved on rejection)
+    damping: float = 1e-3  # Levenberg-Marquardt damping (per squared rad)
+    #: pull (per squared rad) towards the guide: the same IK within the angle limits alone,
+    #: run alongside. Where the task is degenerate (a straight arm leaves the humeral
+    #: rotation free) it keeps the posture on the performer's branch, which the capsule rows
+    #: alone can lose (CMU 05_10: Talos' right arm stuck straight, rotated 3.7 rad away)
+    guide: float = 0.1
+
+    def check(self) -> None:
+        for key in ("hand_position", "margin", "activation", "gravity_ratio", "trust_region",
+                    "damping"):
+            value = getattr(self, key)
+            if not np.isfinite(value) or value < 0:
+                raise UserError(f"retarget.{key} must be a finite number >= 0, got {value!r}")
+        if self.activation <= self.margin:
+            raise UserError("retarget.activation must be larger than retarget.margin")
+        if not 0 < self.gravity_ratio <= 1:
+            raise UserError(f"retarget.gravity_ratio must be in (0, 1], got "
+                            f"{self.gravity_ratio!r}")
+        for key in ("iterations", "first_iterations"):
+            if getattr(self, key) < 1:
+                raise UserError(f"retarget.{key} must be >= 1")
+
+
+class _BroadPhase:
+    """Which capsule pairs could be nearer than ``activation`` at a posture, or anywhere
+    within ``reach`` (J,) rad of it: all pairs measured at a reference posture, each pair's
+    clearance since lowered by the most the joints' changes can take from it
+    (``Evaluator.pair_lever``, m per rad: a bound for revolute chains; with a prismatic joint
+    every pair is measured every time)."""
+
+    def __init__(self, evaluator: Evaluator, activation: float, refresh: float = 0.05):
+        self.evaluator, self.activation, self.refresh = evaluator, activation, refresh
+        self.reference: np.ndarray | None = None
+        self.clearance = np.zeros(0)
+
+    def candidates(self, q: np.ndarray, reach: np.ndarray | None = None) -> np.ndarray:
+        ev = self.evaluator
+        ahead = 0.0 if reach is None else ev.pair_lever @ reach
+        if self.reference is not None and not ev.any_prismatic:
+            drop = ev.pair_lever @ np.abs(q - self.reference)
+            if drop.max(initial=0.0) <= self.refresh:
+                return np.flatnonzero(self.clearance - drop - ahead < self.activation)
+        self.reference, self.clearance = q.copy(), ev.clearances(q)[0]
+        return np.flatnonzero(self.clearance - ahead < self.activation)
+
+
+class FeasibleIk:
+    """The per-frame QP IK of the module docstring, for one robot and capsule model."""
+
+    def __init__(self, ik, collision: CollisionModel, settings: FeasibleSettings):
+        settings.check()
+        self.ik, self.settings = ik, settings
+        self.robot: Robot = ik.robot
+        self.evaluator = Evaluator(self.robot, collision)
+        self.broad = _BroadPhase(self.evaluator, settings.activation)
+        self.gravity_data = self.robot.model.createData()
+        self.rejected = 0  # QP postures the nonlinear re-check turned down
+        self.relaxed: list[dict] = []
+        self.guide: FeasibleIk | None = None
+        self.guide_posture = np.zeros(self.robot.n_joints)
+        if settings.guide > 0.0:
+            free = CollisionModel(collision.points, collision.capsules, ())
+            self.guide = FeasibleIk(type(ik)(self.robot, replace(ik.s, guide=0.0)), free,
+                                    replace(settings, guide=0.0, gravity=False))
+
+    def _guided(self, targets: dict, bound: float | None) -> dict:
+        """``targets`` with the guide's posture for this frame (first frame: ``bound``
+        None), when there is a guide."""
+        if self.guide is None:
+            return targets
+        if bound is None:
+            self.guide_posture = self.guide.first(targets, [targets["previous"]])
+        else:
+            self.guide_posture = self.guide.track(self.guide_posture, {
+                **targets, "previous": self.guide_posture}, bound)
+        return {**targets, "guide": self.guide_posture}
+
+    # --- one QP -------------------------------------------------------------------------
+
+    def _collision_rows(self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Rows:
+        """clearance >= margin, linearized at ``q``, for every pair nearer than
+        ``activation`` at ``q`` or that a posture within [lower, upper] could bring there."""
+        ev, s = self.evaluator, self.settings
+        reach = np.maximum(upper - q, q - lower)
+        candidates = self.broad.candidates(q, reach)
+        if not len(candidates):
+            return Rows(np.zeros((0, len(q))), np.zeros(0), np.zeros(0), [])
+        bodies = ev.bodies(q, jacobians=True)
+        near = candidates[ev.pair_clearances(bodies, candidates)[0]
+                          - ev.pair_lever[candidates] @ reach < s.activation]
+        clear, gradient = ev.pair_gradients(bodies, np.zeros(len(near), int), near)
+        return Rows(gradient, gradient @ q - clear + s.margin, np.full(len(near), np.inf),
+                    ev.pair_names[near])
+
+    def _gravity_rows(self, q: np.ndarray) -> Rows:
+        model, data = self.robot.model, self.gravity_data
+        bound = self.settings.gravity_ratio * self.robot.torque_limit
+        gravity = pin.computeGeneralizedGravity(model, data, q)
+        slope = pin.computeGeneralizedGravityDerivatives(model, data, q)
+        offset = gravity - slope @ q
+        return Rows(slope, -bound - offset, bound - offset, list(self.robot.joint_names))
+
+    def _solve(self, q: np.ndarray, targets: dict, lower: np.ndarray, upper: np.ndarray,
+               previous_weight: float | None = None) -> np.ndarray:
+        """One Gauss-Newton QP from ``q``: min |r + J (x - q)|^2 + damping |x - q|^2 within
+        [lower, upper] and the soft limit rows linearized at ``q``."""
+        r, jac = self.ik.residual(q, targets, previous_weight=previous_weight)
+        hessian = jac.T @ jac + self.settings.damping * np.eye(len(q))
+        linear = jac.T @ (r - jac @ q) - self.settings.damping * q
+        soft = [("collision", self._collision_rows(q, lower, upper), COLLISION_WEIGHT)]
+        if self.settings.gravity:
+            soft.append(("gravity", self._gravity_rows(q), GRAVITY_WEIGHT))
+        x, _, relaxed = qp.solve(hessian, linear, Rows(None, lower, upper, []), soft)
+        if relaxed is not None:
+            self.relaxed.append(relaxed)
+        return x
+
+    # --- frames -------------------------------------------------------------------------
+
+    def deficit(self, q: np.ndarray) -> float:
+        """Largest capsule-model overlap (m, <= 0: every pair clear) at posture ``q``: the
+        nonlinear re-check (the pairs the broad phase cannot rule out, measured exactly)."""
+        candidates = self.broad.candidates(q)
+        if not len(candidates):
+            return -self.settings.activation
+        return float(-self.evaluator.clearances(q, candidates).min())
+
+    def track(self, previous: np.ndarray, targets: dict, bound: float) -> np.ndarray:
+        """The frame after ``previous`` (a feasible posture): each joint within ``bound`` rad
+        of ``previous`` and within its limits, ``iterations`` trust-region QPs."""
+        lower = np.maximum(self.robot.position_lower, previous - bound)
+        upper = np.minimum(self.robot.position_upper, previous + bound)
+        return self._descend(previous, self._guided(targets, bound), lower, upper,
+                             self.settings.iterations)
+
+    def _descend(self, q: np.ndarray, targets: dict, lower: np.ndarray, upper: np.ndarray,
+                 iterations: int, recentre: bool = False) -> np.ndarray:
+        """Trust-region QPs from the feasible posture ``q`` within [lower, upper]: a QP's
+        posture is accepted only when it passes the nonlinear re-check (``deficit``), else
+        the trust region halves. Every accepted posture is feasible, so the result is.
+        ``recentre``: the pull towards the previous frame follows the iterate (first frame)."""
+        radius = self.settings.trust_region
+        for _ in range(iterations):
+            if recentre:
+                targets = {**targets, "previous": q}
+            trial = self._solve(q, targets, np.maximum(lower, q - radius),
+                                np.minimum(upper, q + radius))
+            if self.deficit(trial) <= 0.0:
+                if np.abs(trial - q).max() < 1e-6:
+                    return trial
+                q = trial
+            else:
+                self.rejected += 1
+                radius *= 0.5
+        return q
+
+    def first(self, targets: dict, starts: list[np.ndarray]) -> np.ndarray:
+        """The first frame: from each of ``starts`` clipped into the limits and, when it
+        overlaps, pushed out of the capsule model, trust-region QPs until they settle; the
+        feasible posture of least task residual. Raises UserError when none clears the
+        capsule model."""
+        robot, s = self.robot, self.settings
+        targets = self._guided({**targets, "previous": starts[0]}, None)
+        best, best_cost, worst = None, np.inf, np.inf
+        for start in starts:
+            q = self._clear(np.clip(start, robot.position_lower, robot.position_upper))
+            deficit = self.deficit(q)
+            worst = min(worst, deficit)
+            if deficit > 0.0:
+                continue
+            q = self._descend(q, targets, robot.position_lower, robot.position_upper,
+                              s.first_iterations, recentre=True)
+            r = self.ik.residual(q, {**targets, "previous": q}, with_jacobian=False)
+            if r @ r < best_cost:
+                best, best_cost = q, r @ r
+        if best is None:
+            raise UserError(f"{robot.spec.name}: no posture within the angle limits found "
+                            f"that clears the capsule model at the first frame (nearest "
+                            f"attempt {worst * 1e3:.1f} mm inside)")
+        return best
+
+    def _clear(self, q: np.ndarray) -> np.ndarray:
+        """``q`` moved (least change, steps of at most ``trust_region``) until every capsule
+        pair is clear; ``q`` unchanged if it is already."""
+        robot, s = self.robot, self.settings
+        for _ in range(s.first_iterations):
+            if self.deficit(q) <= 0.0:
+                break
+            lower = np.maximum(robot.position_lower, q - s.trust_region)
+            upper = np.minimum(robot.position_upper, q + s.trust_region)
+            q, _, _ = qp.nearest_point(q, Rows(None, lower, upper, []), [
+                ("collision", self._collision_rows(q, lower, upper), COLLISION_WEIGHT)])
+        return q
+
+
+def feasible_settings(ik_settings, feasible: FeasibleSettings):
+    """The IK weights of the feasible mode: the raw IK's, plus the hand position."""
+    return replace(ik_settings, hand_position=feasible.hand_position, guide=feasible.guide)
