@@ -18,21 +18,22 @@ from splinemotion import bspline
 from splinemotion.bvh import DEFAULT_CLIP, load_clip
 from splinemotion.errors import UserError
 from splinemotion.result import Result, atomic_write_json, atomic_write_text
-from splinemotion.retarget import RetargetedMotion, retarget
+from splinemotion.retarget import MODES, RetargetedMotion, retarget
 from splinemotion.robot import ROBOTS, load_robot
-from splinemotion.verify import Tolerances, verify
+from splinemotion.verify import Tolerances, fidelity_table, verify
 
 
 def cmd_retarget(args: argparse.Namespace) -> int:
     motion = load_clip(args.bvh, args.start, args.duration, args.keep_first_frame)
     robot = load_robot(args.robot, joints=args.joints)
     started = time.perf_counter()
-    result = retarget(motion, robot)
+    result = retarget(motion, robot, mode=args.mode)
     elapsed = time.perf_counter() - started
     result.save(args.output)
     stats = result.stats
     print(f"retargeted {motion.n_frames} frames of {motion.path} to {robot.spec.name} "
-          f"({robot.n_joints} joints) in {elapsed:.2f} s -> {args.output}")
+          f"({robot.n_joints} joints, {args.mode} reference) in {elapsed:.2f} s "
+          f"({stats['frame_ms_median']:.2f} ms per frame, median) -> {args.output}")
     print(f"continuity: largest joint step {stats['max_joint_step']:.3f} rad/frame, "
           f"performer's largest step {stats['max_human_step']:.3f} rad/frame; arm direction "
           f"error {stats['arm_direction_error_rms_deg']:.2f} deg RMS")
@@ -50,8 +51,7 @@ def cmd_decompose(args: argparse.Namespace) -> int:
                                    method=args.method, joint_names=motion.joint_names)
     spline = bspline.DECOMPOSITIONS[args.method](motion.times, motion.angles, rate)
     elapsed = time.perf_counter() - started
-    result = Result.from_robot(robot, spline, motion.times, motion.angles, motion.hand_frames,
-                               motion.hand_positions)
+    result = Result.of_motion(robot, spline, motion)
     output = Path(args.output)
     error = bspline.tracking_error(spline, motion.times, motion.angles)
     report = {
@@ -95,7 +95,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
         robot = load_robot(args.robot, velocity_scale=args.velocity_scale,
                            torque_scale=args.torque_scale)
         motion = retarget(load_clip(args.input, args.start, args.duration,
-                                    args.keep_first_frame), robot)
+                                    args.keep_first_frame), robot, mode=args.mode)
     settings = StreamSettings(rate=args.rate, drive_rate=args.drive_rate, limiter=args.limiter,
                               decomposition=args.decomposition,
                               velocity_check=args.velocity_check)
@@ -118,8 +118,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
         write(sys.stdout)
     else:
         atomic_write_text(args.commands, write)
-    result = Result.from_robot(robot, stream.spline, motion.times, motion.angles,
-                               motion.hand_frames, motion.hand_positions, collision)
+    result = Result.of_motion(robot, stream.spline, motion, collision)
     result.save(args.result)
     report = stream.report()
     atomic_write_json(Path(args.result).with_name("stream_report.json"), report)
@@ -176,6 +175,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     print(f"{args.result}: {result.robot}, {len(result.joint_names)} joints, "
           f"{result.spline.start_time:.3f}..{result.spline.end_time:.3f} s")
     print(check.table())
+    print(fidelity_table(result))
     return 0 if check.passed else 1
 
 
@@ -186,8 +186,8 @@ def parser() -> argparse.ArgumentParser:
                     "that respect joint angle, velocity, torque and self-collision limits.")
     commands = main.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    sub = commands.add_parser("retarget", help="BVH clip -> raw joint angles Theta(n) "
-                              "(motion.npz)")
+    sub = commands.add_parser("retarget", help="BVH clip -> reference joint angles "
+                              "(motion.npz): feasible (within the limits) or raw Theta(n)")
     sub.add_argument("bvh", nargs="?", help=f"BVH file (default: the bundled {DEFAULT_CLIP})")
     sub.add_argument("--robot", default="talos", help="one of " + ", ".join(sorted(ROBOTS)))
     sub.add_argument("--joints", nargs="+", help="controlled joints (default: upper body)")
@@ -195,6 +195,7 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--duration", type=float, help="excerpt length (s; default: to the end)")
     sub.add_argument("--keep-first-frame", action="store_true",
                      help="keep a leading reference pose (CMU clips start with one)")
+    add_mode_argument(sub)
     sub.add_argument("-o", "--output", default="out/motion.npz")
     sub.set_defaults(run=cmd_retarget)
 
@@ -229,6 +230,7 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--start", type=float, default=0.0, help="BVH excerpt start (s)")
     sub.add_argument("--duration", type=float, help="BVH excerpt length (s)")
     sub.add_argument("--keep-first-frame", action="store_true")
+    add_mode_argument(sub)
     stream_defaults = _stream_defaults()
     sub.add_argument("--limiter", default=stream_defaults.limiter,
                      choices=["paper", "eq19", "joint"],
@@ -295,6 +297,13 @@ def parser() -> argparse.ArgumentParser:
                      help=f"ratio to the limit (default {defaults.torque:g})")
     sub.set_defaults(run=cmd_verify)
     return main
+
+
+def add_mode_argument(sub: argparse.ArgumentParser) -> None:
+    sub.add_argument("--mode", default="feasible", choices=MODES,
+                     help="feasible: per frame the posture nearest the performer's within the "
+                     "angle limits and the capsule model (default); raw: the paper's Theta(n), "
+                     "outside the robot's range where the performer is")
 
 
 def _stream_defaults():

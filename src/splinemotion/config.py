@@ -9,6 +9,9 @@ the config file's folder. The layout::
       start: 0.0                      # excerpt (s)
       duration: null
       keep_first_frame: false
+    retarget:                         # how the reference is made from a BVH clip
+      mode: feasible                  # feasible (within the limits) | raw (the paper's Theta)
+      hand_position: 10.0             # ... and the other FeasibleSettings fields
     joints: null                      # controlled joints (default: the upper body)
     limits:
       velocity_scale: 1.0
@@ -38,10 +41,12 @@ import yaml
 
 from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
+from splinemotion.feasible import FeasibleSettings
 from splinemotion.filtering import FilterSettings
 from splinemotion.hierarchy import HierarchySettings
 from splinemotion.optimization import OptimizationSettings
 from splinemotion.realtime import StreamSettings
+from splinemotion.retarget import MODES
 from splinemotion.robot import ROBOTS
 
 APPROACHES = ("filter", "optimization", "stream")
@@ -64,12 +69,20 @@ class LimitSettings:
 
 
 @dataclass
+class RetargetSettings(FeasibleSettings):
+    """``retarget:``: the mode and, for ``feasible``, the FeasibleSettings fields."""
+
+    mode: str = "feasible"
+
+
+@dataclass
 class RunConfig:
     path: str
     robot: str
     motion: MotionSource
     output: str
     joints: list[str] | None = None
+    retarget: RetargetSettings = field(default_factory=RetargetSettings)
     limits: LimitSettings = field(default_factory=LimitSettings)
     collision: str | CollisionModel = "default"
     approach: str = "filter"
@@ -176,11 +189,18 @@ def load_config(path: str | Path) -> RunConfig:
         if getattr(settings, key) not in allowed_values:
             raise UserError(f"{where}: filter.{key} must be one of "
                             f"{', '.join(allowed_values)}, got {getattr(settings, key)!r}")
+    retarget_settings = _fill(RetargetSettings, content.get("retarget"), f"{where}: retarget")
+    if retarget_settings.mode not in MODES:
+        raise UserError(f"{where}: retarget.mode must be one of {', '.join(MODES)}, got "
+                        f"{retarget_settings.mode!r}")
+    if motion.file is not None and "retarget" in content:
+        raise UserError(f"{where}: retarget applies to a BVH motion; motion.file was "
+                        "retargeted already (its mode is recorded in it)")
     optimization = _fill(OptimizationSettings, content.get("optimization"),
                          f"{where}: optimization")
     hierarchy = _fill(HierarchySettings, content.get("hierarchy"), f"{where}: hierarchy")
     stream = _fill(StreamSettings, content.get("stream"), f"{where}: stream")
-    for checked in (optimization, stream):
+    for checked in (retarget_settings, optimization, stream):
         try:
             checked.check()
         except UserError as exc:
@@ -191,5 +211,5 @@ def load_config(path: str | Path) -> RunConfig:
     return RunConfig(str(path), robot, motion, os.path.normpath(base / _check_type(
         f"{where}: output", content["output"], str)),
         None if joints is None else _check_type(f"{where}: joints", joints, list[str]),
-        _fill(LimitSettings, content.get("limits"), f"{where}: limits"), collision, approach,
-        settings, optimization, hierarchy, stream, plots, animation)
+        retarget_settings, _fill(LimitSettings, content.get("limits"), f"{where}: limits"),
+        collision, approach, settings, optimization, hierarchy, stream, plots, animation)

@@ -18,7 +18,11 @@ velocity_limit            (J,)      enforced |velocity| limit (rad/s), after ove
 torque_limit              (J,)      enforced |torque| limit (N m), after overrides/scaling
 armature                  (J,)      actuator inertia I of eq. (6) (kg m^2)
 reference_time            (N,)      times of the retargeted reference samples (s)
-reference_angles          (N, J)    Theta(n), the reference the approach tracked
+reference_angles          (N, J)    the reference the approach tracked: the feasible
+                                    retargeting (default) or the raw Theta(n)
+reference_mode            ()        ``feasible`` or ``raw``: which of the two
+reference_arm_directions  (N, 6, 3) the performer's arm-segment unit vectors in the base
+                                    frame (``retarget.ARM_SEGMENTS`` order), when known
 reference_hand_positions  (N, H, 3) Pos(n) in the base frame (m), when used
 hand_frames               (H,)      robot frames those positions are for, when used
 collision_model           ()        JSON of the check points, capsules and pairs the run
@@ -112,17 +116,30 @@ class Result:
     reference_hand_positions: np.ndarray | None = None
     hand_frames: list[str] | None = None
     collision_model: CollisionModel | None = None
+    reference_mode: str = "raw"
+    reference_arm_directions: np.ndarray | None = None
 
     @classmethod
     def from_robot(cls, robot: Robot, spline: Spline, reference_time: np.ndarray,
                    reference_angles: np.ndarray, hand_frames: list[str] | None = None,
                    reference_hand_positions: np.ndarray | None = None,
-                   collision_model: CollisionModel | None = None) -> Result:
+                   collision_model: CollisionModel | None = None,
+                   reference_mode: str = "raw",
+                   reference_arm_directions: np.ndarray | None = None) -> Result:
         return cls(robot.spec.name, list(robot.joint_names), list(robot.locked_joint_names),
                    robot.locked_joint_values, spline, robot.position_lower,
                    robot.position_upper, robot.velocity_limit, robot.torque_limit,
                    robot.armature, reference_time, reference_angles,
-                   reference_hand_positions, hand_frames, collision_model)
+                   reference_hand_positions, hand_frames, collision_model, reference_mode,
+                   reference_arm_directions)
+
+    @classmethod
+    def of_motion(cls, robot: Robot, spline: Spline, motion,
+                  collision_model: CollisionModel | None = None) -> Result:
+        """The result of ``spline`` tracking a ``retarget.RetargetedMotion``."""
+        return cls.from_robot(robot, spline, motion.times, motion.angles, motion.hand_frames,
+                              motion.hand_positions, collision_model, motion.mode,
+                              motion.arm_directions)
 
     def save(self, path: str | Path) -> None:
         arrays = dict(robot=self.robot, joint_names=np.array(self.joint_names),
@@ -133,7 +150,10 @@ class Result:
                       position_lower=self.position_lower, position_upper=self.position_upper,
                       velocity_limit=self.velocity_limit, torque_limit=self.torque_limit,
                       armature=self.armature, reference_time=self.reference_time,
-                      reference_angles=self.reference_angles)
+                      reference_angles=self.reference_angles,
+                      reference_mode=self.reference_mode)
+        if self.reference_arm_directions is not None:
+            arrays["reference_arm_directions"] = self.reference_arm_directions
         if self.reference_hand_positions is not None:
             arrays["reference_hand_positions"] = self.reference_hand_positions
             arrays["hand_frames"] = np.array(self.hand_frames)
@@ -157,6 +177,14 @@ class Result:
         if not float(d["knot_period"]) > 0:
             raise UserError(f"{path}: knot_period must be > 0")
         hands = d.get("reference_hand_positions")
+        mode = str(d.get("reference_mode", "raw"))
+        if mode not in ("feasible", "raw"):
+            raise UserError(f"{path}: reference_mode {mode!r} unknown; allowed: feasible, raw")
+        directions = d.get("reference_arm_directions")
+        n = len(d["reference_time"])
+        if directions is not None and directions.shape != (n, 6, 3):
+            raise UserError(f"{path}: reference_arm_directions has shape {directions.shape}, "
+                            f"expected ({n}, 6, 3)")
         collision = None
         if "collision_model" in d:
             try:
@@ -170,4 +198,5 @@ class Result:
                    d["position_lower"], d["position_upper"], d["velocity_limit"],
                    d["torque_limit"], d["armature"], d["reference_time"],
                    d["reference_angles"], hands,
-                   None if hands is None else [str(n) for n in d["hand_frames"]], collision)
+                   None if hands is None else [str(n) for n in d["hand_frames"]], collision,
+                   mode, directions)

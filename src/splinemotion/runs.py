@@ -13,7 +13,7 @@ import numpy as np
 
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
-from splinemotion.collision import default_model
+from splinemotion.collision import CollisionModel, default_model
 from splinemotion.config import RunConfig
 from splinemotion.errors import UserError
 from splinemotion.filtering import filter_motion
@@ -22,10 +22,14 @@ from splinemotion.realtime import stream_motion
 from splinemotion.result import Result, atomic_write_json
 from splinemotion.retarget import RetargetedMotion, retarget
 from splinemotion.robot import Robot, load_robot
-from splinemotion.verify import against_clip_only, hand_errors, verify
+from splinemotion.verify import against_clip_only, arm_direction_errors, hand_errors, verify
 
 
-def load_motion(config: RunConfig, robot: Robot) -> RetargetedMotion:
+def load_motion(config: RunConfig, robot: Robot, collision: CollisionModel | None
+                ) -> RetargetedMotion:
+    """The run's reference: a motion.npz as it is, or the BVH clip retargeted in the
+    config's mode (feasible: within the angle limits and ``collision``, default the robot's
+    capsule model)."""
     source = config.motion
     if source.file is not None:
         motion = RetargetedMotion.load(source.file)
@@ -36,7 +40,8 @@ def load_motion(config: RunConfig, robot: Robot) -> RetargetedMotion:
         return motion
     clip = load_clip(None if source.bvh == "bundled" else source.bvh, source.start,
                      source.duration, source.keep_first_frame)
-    return retarget(clip, robot)
+    return retarget(clip, robot, mode=config.retarget.mode, collision=collision,
+                    feasible=config.retarget)
 
 
 def run(config: RunConfig, echo=print) -> tuple[int, dict]:
@@ -46,13 +51,14 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
                        config.limits.velocity_scale, config.limits.torque_scale)
     echo(f"[1/4] {robot.spec.name}: {robot.n_joints} joints, torque x "
          f"{config.limits.torque_scale:g}, velocity x {config.limits.velocity_scale:g}")
-    motion = load_motion(config, robot)
-    retarget_s = time.perf_counter() - started
-    echo(f"[2/4] motion: {len(motion.times)} samples over {motion.times[-1]:.2f} s")
     collision = {"default": lambda: default_model(robot.spec.name),
                  "none": lambda: None}.get(config.collision, lambda: config.collision)()
     if collision is not None:
         collision.check_frames(robot)
+    motion = load_motion(config, robot, collision)
+    retarget_s = time.perf_counter() - started
+    echo(f"[2/4] motion: {len(motion.times)} samples over {motion.times[-1]:.2f} s, "
+         f"{motion.mode} reference")
     tick = time.perf_counter()
     if config.approach == "filter":
         spline, approach_report = filter_motion(motion.times, motion.angles, robot, collision,
@@ -103,8 +109,7 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
         holds, timings = approach_report.holds, approach_report.timings
     approach_s = time.perf_counter() - tick
     echo(f"[3/4] {config.approach}: {summary}, {approach_s:.2f} s")
-    result = Result.from_robot(robot, spline, motion.times, motion.angles, motion.hand_frames,
-                               motion.hand_positions, collision)
+    result = Result.of_motion(robot, spline, motion, collision)
     check = verify(result, 1000.0)
     error = bspline.tracking_error(spline, motion.times, motion.angles)
     output = Path(config.output)
@@ -120,7 +125,9 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
                            "per_joint_rms": dict(zip(robot.joint_names,
                                                      np.sqrt((error**2).mean(0)).tolist())),
                            **against_clip_only(result)},
+        "reference": {"mode": motion.mode, **motion.stats},
         "hand_error_m": hand_errors(result),
+        "arm_direction_error_deg": arm_direction_errors(result),
         "timings": {"retarget_s": retarget_s, "approach_s": approach_s,
                     **{f"{config.approach}_{k}": v for k, v in timings.items()},
                     "total_s": time.perf_counter() - started},
@@ -149,6 +156,12 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
          + f"the fit clipped to the angle limits {tracking['clip_only_rms']:.4f}"
          + (f", which collides in {100 * tracking['clip_only_in_collision']:.0f} % of the "
             "clip" if "clip_only_in_collision" in tracking else ""))
+    hands, arms = report["hand_error_m"], report["arm_direction_error_deg"]
+    if hands:
+        rms = ", ".join(f"{100 * e['rms']:.1f}" for e in hands.values())
+        echo(f"      against the performer: hands {rms} cm RMS"
+             + (f", arm directions {max(e['rms'] for e in arms.values()):.1f} deg RMS at "
+                "worst" if arms else ""))
     if failures:
         echo(f"limits NOT met ({len(failures)}), worst first:")
         for line in failures[:10]:

@@ -215,24 +215,62 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
 
 # --- self-collision on the URDF's collision meshes -------------------------------------------
 
-def hand_errors(result: Result) -> dict[str, dict[str, float]]:
-    """Per hand frame, RMS and largest distance (m) between the hand along the curve and the
-    reference hand positions Pos(n) of objective (13); empty when the result has none."""
-    if result.reference_hand_positions is None or not result.hand_frames:
-        return {}
+def _frame_positions(result: Result, frames: list[str]) -> np.ndarray:
+    """World positions (M, F, 3) of robot ``frames`` along the curve at the reference times
+    it covers (the first M), by Pinocchio's forward kinematics."""
     robot = robot_of(result)
     model, data = robot.model, robot.data
-    frames = [model.getFrameId(name) for name in result.hand_frames]
+    ids = [robot.frame_id(name) for name in frames]
     inside = result.reference_time <= result.spline.end_time + 1e-9
-    positions = []
-    for q in result.spline.evaluate(result.reference_time[inside]):
+    out = np.empty((int(inside.sum()), len(ids), 3))
+    for n, q in enumerate(result.spline.evaluate(result.reference_time[inside])):
         pin.framesForwardKinematics(model, data, q)
-        positions.append([data.oMf[f].translation.copy() for f in frames])
-    distance = np.linalg.norm(np.array(positions)
-                              - result.reference_hand_positions[inside], axis=2)
+        out[n] = [data.oMf[f].translation for f in ids]
+    return out
+
+
+def hand_errors(result: Result) -> dict[str, dict[str, float]]:
+    """Per hand frame, RMS and largest distance (m) between the hand along the curve and the
+    reference hand positions Pos(n) (the performer's, scaled; objective (13)); empty when the
+    result has none."""
+    if result.reference_hand_positions is None or not result.hand_frames:
+        return {}
+    positions = _frame_positions(result, result.hand_frames)
+    distance = np.linalg.norm(positions
+                              - result.reference_hand_positions[:len(positions)], axis=2)
     return {name: {"rms": float(np.sqrt((distance[:, h] ** 2).mean())),
                    "max": float(distance[:, h].max())}
             for h, name in enumerate(result.hand_frames)}
+
+
+def arm_direction_errors(result: Result) -> dict[str, dict[str, float]]:
+    """Per arm segment (``retarget.ARM_SEGMENTS``), RMS and largest angle (deg) between the
+    robot's segment along the curve and the performer's; empty when the result does not
+    record the performer's directions."""
+    if result.reference_arm_directions is None:
+        return {}
+    arms = robot_of(result).spec.arms
+    frames = [f for arm in arms for f in (arm.shoulder, arm.elbow, arm.wrist, arm.hand)]
+    points = _frame_positions(result, frames).reshape(-1, len(arms), 4, 3)
+    segment = np.diff(points, axis=2).reshape(len(points), -1, 3)  # (M, 6, 3)
+    segment /= np.maximum(np.linalg.norm(segment, axis=2, keepdims=True), 1e-12)
+    cos = np.einsum("msi,msi->ms", segment, result.reference_arm_directions[:len(points)])
+    angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    names = [f"{arm.side}_{s}" for arm in arms for s in ("upper_arm", "forearm", "hand")]
+    return {name: {"rms": float(np.sqrt((angle[:, k] ** 2).mean())),
+                   "max": float(angle[:, k].max())} for k, name in enumerate(names)}
+
+
+def fidelity_table(result: Result) -> str:
+    """How close the curve stays to the performer: hands (cm) and arm directions (deg)."""
+    lines = [f"reference: {result.reference_mode} retargeting"]
+    for name, e in hand_errors(result).items():
+        lines.append(f"  hand {name:<34} {100 * e['rms']:6.1f} cm RMS {100 * e['max']:6.1f} "
+                     "cm max (from the performer's, scaled)")
+    for name, e in arm_direction_errors(result).items():
+        lines.append(f"  arm direction {name:<25} {e['rms']:6.1f} deg RMS {e['max']:6.1f} "
+                     "deg max")
+    return "\n".join(lines)
 
 
 def clip_only_fit(times: np.ndarray, angles: np.ndarray, lower: np.ndarray,
