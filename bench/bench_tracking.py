@@ -1,6 +1,19 @@
-"""How close can any curve within the angle and velocity limits track a clip? A lower bound.
+"""How close to the dancer do the approaches stay, with the raw and the feasible reference?
 
-    python bench/bench_tracking.py [--clips DIR] [--robot talos] [--rates 20 40 80]
+    python bench/bench_tracking.py [--clips DIR] [--robots talos romeo g1] [--torque 1 0.5]
+        [--approaches filter stream optimization] [--modes raw feasible] [--meshes]
+    python bench/bench_tracking.py bound [--clips DIR] [--robot talos] [--rates 20 40 80]
+        [--collision]
+
+The default table (issue 16): for every clip, robot, torque scale and reference mode, the
+reference's own retargeting time (ms per frame, median) and, per approach run through
+``splinemotion run``'s code with its defaults, the worst hand RMS (cm, from the performer's
+scaled hand positions), the worst arm-direction RMS (deg, against the performer's segment
+directions), the joint RMS against the reference the approach tracked, the time, and whether
+the 1 kHz re-check (``--meshes``: and the collision meshes) passes. Then, per approach and
+mode, the largest hand RMS over the grid and how many runs passed.
+
+``bound``: how close can any curve within the angle and velocity limits track a clip?
 
 Issue 3 asks the optimization to track within 1.3x the RMS angle error of the fit that only
 clips to the angle limits. Without torque and collision the problem separates per joint and
@@ -18,7 +31,10 @@ staying clear of the robot's own body costs the tracking on that clip.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
+import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
@@ -27,10 +43,12 @@ import numpy as np
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
+from splinemotion.config import LimitSettings, MotionSource, RunConfig
 from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
+from splinemotion.runs import run
 from splinemotion.verify import clip_only_fit, sample_times, verify
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,14 +82,63 @@ def lower_bound(robot, times, angles, rate: float) -> float:
     return float(np.sqrt(squared / angles.size))
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
-    parser.add_argument("--robot", default="talos")
-    parser.add_argument("--rates", type=float, nargs="+", default=[20.0, 40.0, 80.0])
-    parser.add_argument("--collision", action="store_true",
-                        help="also optimize within angle, velocity and collision (no torque)")
-    args = parser.parse_args()
+def reference_table(args: argparse.Namespace) -> None:
+    """The issue-16 table (see module)."""
+    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
+          f"verify {'with meshes' if args.meshes else 'at 1 kHz'}")
+    print("| clip | robot | torque | reference | retarget ms/frame | "
+          + " | ".join(f"{a}: hand cm / arm deg / joint rad / s / check" for a in args.approaches)
+          + " |")
+    print("|---|---|---|---|---|" + "---|" * len(args.approaches))
+    worst: dict[tuple[str, str], list[float]] = {}
+    passed: dict[tuple[str, str], list[bool]] = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for path in sorted(Path(args.clips).glob("*.bvh")):
+            for robot_name in args.robots:
+                for scale in args.torque:
+                    robot = load_robot(robot_name, torque_scale=scale)
+                    clip = load_clip(str(path))
+                    for mode in args.modes:
+                        motion = retarget(clip, robot, mode=mode)
+                        motion_file = Path(folder) / "motion.npz"
+                        motion.save(motion_file)
+                        cells = []
+                        for approach in args.approaches:
+                            config = RunConfig(str(path), robot_name, MotionSource(
+                                file=str(motion_file)), str(Path(folder) / approach),
+                                approach=approach, limits=LimitSettings(torque_scale=scale),
+                                plots=False, animation=False)
+                            if approach == "stream":
+                                config.stream.collision = True
+                            tick = time.perf_counter()
+                            code, report = run(config, echo=lambda *_: None)
+                            elapsed = time.perf_counter() - tick
+                            ok = code == 0
+                            if args.meshes and ok:
+                                result = Result.load(Path(config.output) / "trajectory.npz")
+                                ok = verify(result, 1000.0, meshes=True).passed
+                            hand = max(e["rms"] for e in report["hand_error_m"].values())
+                            arm = max(e["rms"] for e in
+                                      report["arm_direction_error_deg"].values())
+                            worst.setdefault((approach, mode), []).append(hand)
+                            passed.setdefault((approach, mode), []).append(ok)
+                            cells.append(f"{100 * hand:.1f} / {arm:.1f} / "
+                                         f"{report['tracking_error']['rms']:.3f} / "
+                                         f"{elapsed:.1f} / {'PASS' if ok else 'FAIL'}")
+                        print(f"| {path.stem} | {robot_name} | {scale:g} | {mode} | "
+                              f"{motion.stats['frame_ms_median']:.2f} | "
+                              + " | ".join(cells) + " |", flush=True)
+    print()
+    print("| approach | reference | worst hand RMS cm over the grid | median | runs passed |")
+    print("|---|---|---|---|---|")
+    for (approach, mode), hands in worst.items():
+        print(f"| {approach} | {mode} | {100 * max(hands):.1f} | "
+              f"{100 * float(np.median(hands)):.1f} | "
+              f"{sum(passed[approach, mode])}/{len(hands)} |")
+
+
+def bound_table(args: argparse.Namespace) -> None:
+    """How close can any curve within the angle and velocity limits track a clip?"""
     robot = load_robot(args.robot)
     print(f"{args.robot}, {robot.n_joints} joints; {platform.processor() or platform.machine()}")
     model = default_model(args.robot) if args.collision else None
@@ -82,7 +149,7 @@ def main() -> None:
           + " |")
     print("|---|---|" + "---|" * (len(args.rates) + len(extra)))
     for path in sorted(Path(args.clips).glob("*.bvh")):
-        motion = retarget(load_clip(str(path)), robot)
+        motion = retarget(load_clip(str(path)), robot, mode="raw")
         fit = clip_only_fit(motion.times, motion.angles, robot.position_lower,
                             robot.position_upper, 20.0)
         reference = bspline.rms_error(fit, motion.times, motion.angles)
@@ -98,6 +165,27 @@ def main() -> None:
             cells += [f"{error:.4f} ({error / reference:.3f})"
                       + ("" if report.success else f" {report.status}"), f"{clear:.4f}"]
         print(f"| {path.stem} | {reference:.4f} | " + " | ".join(cells) + " |", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
+    parser.add_argument("--robots", nargs="+", default=["talos", "romeo", "g1"])
+    parser.add_argument("--torque", type=float, nargs="+", default=[1.0, 0.5])
+    parser.add_argument("--approaches", nargs="+", default=["filter", "stream", "optimization"])
+    parser.add_argument("--modes", nargs="+", default=["raw", "feasible"])
+    parser.add_argument("--meshes", action="store_true")
+    parser.set_defaults(table=reference_table)
+    commands = parser.add_subparsers()
+    bound = commands.add_parser("bound", help="the angle+velocity lower bound (raw reference)")
+    bound.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
+    bound.add_argument("--robot", default="talos")
+    bound.add_argument("--rates", type=float, nargs="+", default=[20.0, 40.0, 80.0])
+    bound.add_argument("--collision", action="store_true",
+                       help="also optimize within angle, velocity and collision (no torque)")
+    bound.set_defaults(table=bound_table)
+    args = parser.parse_args()
+    args.table(args)
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ import pytest
 
 from splinemotion.bvh import bundled_clip
 from splinemotion.result import Result
+from splinemotion.robot import load_robot
 
 
 def run(*args, cwd=None):
@@ -26,9 +27,10 @@ def test_help():
 
 def test_retarget_decompose_verify_pipeline(tmp_path):
     motion, trajectory = tmp_path / "motion.npz", tmp_path / "trajectory.npz"
-    out = run("retarget", "--robot", "talos", "--duration", "1.5", "-o", motion)
+    out = run("retarget", "--robot", "talos", "--duration", "1.5", "--mode", "raw",
+              "-o", motion)
     assert out.returncode == 0, out.stderr
-    assert "retargeted 181 frames" in out.stdout
+    assert "retargeted 181 frames" in out.stdout and "raw reference" in out.stdout
     out = run("decompose", motion, "--rate", "20", "-o", trajectory)
     assert out.returncode == 0, out.stderr
     report = json.loads((tmp_path / "report.json").read_text())
@@ -43,6 +45,29 @@ def test_retarget_decompose_verify_pipeline(tmp_path):
     assert out.returncode == 1, out.stderr
     assert "FAIL" in out.stdout and "arm_left_2_joint: angle" in out.stdout
     assert "1501 samples at 1000 Hz" in out.stdout
+    assert "reference: raw retargeting" in out.stdout
+
+
+def test_feasible_retarget_is_the_default_and_verify_reports_the_performer(tmp_path):
+    motion, trajectory = tmp_path / "motion.npz", tmp_path / "trajectory.npz"
+    out = run("retarget", "--robot", "talos", "--duration", "1", "-o", motion)
+    assert out.returncode == 0, out.stderr
+    assert "feasible reference" in out.stdout
+    saved = np.load(motion)
+    assert str(saved["mode"]) == "feasible" and saved["arm_directions"].shape == (121, 6, 3)
+    r = load_robot("talos")
+    angles = saved["angles"]
+    assert (angles >= r.position_lower).all() and (angles <= r.position_upper).all()
+    assert run("decompose", motion, "-o", trajectory).returncode == 0
+    out = run("verify", trajectory)
+    assert "reference: feasible retargeting" in out.stdout
+    # one line per hand and per arm segment, with the numbers the report has
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["approach"] == "decomposition"
+    lines = [line for line in out.stdout.splitlines() if "arm direction" in line]
+    assert len(lines) == 6 and all("deg RMS" in line for line in lines)
+    assert sum("cm RMS" in line for line in out.stdout.splitlines()) == 2
+    assert run("retarget", "--mode", "nonsense", "-o", motion).returncode == 2
 
 
 def test_auto_rate_meets_threshold(tmp_path):
