@@ -36,6 +36,7 @@ def robot(name: str):
 
 
 @cache
-def excerpt_motion(robot_name: str, duration: float = 2.0):
-    """The first ``duration`` seconds of the bundled clip, retargeted."""
-    return retarget(load_clip(None, 0.0, duration), robot(robot_name))
+def excerpt_motion(robot_name: str, duration: float = 2.0, mode: str = "raw"):
+    """The first ``duration`` seconds of the bundled clip, retargeted (by default the raw
+    Theta(n), outside the robot's limits: what the approaches' limits are tested on)."""
+    return retarget(load_clip(None, 0.0, duration), robot(robot_name), mode=mode)

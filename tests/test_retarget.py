@@ -1,4 +1,5 @@
-"""Retargeting: fidelity to the performer, continuity, no clipping, hand positions."""
+"""Retargeting, raw mode (the paper's Theta(n)): fidelity to the performer, continuity, no
+clipping, hand positions. The feasible mode: test_feasible.py."""
 
 import numpy as np
 import pinocchio as pin
@@ -109,7 +110,7 @@ def test_every_clip_is_continuous(clip, name):
     """
     motion = load_clip(str(clip_path(clip)))
     settings = IkSettings()
-    result = retarget(motion, robot(name), settings)
+    result = retarget(motion, robot(name), settings, mode="raw")
     steps = np.abs(np.diff(result.angles, axis=0)).max(axis=1)
     human = human_features(motion)
     assert steps.max() <= result.stats["max_human_step"] + 1e-12

@@ -1,0 +1,160 @@
+"""Feasible retargeting: within the angle limits and the capsule model at every frame, as
+continuous as the performer, and nearer the performer's hands than the clipped raw IK."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from conftest import CLIPS, clip_path, excerpt_motion, robot
+from splinemotion import bspline
+from splinemotion.bvh import load_clip
+from splinemotion.collision import Evaluator, default_model
+from splinemotion.errors import UserError
+from splinemotion.feasible import FeasibleIk, FeasibleSettings, _BroadPhase
+from splinemotion.realtime import StreamSettings, stream_motion
+from splinemotion.result import Result
+from splinemotion.retarget import (
+    IkSettings,
+    _frame_targets,
+    _Ik,
+    human_features,
+    human_steps,
+    retarget,
+)
+from splinemotion.robot import ROBOTS
+from splinemotion.verify import arm_direction_errors, verify
+
+ROBOT_NAMES = sorted(ROBOTS)
+
+
+def shoulder_to_wrist(r, q, arm):
+    """The robot's shoulder-to-wrist vector at posture q, by Pinocchio's kinematics."""
+    pin.framesForwardKinematics(r.model, r.data, q)
+    return (r.data.oMf[r.frame_id(arm.wrist)].translation
+            - r.data.oMf[r.frame_id(arm.shoulder)].translation)
+
+
+@pytest.mark.parametrize("name", ROBOT_NAMES)
+@pytest.mark.parametrize("clip", CLIPS)
+def test_every_frame_is_within_the_limits_and_as_continuous_as_the_performer(clip, name):
+    """Acceptance: angle limits and capsule clearance (every pair, measured in full) hold at
+    every frame; the largest joint step is within the performer's largest step."""
+    r = robot(name)
+    motion = load_clip(str(clip_path(clip)))
+    result = retarget(motion, r)
+    assert result.mode == "feasible"
+    q = result.angles
+    assert np.all(np.isfinite(q))
+    assert (q >= r.position_lower).all() and (q <= r.position_upper).all()
+    clearance = Evaluator(r, default_model(name)).clearances(q)
+    assert clearance.min() >= 0.0, clearance.min()
+    steps = np.abs(np.diff(q, axis=0)).max(axis=1)
+    assert steps.max() <= human_steps(human_features(motion)).max() + 1e-12
+
+
+def test_a_posture_outside_the_limits_gets_a_nearer_hand_than_the_clipped_raw_one():
+    """Where the raw IK leaves the range (Talos' left shoulder cannot adduct), the feasible
+    posture's shoulder-to-wrist vector is nearer the performer's (scaled) than that of the
+    raw posture clipped to the limits, in RMS and at most of those frames (measured: left
+    2.2 against 16.6 cm, every frame; right 7.2 against 10.3 cm, 82 % of the frames, the
+    feasible arm also clear of the body)."""
+    r = robot("talos")
+    raw, feasible = excerpt_motion("talos"), excerpt_motion("talos", mode="feasible")
+    human = human_features(load_clip(None, 0.0, 2.0))
+    ik = _Ik(r, IkSettings())
+    beyond = (raw.angles < r.position_lower - 0.05) | (raw.angles > r.position_upper + 0.05)
+    clipped = np.clip(raw.angles, r.position_lower, r.position_upper)
+    for arm in r.spec.arms:
+        joints = [j for j, n in enumerate(r.joint_names) if f"_{arm.side}_" in n]
+        outside = np.flatnonzero(beyond[:, joints].any(axis=1))  # this arm out of range
+        assert len(outside) > 20
+        scale = ik.arm_scale(arm.side, human)
+        goal = scale * human.shoulder_to_wrist[arm.side]
+        err_feasible = np.array([np.linalg.norm(shoulder_to_wrist(r, feasible.angles[i], arm)
+                                                - goal[i]) for i in outside])
+        err_clipped = np.array([np.linalg.norm(shoulder_to_wrist(r, clipped[i], arm)
+                                               - goal[i]) for i in outside])
+        assert np.sqrt((err_feasible**2).mean()) < np.sqrt((err_clipped**2).mean())
+        assert (err_feasible < err_clipped).mean() > 0.75, arm.side
+
+
+def test_first_frame_inside_the_body_is_moved_out():
+    """A start posture whose arm is inside the torso is pushed out of the capsule model."""
+    r = robot("talos")
+    model = default_model("talos")
+    evaluator = Evaluator(r, model)
+    rng = np.random.default_rng(1)
+    postures = rng.uniform(r.position_lower, r.position_upper, (400, r.n_joints))
+    inside = postures[evaluator.clearances(postures).min(axis=1) < -0.02][0]
+    ik = _Ik(r, IkSettings(hand_position=10.0))
+    human = human_features(load_clip(None, 0.0, 0.5))
+    solver = FeasibleIk(ik, model, FeasibleSettings())
+    q = solver.first(_frame_targets(ik, human, 0, inside), [inside])
+    assert evaluator.clearances(q).min() >= 0.0
+    assert (q >= r.position_lower).all() and (q <= r.position_upper).all()
+
+
+@pytest.mark.parametrize("name", ROBOT_NAMES)
+def test_broad_phase_never_misses_a_near_pair(name):
+    """Oracle: the full evaluation of every pair. Along a random walk the candidates always
+    hold every pair nearer than the activation distance (and those a step could bring
+    there)."""
+    r = robot(name)
+    evaluator = Evaluator(r, default_model(name))
+    broad = _BroadPhase(evaluator, 0.05)
+    rng = np.random.default_rng(2)
+    q = np.clip(np.zeros(r.n_joints), r.position_lower, r.position_upper)
+    reach = np.full(r.n_joints, 0.03)
+    for _ in range(200):
+        q = np.clip(q + rng.normal(0, 0.01, r.n_joints), r.position_lower, r.position_upper)
+        truth = np.flatnonzero(evaluator.clearances(q)[0] < 0.05)
+        assert set(truth) <= set(broad.candidates(q))
+        ahead = np.flatnonzero(evaluator.clearances(q)[0] - evaluator.pair_lever @ reach
+                               < 0.05)
+        assert set(ahead) <= set(broad.candidates(q, reach))
+
+
+def test_stream_of_the_feasible_reference_passes_the_verifier():
+    r = robot("talos")
+    motion = excerpt_motion("talos", mode="feasible")
+    model = default_model("talos")
+    stream, _ = stream_motion(r, motion.times, motion.angles,
+                              StreamSettings(collision=True), model)
+    result = Result.of_motion(r, stream.spline, motion, model)
+    check = verify(result, 1000.0)
+    assert check.passed, check.failures()
+    assert result.reference_mode == "feasible"
+
+
+def test_arm_direction_errors_against_closed_forms():
+    """A curve whose recorded performer directions are its own segments: 0 deg; the same
+    directions turned by a known angle about an axis perpendicular to each: that angle."""
+    r = robot("g1")
+    motion = excerpt_motion("g1", 1.0)
+    spline = bspline.decompose_redundant(motion.times, motion.angles, 20.0)
+    result = Result.of_motion(r, spline, motion)
+    times = motion.times[motion.times <= spline.end_time + 1e-9]
+    own = []
+    for q in spline.evaluate(times):
+        pin.framesForwardKinematics(r.model, r.data, q)
+        for arm in r.spec.arms:
+            p = [r.data.oMf[r.frame_id(f)].translation for f in (arm.shoulder, arm.elbow,
+                                                                 arm.wrist, arm.hand)]
+            own += [(b - a) / np.linalg.norm(b - a) for a, b in zip(p, p[1:])]
+    own = np.array(own).reshape(len(times), 6, 3)
+    result.reference_arm_directions = own
+    assert max(e["max"] for e in arm_direction_errors(result).values()) < 1e-5  # (arccos)
+    angle = np.radians(17.0)
+    normal = np.cross(own, [0.0, 0.0, 1.0])
+    normal /= np.linalg.norm(normal, axis=2, keepdims=True)
+    result.reference_arm_directions = np.cos(angle) * own + np.sin(angle) * normal
+    for errors in arm_direction_errors(result).values():
+        assert errors["rms"] == pytest.approx(17.0, abs=1e-6)
+
+
+@pytest.mark.parametrize(("key", "value"), [("margin", -0.01), ("activation", 0.001),
+                                            ("gravity_ratio", 1.5), ("iterations", 0),
+                                            ("trust_region", float("nan"))])
+def test_settings_are_checked(key, value):
+    with pytest.raises(UserError, match=f"retarget.{key}"):
+        FeasibleSettings(**{key: value}).check()
