@@ -38,7 +38,7 @@ from splinemotion.robot import Robot
 
 #: Weights of the soft rows (per squared metre of clearance, per squared relative torque)
 #: against the task's squared residuals: the limits first.
-COLLISION_WEIGHT = 1e10
+COLLISION_WEIGHT = 1e8
 GRAVITY_WEIGHT = 1e6
 
 
@@ -202,9 +202,12 @@ class FeasibleIk:
         for _ in range(iterations):
             if recentre:
                 targets = {**targets, "previous": q}
-            trial = self._solve(q, targets, np.maximum(lower, q - radius),
-                                np.minimum(upper, q + radius))
-            if self.deficit(trial) <= 0.0:
+            try:
+                trial = self._solve(q, targets, np.maximum(lower, q - radius),
+                                    np.minimum(upper, q + radius))
+            except qp.QpError:  # (DAQP cycling on near-duplicate rows): a smaller step
+                trial = None
+            if trial is not None and self.deficit(trial) <= 0.0:
                 if np.abs(trial - q).max() < 1e-6:
                     return trial
                 q = trial
@@ -247,8 +250,11 @@ class FeasibleIk:
                 break
             lower = np.maximum(robot.position_lower, q - s.trust_region)
             upper = np.minimum(robot.position_upper, q + s.trust_region)
-            q, _, _ = qp.nearest_point(q, Rows(None, lower, upper, []), [
-                ("collision", self._collision_rows(q, lower, upper), COLLISION_WEIGHT)])
+            try:
+                q, _, _ = qp.nearest_point(q, Rows(None, lower, upper, []), [
+                    ("collision", self._collision_rows(q, lower, upper), COLLISION_WEIGHT)])
+            except qp.QpError:
+                break  # this start is left (first() tries the others)
         return q
 
 

@@ -116,9 +116,14 @@ def _summary(result: Result):
     axes[1].set_xlabel("RMS angle error to the reference [rad]")
     hands = "; ".join(f"{name} {e['rms'] * 100:.1f} cm RMS" for name, e in
                       check.hand_errors(result).items())
+    arms = check.arm_direction_errors(result)
+    worst_arm = max(arms, key=lambda k: arms[k]["rms"]) if arms else None
     verdict = "every limit holds" if verification.passed else "limits NOT met"
     excess = max(j.angle_excess for j in verification.joints)
-    figure.suptitle(f"{result.robot}: {verdict} (worst angle excess {excess:.2g} rad)"
-                    + (f"\nhand error: {hands}" if hands else ""))
+    figure.suptitle(f"{result.robot}: {verdict} (worst angle excess {excess:.2g} rad), "
+                    f"{result.reference_mode} reference"
+                    + (f"\nagainst the performer: hands {hands}" if hands else "")
+                    + (f"; arm directions {arms[worst_arm]['rms']:.1f} deg RMS at worst "
+                       f"({worst_arm})" if worst_arm else ""))
     figure.tight_layout()
     return figure

@@ -23,6 +23,10 @@ RELAXED = 1e-4
 SOFT, ACTIVE, LOWER = 8, 1, 2  # DAQP's constraint sense bits
 
 
+class QpError(RuntimeError):
+    """DAQP found no solution (its exit flag says why: -1 infeasible, -2 cycling, ...)."""
+
+
 @functools.cache
 def _identity(size: int) -> np.ndarray:
     return np.eye(size)
@@ -54,13 +58,13 @@ def solve(hessian: np.ndarray, linear: np.ndarray, box: Rows,
     else:  # per-row weights need a workspace
         model = daqp.Model()
         if model.setup(*problem)[0] < 0:
-            raise RuntimeError("DAQP could not set up the QP")
+            raise QpError("DAQP could not set up the QP")
         rho = np.concatenate([np.ones(J)] + [np.full(len(rows.lower), 1.0 / weight)
                                              for _, rows, weight in soft])
         model.soft_weights(rho_l=rho, rho_u=rho)
         x, _, flag, info = model.solve()
     if flag <= 0:
-        raise RuntimeError(f"DAQP failed on the QP (exit flag {flag})")
+        raise QpError(f"DAQP failed on the QP (exit flag {flag})")
     x = np.minimum(np.maximum(x, box.lower), box.upper)  # hard, past DAQP's 1e-6 tolerance
     side = np.sign(info["lam"]).astype(np.int8)
     values = A @ x if A is not None and len(A) else np.zeros(0)
