@@ -49,7 +49,7 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|---|")
     ends = []
     for clip in sorted(Path(args.clips).glob("*.bvh")):
-        motion = retarget(load_clip(str(clip)), robot)
+        motion = retarget(load_clip(str(clip)), robot, mode="raw")
         started = time.perf_counter()
         spline, report = filter_motion(motion.times, motion.angles, robot,
                                        model if args.collision else None,

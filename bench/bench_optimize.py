@@ -42,7 +42,7 @@ def motion_of(robot, clips: Path, duration: float):
     """The first ``duration`` seconds of the clips in ORDER, played back to back."""
     times, angles, offset = [], [], 0.0
     for name in ORDER:
-        motion = retarget(load_clip(str(clips / f"{name}.bvh")), robot)
+        motion = retarget(load_clip(str(clips / f"{name}.bvh")), robot, mode="raw")
         keep = motion.times + offset <= duration + 1e-9
         times.append(motion.times[keep] + offset)
         angles.append(motion.angles[keep])

@@ -97,7 +97,8 @@ def main() -> None:
     if model is not None:
         limiters.append(("joint", model, True))
     clips = sorted(Path(args.clips).glob("*.bvh"))
-    motions = {clip.stem: retarget(load_clip(str(clip)), load_robot("talos")) for clip in clips}
+    motions = {clip.stem: retarget(load_clip(str(clip)), load_robot("talos"), mode="raw")
+               for clip in clips}
     # each (deterministic) stream several times, in rounds over every clip and limiter so the
     # runs of one stream are seconds apart: the machine's noise only adds time (and comes in
     # bursts), so the run with the lowest p99 is reported

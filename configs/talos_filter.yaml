@@ -3,6 +3,10 @@
 robot: talos
 motion:
   bvh: bundled
+retarget:
+  mode: feasible        # the reference within the angle limits and capsule model (default);
+                        # raw: the paper's Theta(n), outside Talos' range where the dancer is
+  hand_position: 10.0   # the scaled hand position's weight against the arm directions' 1
 limits:
   torque_scale: 0.5
 collision: default
