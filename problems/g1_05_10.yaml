@@ -4,6 +4,9 @@ motion:
   bvh: ../../shared/data/mocap/cmu_05_10.bvh
   start: 2.0
   duration: 2.0
+retarget:
+  mode: raw  # the instance as defined (the paper's Theta(n)); with the feasible reference the
+             # stream's joint limiter overshoots torque 1.025 x between its check points
 limits:
   torque_scale: 0.5
 approach: optimization

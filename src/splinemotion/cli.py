@@ -174,8 +174,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
     check = verify(result, args.rate, args.meshes, tolerances)
     print(f"{args.result}: {result.robot}, {len(result.joint_names)} joints, "
           f"{result.spline.start_time:.3f}..{result.spline.end_time:.3f} s")
+    print(fidelity_table(result))  # (the verdict last: the table ends with PASS or FAIL)
     print(check.table())
-    print(fidelity_table(result))
     return 0 if check.passed else 1
 
 
