@@ -1,8 +1,8 @@
 """Feasible retargeting: per frame, the posture nearest the performer's within the robot's limits.
 
 The raw IK of ``retarget`` (the paper's Theta(n)) matches the performer's torso, head, arm
-directions and elbow axis with no regard for the robot's range: on the CMU clips Talos'
-shoulders sit up to 0.7 rad past their limits, and every approach then tracks those angles
+directions and elbow axis with no regard for the robot's range: on CMU 05_01 Talos' arm
+joints sit up to 1.4 rad past their limits, and every approach then tracks those angles
 joint by joint, the shoulder held at its limit while elbow and wrist replay the raw angles and
 point the forearm elsewhere. Here each frame is instead a small sequence of QPs (Gauss-Newton
 on the same weighted residuals plus the scaled shoulder-to-wrist vector, mink-style
@@ -16,11 +16,12 @@ velocity IK) subject to
 - optionally the posture's static gravity torque within ``gravity_ratio`` x the torque limit
   (soft), so the robot could hold every frame of the reference.
 
-Where it holds: at every frame, angle limits exactly and capsule clearance >= 0 exactly (the
-frame's posture is accepted only after a nonlinear re-check of every pair; a failing step is
-shortened towards the previous frame's posture, which passed). The gravity rows are soft and
-checked only at the frames. A frame is solved from the previous frame's posture, so the
-same code runs online (``FeasibleIk.track``), one frame at a time.
+Where it holds: at every frame, angle limits exactly and capsule clearance >= 0 exactly (a
+QP's posture is accepted only after a nonlinear re-check of every pair that could be near;
+a rejected one halves the trust region, and every frame starts from the previous, accepted,
+posture). Between frames nothing is claimed. The gravity rows are soft: not re-checked. A
+frame is solved from the previous frame's posture, so the same code runs online
+(``FeasibleIk.track``), one frame at a time.
 """
 
 from __future__ import annotations
