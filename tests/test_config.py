@@ -84,9 +84,11 @@ def test_run_writes_result_and_report(tmp_path):
 
 
 def test_run_says_when_limits_are_not_met(tmp_path):
-    """30 % of the torque on Talos holding the dancer's arms: the paper's filter cannot meet
-    it everywhere and says which limit, where, with exit code 1."""
+    """30 % of the torque on Talos holding the dancer's raw arm angles: the paper's filter
+    cannot meet it everywhere and says which limit, where, with exit code 1 (on the feasible
+    reference, which the robot can hold, it meets them)."""
     config = write(tmp_path, "robot: talos\nmotion: {bvh: bundled, duration: 1.5}\n"
+                             "retarget: {mode: raw}\n"
                              "limits: {torque_scale: 0.3}\ncollision: none\noutput: out\n"
                              "filter: {mode: paper}\nplots: false\n")
     out = cli("run", config)

@@ -291,7 +291,8 @@ def against_clip_only(result: Result) -> dict[str, float]:
                             1.0 / result.spline.knot_period)
     reference = result.reference_time, result.reference_angles
     out = {"clip_only_rms": bspline.rms_error(clipped, *reference)}
-    if out["clip_only_rms"] > 0:  # (a reference within the limits and the spline's reach)
+    if out["clip_only_rms"] > 1e-9:  # (else the reference is within the limits and the
+        # spline's reach: a ratio to ~0 says nothing)
         out["ratio"] = bspline.rms_error(result.spline, *reference) / out["clip_only_rms"]
     if result.collision_model is not None:
         clear = Evaluator(robot_of(result), result.collision_model).clearances(
