@@ -1,14 +1,16 @@
 """Optimization approach speed on Talos (18 joints), CMU clips of about 5, 10 and 30 s.
 
     python bench/bench_optimize.py [--clips DIR] [--torque-scale 0.5] [--durations 5 10 30]
-                                   [--no-collision]
-    python bench/bench_optimize.py --drake [--durations 5 10 30]
+                                   [--no-collision] [--solvers interior ipopt]
+    python bench/bench_optimize.py --drake [--durations 5 10 30] [--solvers interior]
 
 The 30 s motion is CMU 05_02, 05_05, 05_10 and 05_01 retargeted and played one after the
 other. All four limits, as ``splinemotion run`` solves them: angle, velocity, torque and the
-default capsule model's contacts (``--no-collision``: without the contacts). Prints wall
-time, IPOPT iterations, time in function evaluations (IPOPT's own statistics), re-check
-rounds and the 1 kHz verifier's worst ratios (capsules: the least clearance).
+default capsule model's contacts (``--no-collision``: without the contacts). Each backend
+(``optimization.solver``) side by side on the same motion: wall time, iterations, time in
+function evaluations and (interior point) in linear algebra, re-check rounds, RMS tracking
+error, the 1 kHz verifier's worst ratios (capsules: the least clearance) and the speed-up
+over IPOPT.
 
 With ``--drake`` (pip ``drake``, the bench extra): the kinematic-only problem (objective 12,
 angle bounds, velocity bounds for all t, no torque, no collision) solved by ``optimize`` with
@@ -26,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
-from splinemotion.optimization import OptimizationSettings, optimize
+from splinemotion.optimization import SOLVERS, OptimizationSettings, optimize
 from splinemotion.result import Result
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
@@ -81,10 +84,10 @@ def drake_kinematic(robot, times, angles, control_points: int):
     return wall, result.is_success(), float(np.sqrt(((values - angles) ** 2).mean()))
 
 
-def compare_with_drake(robot, clips: Path, durations) -> None:
+def compare_with_drake(robot, clips: Path, durations, solver: str) -> None:
     print(f"{'motion s':>9}{'ours s':>9}{'status':>18}{'RMS rad':>9}{'Drake s':>9}{'ok':>4}"
           f"{'RMS rad':>9}{'ours/Drake':>11}")
-    settings = OptimizationSettings(torque=False)
+    settings = OptimizationSettings(torque=False, solver=solver)
     for duration in durations:
         times, angles = motion_of(robot, clips, duration)
         started = time.perf_counter()
@@ -95,7 +98,7 @@ def compare_with_drake(robot, clips: Path, durations) -> None:
                                                    spline.control_points.shape[0])
         print(f"{times[-1] - times[0]:>9.2f}{ours:>9.3f}{report.status[:17]:>18}{error:>9.4f}"
               f"{drake_s:>9.3f}{'yes' if ok else 'no':>4}{drake_error:>9.4f}"
-              f"{ours / drake_s:>11.1f}", flush=True)
+              f"{ours / drake_s:>11.2f}", flush=True)
 
 
 def main() -> None:
@@ -103,6 +106,8 @@ def main() -> None:
     parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
     parser.add_argument("--torque-scale", type=float, default=0.5)
     parser.add_argument("--durations", type=float, nargs="+", default=[5.0, 10.0, 30.0])
+    parser.add_argument("--solvers", nargs="+", default=["interior", "ipopt"],
+                        choices=SOLVERS)
     parser.add_argument("--drake", action="store_true",
                         help="the kinematic-only problem, side by side with Drake")
     parser.add_argument("--no-collision", action="store_true",
@@ -111,29 +116,38 @@ def main() -> None:
     robot = load_robot("talos", torque_scale=args.torque_scale)
     if args.drake:
         print(f"machine: {platform.machine()}, 2 cores; python {platform.python_version()}; "
-              "kinematic-only problem (no torque, no collision)")
-        compare_with_drake(robot, Path(args.clips), args.durations)
+              f"kinematic-only problem (no torque, no collision); solver {args.solvers[0]}")
+        compare_with_drake(robot, Path(args.clips), args.durations, args.solvers[0])
         return
     collision = None if args.no_collision else default_model("talos")
     print(f"machine: {platform.machine()}, 2 cores; python {platform.python_version()}; "
           f"torque x {args.torque_scale}; collision {'off' if collision is None else 'on'}; "
           f"settings: {OptimizationSettings()}")
-    print(f"{'motion s':>9}{'wall s':>9}{'rounds':>7}{'iters':>7}{'f-eval s':>10}"
-          f"{'status':>26}{'vel x':>8}{'torque x':>10}{'capsules m':>12}")
+    print(f"{'motion s':>9}{'solver':>9}{'wall s':>8}{'rounds':>7}{'iters':>6}{'f-eval s':>9}"
+          f"{'lin-alg s':>10}{'RMS rad':>9}{'status':>26}{'vel x':>7}{'torque x':>9}"
+          f"{'capsules m':>11}{'vs IPOPT':>9}")
     for duration in args.durations:
         times, angles = motion_of(robot, Path(args.clips), duration)
-        started = time.perf_counter()
-        spline, report = optimize(robot, times, angles, collision=collision)
-        wall = time.perf_counter() - started
-        s = verify(Result.from_robot(robot, spline, times, angles, collision_model=collision),
-                   1000.0).summary()
-        clearance = s.get("min_capsule_clearance")
-        print(f"{times[-1] - times[0]:>9.2f}{wall:>9.1f}{len(report.rounds):>7d}"
-              f"{sum(r['iterations'] for r in report.rounds):>7d}"
-              f"{sum(r['function_evaluations_s'] for r in report.rounds):>10.1f}"
-              f"{report.status[:25]:>26}{s['worst_velocity_ratio']:>8.3f}"
-              f"{s['worst_torque_ratio']:>10.3f}"
-              f"{'-' if clearance is None else f'{clearance:.4f}':>12}", flush=True)
+        walls = {}
+        for solver in args.solvers:
+            started = time.perf_counter()
+            spline, report = optimize(robot, times, angles, OptimizationSettings(
+                solver=solver), collision=collision)
+            wall = walls[solver] = time.perf_counter() - started
+            s = verify(Result.from_robot(robot, spline, times, angles,
+                                         collision_model=collision), 1000.0).summary()
+            clearance = s.get("min_capsule_clearance")
+            speedup = (f"{walls['ipopt'] / wall:.1f}x" if "ipopt" in walls
+                       and solver != "ipopt" else "-")
+            print(f"{times[-1] - times[0]:>9.2f}{solver:>9}{wall:>8.2f}{len(report.rounds):>7d}"
+                  f"{sum(r['iterations'] for r in report.rounds):>6d}"
+                  f"{sum(r['function_evaluations_s'] for r in report.rounds):>9.2f}"
+                  f"{sum(r.get('linear_algebra_s', 0.0) for r in report.rounds):>10.2f}"
+                  f"{bspline.rms_error(spline, times, angles):>9.4f}"
+                  f"{report.status[:25]:>26}{s['worst_velocity_ratio']:>7.3f}"
+                  f"{s['worst_torque_ratio']:>9.3f}"
+                  f"{'-' if clearance is None else f'{clearance:.4f}':>11}{speedup:>9}",
+                  flush=True)
 
 
 if __name__ == "__main__":

@@ -357,3 +357,34 @@ def test_contact_check_takes_the_pairs_nearer_than_the_lookahead():
             gap = np.abs(at[near[:, pair], None] - times[None, :]).min(axis=1)
             assert gap.max() <= spline.knot_period / 8 + 1e-9
     assert len(found[0.02]) > len(found[0.0]) > 0
+
+
+def test_interior_and_ipopt_reach_the_same_optimum():
+    """The same problem (one round: the torque points fixed) solved by both backends to a
+    tight tolerance: the same objective, within the limits at the constraint points."""
+    from splinemotion.trajectory_windows import TrajectoryWindows
+
+    r = load_robot("talos", torque_scale=0.5)
+    motion = excerpt_motion("talos", DURATION)
+    objectives = {}
+    for solver, tight in (("ipopt", dict(tolerance=1e-9, hessian="exact")),
+                          ("interior", dict(interior_tolerance=1e-7))):
+        settings = OptimizationSettings(solver=solver, lazy_rounds=0, **tight)
+        spline, report = optimize(r, motion.times, motion.angles, settings)
+        assert report.rounds[0]["status"] in ("Solve_Succeeded", "solved"), report.status
+        problem = Problem(r, motion.times, motion.angles, settings)
+        nlp = TrajectoryWindows(problem, spline.control_points, None)
+        objectives[solver] = nlp.objective(spline.control_points, False)[0]
+        _, torque = nlp.evaluate(spline.control_points, False).rows
+        assert np.abs(torque.value).max() <= (1 - settings.torque_margin) * (1 + 1e-4)
+    assert objectives["interior"] == pytest.approx(objectives["ipopt"], rel=1e-4)
+
+
+def test_interior_backend_passes_the_verifier():
+    r, motion, spline, report, check = solved(solver="interior")
+    assert report.success, report.status
+    summary = check.summary()
+    assert summary["worst_angle_excess"] <= 1e-6
+    assert summary["worst_velocity_ratio"] <= 1.0 + 1e-6
+    assert summary["worst_torque_ratio"] <= 1.01
+    assert report.rounds[0]["linear_algebra_s"] > 0  # the banded solver ran

@@ -23,7 +23,7 @@ the limits as hard constraints, solved by IPOPT.
 
 from __future__ import annotations
 
-import os
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -32,21 +32,17 @@ import numpy as np
 import pinocchio as pin
 import scipy.sparse
 
-from splinemotion import bspline
+from splinemotion import bspline, interior
 from splinemotion.bspline import Spline
 from splinemotion.collision import CollisionModel, Evaluator
 from splinemotion.dynamics import frame_placements, inverse_dynamics
 from splinemotion.errors import UserError
 from splinemotion.filtering import FilterSettings, filter_motion
 from splinemotion.robot import Robot, mirror_upper_triangle
+from splinemotion.trajectory_windows import TrajectoryWindows
 from splinemotion.verify import sample_times, torques
 
-# MUMPS's BLAS (casadi's OpenBLAS, loaded with the IPOPT plugin at the first solve) spends
-# more in system time than its threads save on these banded KKT systems (2.4 s of 5.9 on a
-# 5 s clip, 2 cores): one thread, unless the user set it
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "solved")
 AUTO_OBJECTIVE_ITERATIONS = 60  # "auto" Hessian: switch to L-BFGS after these
 # L-BFGS pairs IPOPT keeps (its default 6): each costs two KKT backsolves per iteration, half
 # an L-BFGS iteration's time at 10 s of motion; 3 reaches the same optimum on the CMU clips at
@@ -54,6 +50,9 @@ AUTO_OBJECTIVE_ITERATIONS = 60  # "auto" Hessian: switch to L-BFGS after these
 LBFGS_HISTORY = 3
 HESSIANS = ("auto", "objective", "exact", "lbfgs")
 VELOCITY_MODES = ("guaranteed", "knots")
+# "interior": the banded primal-dual interior point (``interior``); "ipopt": IPOPT + MUMPS
+# on the CasADi NLP (the reference)
+SOLVERS = ("interior", "ipopt")
 
 
 @dataclass
@@ -93,9 +92,14 @@ class OptimizationSettings:
     max_iter: int = 500
     tolerance: float = 1e-4  # IPOPT tol: 1e-6 took 5-10x the iterations for < 0.3 % RMS
     print_level: int = 0
+    solver: str = "ipopt"
+    # the interior point's dual residual and complementarity at which it stops
+    interior_tolerance: float = 1e-2
+    progress: bool = False  # one updating line per iteration on stderr
 
     def check(self) -> None:
         for key, value, allowed in (("hessian", self.hessian, HESSIANS),
+                                    ("solver", self.solver, SOLVERS),
                                     ("velocity_mode", self.velocity_mode, VELOCITY_MODES)):
             if value not in allowed:
                 raise UserError(f"optimization.{key} must be one of {', '.join(allowed)}, "
@@ -393,6 +397,14 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     warm = duals = None
     swept = False  # warm is the sweep filter's curve, within every limit
     held = frozen  # rows of control points held in this round
+    if settings.solver == "interior" and evaluator is None and initial is None \
+            and frozen is None:
+        # the interior point keeps every iterate within the rows: it starts from the sweep
+        # filter's curve, within every limit (from the clipped decomposition, far outside
+        # the torque and velocity limits, its relaxed rows crawl)
+        sweep, _ = filter_motion(times, angles, robot, None, FilterSettings(rate=settings.rate))
+        if sweep.control_points.shape == problem.initial.control_points.shape:
+            warm, swept = sweep.control_points, True
     if evaluator is not None:
         # the contacts (pairs nearer than contact_lookahead) of the clip itself and of the
         # sweep filter's curve constrained from the first round, which starts from that
@@ -414,10 +426,12 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         warm = problem.clipped_start()
     for round_ in range(settings.lazy_rounds + 1):
         x, phases, status, elapsed, duals = _solve_round(
-            problem, warm, duals if round_ else None, settings, swept and not round_)
+            problem, warm, duals if round_ else None, settings, swept and not round_,
+            evaluator)
         if status not in GOOD_STATUS and problem.frozen is not held:
             problem.frozen = held  # the local re-solve did not converge: the whole curve
-            x, more_phases, status, more, duals = _solve_round(problem, warm, duals, settings)
+            x, more_phases, status, more, duals = _solve_round(problem, warm, duals, settings,
+                                                               False, evaluator)
             phases, elapsed = phases + more_phases, elapsed + more
         spline = Spline(x, problem.T, problem.start)
         worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance)
@@ -429,7 +443,12 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             "iterations": sum(p["iter_count"] for p in phases), "solve_s": elapsed,
             "function_evaluations_s": float(sum(p.get(f"t_wall_{k}", 0.0) for p in phases
                                                 for k in ("nlp_f", "nlp_g", "nlp_grad_f",
-                                                          "nlp_jac_g", "nlp_hess_l"))),
+                                                          "nlp_jac_g", "nlp_hess_l"))
+                                            + sum(p.get("evaluations_s", 0.0)
+                                                  for p in phases)),
+            "linear_algebra_s": float(sum(p.get("assembly_s", 0.0) + p.get("factor_solve_s",
+                                                                           0.0)
+                                          for p in phases)),
             "torque_points": int(len(problem.torque_times())) if settings.torque else 0,
             "worst_torque_ratio_1kHz": worst,
             "contact_constraints": int(sum(len(t) for t in problem.contacts.values())),
@@ -437,7 +456,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         report.status = status
         report.success = status in GOOD_STATUS
         # out of iterations: one more round from there (warm, with what the check flags)
-        resume = status == "Maximum_Iterations_Exceeded"
+        resume = status in ("Maximum_Iterations_Exceeded", "max_iter")
         if not (report.success or resume) or (report.success and not flagged.size
                                               and not contacts):
             break
@@ -471,6 +490,51 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
 
 
 def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
+                 settings: OptimizationSettings, feasible: bool = False,
+                 evaluator: Evaluator | None = None):
+    """One solve by the chosen backend (``_interior_round`` or ``_ipopt_round``)."""
+    if settings.solver == "interior":
+        return _interior_round(problem, warm, duals, settings, evaluator)
+    return _ipopt_round(problem, warm, duals, settings, feasible)
+
+
+def _interior_round(problem: Problem, warm: np.ndarray, duals: dict | None,
+                    settings: OptimizationSettings, evaluator: Evaluator | None):
+    """One banded interior-point solve from ``warm``; ``duals``: the previous round's
+    multipliers by window key (new windows start centred). Returns as ``_ipopt_round``,
+    the statistics with the time split (evaluations, assembly, factor and solves)."""
+    nlp = TrajectoryWindows(problem, warm, evaluator)
+    keys = nlp.keys()
+    start = None
+    if duals is not None:
+        rows_lower, rows_upper = [], []
+        for group_keys, (low, _) in zip(keys, nlp.row_bounds()):
+            known = [duals["rows"].get(key) for key in group_keys]
+            zero = np.zeros(low.shape[1])
+            rows_lower.append(np.array([k[0] if k is not None else zero for k in known])
+                              .reshape(low.shape))
+            rows_upper.append(np.array([k[1] if k is not None else zero for k in known])
+                              .reshape(low.shape))
+        start = interior.Duals(duals["box"][0], duals["box"][1], rows_lower, rows_upper)
+    result = interior.solve(nlp, warm, interior.InteriorSettings(
+        tolerance=settings.interior_tolerance, max_iter=settings.max_iter), start,
+        _progress_line if settings.progress else None)
+    if settings.progress:
+        print(file=sys.stderr)
+    stats = {"iter_count": result.iterations, "return_status": result.status,
+             **result.timings}
+    out = {"box": (result.duals.box_lower, result.duals.box_upper), "rows": {}}
+    for group_keys, low, high in zip(keys, result.duals.rows_lower, result.duals.rows_upper):
+        out["rows"].update(zip(group_keys, zip(low, high)))
+    return result.x, [stats], result.status, result.timings["total_s"], out
+
+
+def _progress_line(iteration: int, objective: float, relaxed: float, elapsed: float) -> None:
+    print(f"\r  iteration {iteration:4d}  objective {objective:.6g}  worst relaxed row "
+          f"{relaxed:.3g}  {elapsed:6.2f} s", end="", file=sys.stderr, flush=True)
+
+
+def _ipopt_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
                  settings: OptimizationSettings, feasible: bool = False):
     """One IPOPT solve from ``warm`` (with ``hessian: auto``: the objective's Hessian, then
     L-BFGS from where it stopped if it did not converge). Returns the control points, the

@@ -1,0 +1,163 @@
+"""Terms on 4 consecutive control points, and the banded systems they make.
+
+A uniform cubic B-spline's value, velocity and acceleration at any time depend on the 4
+control points of its segment (eq. 1), so every sample of the tracking error, every torque
+point and every contact is a *window*: rows whose Jacobian touches control points
+``first .. first + 3`` only. With the ``K x J`` control points stored time-major (control
+point ``k``'s joints at ``k J .. k J + J - 1``), a sum of windows' ``A' diag(w) A`` is a
+symmetric band matrix of half-bandwidth ``4 J - 1``, factored by LAPACK's banded Cholesky
+(``scipy.linalg.cholesky_banded``) in O(K J^3) instead of a general sparse factorization.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+WIDTH = 4  # control points a window touches
+
+
+@dataclass
+class Windows:
+    """Rows ``value`` (n, r), each window's on control points ``first[i] .. first[i] + 3``,
+    with Jacobian ``jacobian`` (n, r, 4, J) with respect to those 4 control points, or, for
+    rows that each move one joint (r = J, row j on joint j), its coefficients ``per_joint``
+    (n, 4, J); both None when only the values were asked for. ``linear``: the rows are
+    linear in the control points."""
+
+    first: np.ndarray
+    value: np.ndarray
+    jacobian: np.ndarray | None = None
+    per_joint: np.ndarray | None = None
+    linear: bool = False
+
+    def apply(self, step: np.ndarray) -> np.ndarray:
+        """The rows' first-order change (n, r) for a step of the control points (K, J)."""
+        gathered = step[_gather(self.first)]
+        if self.per_joint is not None:
+            return np.einsum("ncj,ncj->nj", self.per_joint, gathered)
+        return np.einsum("nrcj,ncj->nr", self.jacobian, gathered)
+
+    def transpose_apply(self, weights: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """``A' weights`` for row weights (n, r), as control points (K, J)."""
+        out = np.zeros(shape)
+        spread = (self.per_joint * weights[:, None, :] if self.per_joint is not None
+                  else np.einsum("nrcj,nr->ncj", self.jacobian, weights))
+        np.add.at(out, _gather(self.first), spread)
+        return out
+
+
+def _gather(first: np.ndarray) -> np.ndarray:
+    return np.asarray(first)[:, None] + np.arange(WIDTH)
+
+
+class BandMatrix:
+    """A symmetric (K J x K J) matrix of half-bandwidth ``4 J - 1`` over K x J control
+    points, held as its lower blocks: ``blocks[k, d]`` (J x J) is the block of control
+    point k + d's rows and control point k's columns, d = 0..3."""
+
+    def __init__(self, shape: tuple[int, int], blocks: np.ndarray | None = None):
+        self.shape = shape
+        K, J = shape
+        self.blocks = np.zeros((K, WIDTH, J, J)) if blocks is None else blocks
+
+    def copy(self) -> BandMatrix:
+        return BandMatrix(self.shape, self.blocks.copy())
+
+    def add_windows(self, first: np.ndarray, windows: np.ndarray) -> None:
+        """Add symmetric (4J x 4J) ``windows`` (n, 4J, 4J), window i on control points
+        ``first[i] .. first[i] + 3``."""
+        if not len(first):
+            return
+        J = self.shape[1]
+        split = windows.reshape(len(first), WIDTH, J, WIDTH, J)
+        self._add_blocks(first, lambda d, b: split[:, b + d, :, b, :])
+
+    def add_gram(self, windows: Windows, weights: np.ndarray) -> None:
+        """Add ``A' diag(weights) A`` of the windows' rows (weights (n, r), >= 0), block
+        by block: (n, J, J) products, never the (n, 4J, 4J) windows."""
+        if not len(windows.first):
+            return
+        if windows.per_joint is not None:  # diagonal blocks
+            weighted = windows.per_joint * weights[:, None, :]
+            index = np.arange(self.shape[1])
+            self._add_blocks(windows.first, lambda d, b: weighted[:, b + d] * windows.per_joint[
+                :, b], diagonal=index)
+            return
+        jacobian = windows.jacobian
+        weighted = jacobian * weights[:, :, None, None]
+        self._add_blocks(windows.first, lambda d, b: np.matmul(
+            weighted[:, :, b + d].transpose(0, 2, 1), jacobian[:, :, b]))
+
+    def _add_blocks(self, first: np.ndarray, block, diagonal: np.ndarray | None = None
+                    ) -> None:
+        """Add ``block(d, b)`` (n, J, J), or (n, J) on the ``diagonal``, of every window to
+        the lower block (first + b + d, first + b), summing the windows that start
+        together first (sorted runs: plain += is then exact)."""
+        order = np.argsort(first, kind="stable")
+        ordered = np.asarray(first)[order]
+        starts = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
+        at = ordered[starts]
+        for d in range(WIDTH):
+            for b in range(WIDTH - d):
+                summed = np.add.reduceat(block(d, b)[order], starts, axis=0)
+                if diagonal is None:
+                    self.blocks[at + b, d] += summed
+                else:
+                    self.blocks[(at + b)[:, None], d, diagonal, diagonal] += summed
+
+    def add_diagonal(self, values: np.ndarray) -> None:
+        K, J = self.shape
+        index = np.arange(J)
+        self.blocks[:, 0, index, index] += np.reshape(values, (K, J))
+
+    @property
+    def band(self) -> np.ndarray:
+        """LAPACK's lower band storage (4J, K J): ``band[i - j, j] = A[i, j]``."""
+        K, J = self.shape
+        source, target = _band_entries(K, J)
+        band = np.zeros((WIDTH * J, K * J))
+        band.ravel()[target] = self.blocks.ravel()[source]
+        return band
+
+    def dense(self) -> np.ndarray:
+        """The full matrix (for tests and small problems)."""
+        band = self.band
+        size = band.shape[1]
+        out = np.zeros((size, size))
+        for offset, values in enumerate(band):
+            index = np.arange(size - offset)
+            out[index + offset, index] = values[: size - offset]
+        return out + np.tril(out, -1).T
+
+    def factor(self) -> Factor:
+        """The banded Cholesky factor; ``numpy.linalg.LinAlgError`` if A is not positive
+        definite."""
+        return Factor(self.shape, scipy.linalg.cholesky_banded(self.band, lower=True,
+                                                               check_finite=False))
+
+
+@dataclass
+class Factor:
+    shape: tuple[int, int]
+    lower: np.ndarray
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """A^-1 rhs for control points rhs (K, J)."""
+        return scipy.linalg.cho_solve_banded((self.lower, True), np.ravel(rhs),
+                                             check_finite=False).reshape(self.shape)
+
+
+@functools.cache
+def _band_entries(K: int, J: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where each lower-block entry (k, d, r, c) that lies in the band goes in the flattened
+    band storage: (indices into ``blocks``, indices into ``band``)."""
+    k, d, r, c = np.meshgrid(np.arange(K), np.arange(WIDTH), np.arange(J), np.arange(J),
+                             indexing="ij")
+    keep = (k + d < K) & ((d > 0) | (r >= c))
+    source = np.flatnonzero(keep)
+    target = (d * J + r - c) * (K * J) + k * J + c
+    return source, target.ravel()[source]

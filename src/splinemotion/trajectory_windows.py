@@ -1,0 +1,231 @@
+"""The optimization problem of Section 4.1 as windows of 4 control points (``banded``), for
+the interior-point backend (``interior``): objective (12) and the hand term of (13), and
+the angle, velocity, torque and contact limits, evaluated numerically (Pinocchio's RNEA
+and its analytic derivatives, the capsule model's clearance gradients, frame Jacobians).
+
+Everything is scaled to be of order one: velocities and torques as shares of their
+limits, clearances in centimetres, and the objective times K, the number of control points
+(each control point then carries a Hessian diagonal of about one: the interior point's
+barrier parameter and tolerances mean the same on every clip).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pinocchio as pin
+
+from splinemotion import bspline
+from splinemotion.banded import WIDTH, BandMatrix, Windows
+from splinemotion.collision import Evaluator
+from splinemotion.interior import Evaluation
+from splinemotion.robot import mirror_upper_triangle
+
+if TYPE_CHECKING:
+    from splinemotion.optimization import Problem
+
+CLEARANCE_UNIT = 0.01  # m: contact rows in centimetres
+
+
+@dataclass
+class _Points:
+    """Times on the curve: each one's window (first control point) and state weights."""
+
+    first: np.ndarray  # (n,)
+    weights: np.ndarray  # (3, n, 4): angle, velocity, acceleration
+
+    @classmethod
+    def at(cls, times: np.ndarray, start: float, knot_period: float, count: int) -> _Points:
+        k, u = bspline.locate(times, start, knot_period, count - 3)
+        return cls(k, bspline.state_weights(u, knot_period))
+
+    def state(self, x: np.ndarray, order: int) -> np.ndarray:
+        """(n, J) angle (0), velocity (1) or acceleration (2) at the points."""
+        return np.einsum("nc,ncj->nj", self.weights[order],
+                         x[self.first[:, None] + np.arange(WIDTH)])
+
+
+class TrajectoryWindows:
+    """A ``Problem`` (its samples, limits, torque points and contacts as they stand) as a
+    ``interior.BandedProblem``; ``start`` gives the held control points' values."""
+
+    def __init__(self, problem: Problem, start: np.ndarray, evaluator: Evaluator | None):
+        s, robot = problem.settings, problem.robot
+        self.robot, self.evaluator = robot, evaluator
+        K, J = self.shape = (problem.K, problem.J)
+        T, t0 = problem.T, problem.start
+        self.lower = np.tile(robot.position_lower, (K, 1))
+        self.upper = np.tile(robot.position_upper, (K, 1))
+        held = np.zeros(K, bool) if problem.frozen is None else problem.frozen.copy()
+        pinned = start.copy()
+        if s.fixed_end:
+            ends = np.clip(problem.initial.control_points, robot.position_lower,
+                           robot.position_upper)
+            held[:3] = held[-3:] = True
+            pinned[:3], pinned[-3:] = ends[:3], ends[-3:]
+        self.lower[held] = self.upper[held] = pinned[held]
+        # objective (12): sum over samples of |B P - theta|^2 / N, a constant band Hessian
+        self.samples = len(problem.times)
+        self.scale = float(K)  # objective multiplier (module docstring)
+        self.collocation = bspline.collocation_matrix(problem.times, t0, T, K)
+        self.angles = problem.angles
+        gram = (self.collocation.T @ self.collocation).tocsr() * (2.0 * self.scale
+                                                                  / self.samples)
+        self._hessian = BandMatrix(self.shape)
+        index = np.arange(J)
+        for offset in range(WIDTH):  # (B'B)[k + d, k] on every joint's diagonal
+            self._hessian.blocks[: K - offset, offset, index, index] = \
+                gram.diagonal(-offset)[:, None]
+        self.hand = None
+        if s.weight > 0 and problem.hand_positions is not None:
+            at = problem.times[:: s.hand_stride]
+            self.hand = (self.scale * s.weight / len(at), _Points.at(at, t0, T, K),
+                         [robot.model.getFrameId(f) for f in problem.hand_frames],
+                         problem.hand_positions[:: s.hand_stride])
+        self.data = robot.model.createData()
+        self.groups: list[_Group] = []
+        stencils = ({"velocity": [-1.0, 1.0]} if s.velocity_mode == "guaranteed" else
+                    {"knot": [-0.5, 0.0, 0.5], "mid": [-0.125, -0.625, 0.625, 0.125]})
+        for kind, stencil in stencils.items():
+            self.groups.append(_Velocity(kind, np.array(stencil) / T, robot.velocity_limit, K))
+        if s.torque:
+            at = problem.torque_times()
+            self.groups.append(_Torque(at, _Points.at(at, t0, T, K), robot, self.data,
+                                       1.0 - s.torque_margin))
+        if evaluator is not None and problem.contacts:
+            pairs = np.concatenate([np.full(len(t), p) for p, t in problem.contacts.items()])
+            at = np.concatenate(list(problem.contacts.values()))
+            self.groups.append(_Contacts(pairs, at, _Points.at(at, t0, T, K), evaluator,
+                                         s.collision_margin))
+
+    def row_bounds(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        return [group.bounds for group in self.groups]
+
+    def keys(self) -> list[list]:
+        """Per group, a key per window: what a window is across rebuilt problems."""
+        return [group.keys for group in self.groups]
+
+    def objective(self, x: np.ndarray, derivatives: bool):
+        """The scaled objective (12) + w (13), its gradient (K, J) and Gauss-Newton
+        Hessian."""
+        residual = self.collocation @ x - self.angles
+        value = self.scale * float((residual**2).sum()) / self.samples
+        gradient = (self.collocation.T @ residual) * (2.0 * self.scale / self.samples) \
+            if derivatives else None
+        hessian = self._hessian.copy() if derivatives else None
+        if self.hand is not None:
+            scale, points, frames, goal = self.hand
+            q = points.state(x, 0)
+            error, jacobian = _hand_errors(self.robot.model, self.data, q, frames, goal,
+                                           derivatives)
+            value += scale * float((error**2).sum())
+            if derivatives:
+                windows = Windows(points.first, error.reshape(len(q), -1),
+                                  points.weights[0][:, None, :, None] * jacobian[:, :, None])
+                gradient += windows.transpose_apply(2.0 * scale * windows.value, self.shape)
+                hessian.add_gram(windows, np.full(windows.value.shape, 2.0 * scale))
+        return value, gradient, hessian
+
+    def evaluate(self, x: np.ndarray, derivatives: bool) -> Evaluation:
+        value, gradient, hessian = self.objective(x, derivatives)
+        return Evaluation(value, [group.windows(x, derivatives) for group in self.groups],
+                          gradient, hessian)
+
+
+def _hand_errors(model, data, q, frames, goal, derivatives):
+    """Hand position errors (n, H, 3) and their Jacobians (n, 3 H, J) at postures q."""
+    n, H = len(q), len(frames)
+    error = np.empty((n, H, 3))
+    jacobian = np.empty((n, 3 * H, model.nv)) if derivatives else None
+    for i, qi in enumerate(q):
+        if derivatives:
+            pin.computeJointJacobians(model, data, qi)
+        else:
+            pin.forwardKinematics(model, data, qi)
+        for h, frame in enumerate(frames):
+            error[i, h] = pin.updateFramePlacement(model, data, frame).translation - goal[i, h]
+            if derivatives:
+                jacobian[i, 3 * h : 3 * h + 3] = pin.getFrameJacobian(
+                    model, data, frame, pin.LOCAL_WORLD_ALIGNED)[:3]
+    return error, jacobian
+
+
+class _Group:
+    keys: list
+    bounds: tuple[np.ndarray, np.ndarray]
+
+    def windows(self, x: np.ndarray, derivatives: bool) -> Windows: ...
+
+
+class _Velocity(_Group):
+    """Linear rows sum_c stencil[c] p[f + c] / limit (eqs. 3-4, or the derivative control
+    points), each joint in [-1, 1]."""
+
+    def __init__(self, kind: str, stencil: np.ndarray, limit: np.ndarray, K: int):
+        length, J = len(stencil), len(limit)
+        self.at = np.arange(K - length + 1)
+        self.first = np.minimum(self.at, K - WIDTH)
+        shift = self.at - self.first
+        self.keys = [(kind, int(f)) for f in self.at]
+        self.bounds = (np.full((len(self.at), J), -1.0), np.full((len(self.at), J), 1.0))
+        self.per_joint = np.zeros((len(self.at), WIDTH, J))
+        for c, weight in enumerate(stencil):
+            self.per_joint[np.arange(len(self.at)), shift + c] = weight / limit
+        self.stencil, self.limit = stencil, limit
+
+    def windows(self, x, derivatives):
+        value = sum(w * x[self.at + c] for c, w in enumerate(self.stencil)) / self.limit
+        return Windows(self.first, value, per_joint=self.per_joint, linear=True)
+
+
+class _Torque(_Group):
+    """|tau| / limit <= share at the torque points (RNEA with armature, eq. 6)."""
+
+    def __init__(self, times, points: _Points, robot, data, share: float):
+        self.points, self.model, self.data = points, robot.model, data
+        self.limit = robot.torque_limit
+        n = len(times)
+        self.keys = [round(float(t), 9) for t in times]
+        self.bounds = (np.full((n, len(self.limit)), -share), np.full((n, len(self.limit)),
+                                                                      share))
+
+    def windows(self, x, derivatives):
+        q, v, a = (self.points.state(x, d) for d in range(3))
+        model, data = self.model, self.data
+        tau = np.empty_like(q)
+        if not derivatives:
+            for i in range(len(q)):
+                tau[i] = pin.rnea(model, data, q[i], v[i], a[i])
+            return Windows(self.points.first, tau / self.limit)
+        partials = np.empty((3, len(q), len(self.limit), model.nv))
+        for i in range(len(q)):
+            dq, dv, da = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
+            tau[i] = data.tau
+            partials[0, i], partials[1, i], partials[2, i] = dq, dv, da
+        mirror_upper_triangle(partials[2])
+        # d tau / d p[first + c] = sum_d weights[d, c] d tau / d(state_d)
+        jacobian = np.einsum("dnc,dnrj->nrcj", self.points.weights, partials)
+        return Windows(self.points.first, tau / self.limit,
+                       jacobian / self.limit[None, :, None, None])
+
+
+class _Contacts(_Group):
+    """Clearance >= margin of each (pair, time) contact, in centimetres."""
+
+    def __init__(self, pairs, times, points: _Points, evaluator: Evaluator, margin: float):
+        self.pairs, self.points, self.evaluator = pairs, points, evaluator
+        self.keys = [(int(p), round(float(t), 9)) for p, t in zip(pairs, times)]
+        self.bounds = (np.full((len(pairs), 1), margin / CLEARANCE_UNIT),
+                       np.full((len(pairs), 1), np.inf))
+
+    def windows(self, x, derivatives):
+        q = self.points.state(x, 0)
+        bodies = self.evaluator.bodies(q, jacobians=True)
+        clear, gradient = self.evaluator.pair_gradients(bodies, np.arange(len(q)), self.pairs)
+        value = clear[:, None] / CLEARANCE_UNIT
+        if not derivatives:
+            return Windows(self.points.first, value)
+        jacobian = self.points.weights[0][:, None, :, None] * gradient[:, None, None, :]
+        return Windows(self.points.first, value, jacobian / CLEARANCE_UNIT)

@@ -1,0 +1,57 @@
+"""Band matrices of windows against dense numpy."""
+
+import numpy as np
+
+from splinemotion.banded import WIDTH, BandMatrix, Windows
+
+
+def random_windows(rng, K, J, n, r):
+    first = rng.integers(0, K - WIDTH + 1, size=n)
+    return Windows(first, rng.normal(size=(n, r)), rng.normal(size=(n, r, WIDTH, J)))
+
+
+def dense_jacobian(windows, K, J):
+    """Each row's full (K J) Jacobian, built entry by entry."""
+    n, r = windows.value.shape
+    out = np.zeros((n * r, K * J))
+    for i in range(n):
+        for row in range(r):
+            for c in range(WIDTH):
+                out[i * r + row, (windows.first[i] + c) * J : (windows.first[i] + c + 1) * J] = (
+                    windows.jacobian[i, row, c])
+    return out
+
+
+def test_gram_matches_dense_and_repeated_windows_add_up():
+    rng = np.random.default_rng(1)
+    K, J = 9, 3
+    windows = random_windows(rng, K, J, 14, 2)  # several windows share a start
+    weights = rng.uniform(0.1, 2.0, size=(14, 2))
+    matrix = BandMatrix((K, J))
+    matrix.add_gram(windows, weights)
+    matrix.add_diagonal(np.arange(K * J, dtype=float))
+    A = dense_jacobian(windows, K, J)
+    expected = A.T @ np.diag(weights.ravel()) @ A + np.diag(np.arange(K * J, dtype=float))
+    np.testing.assert_allclose(matrix.dense(), expected, atol=1e-12)
+
+
+def test_factor_solves_like_numpy():
+    rng = np.random.default_rng(2)
+    K, J = 12, 4
+    matrix = BandMatrix((K, J))
+    matrix.add_gram(random_windows(rng, K, J, 30, 3), np.ones((30, 3)))
+    matrix.add_diagonal(np.full((K, J), 0.5))
+    rhs = rng.normal(size=(K, J))
+    solution = matrix.factor().solve(rhs)
+    np.testing.assert_allclose(matrix.dense() @ solution.ravel(), rhs.ravel(), atol=1e-9)
+
+
+def test_apply_and_transpose_match_the_dense_jacobian():
+    rng = np.random.default_rng(3)
+    K, J = 8, 2
+    windows = random_windows(rng, K, J, 10, 3)
+    A = dense_jacobian(windows, K, J)
+    step, weights = rng.normal(size=(K, J)), rng.normal(size=(10, 3))
+    np.testing.assert_allclose(windows.apply(step).ravel(), A @ step.ravel(), atol=1e-12)
+    np.testing.assert_allclose(windows.transpose_apply(weights, (K, J)).ravel(),
+                               A.T @ weights.ravel(), atol=1e-12)

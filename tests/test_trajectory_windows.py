@@ -1,0 +1,95 @@
+"""The optimization problem as windows: values against pinocchio.rnea, the numpy capsule
+model and forward kinematics, Jacobians against central differences."""
+
+import numpy as np
+import pinocchio as pin
+
+from conftest import excerpt_motion, robot
+from splinemotion import bspline
+from splinemotion.collision import Evaluator, default_model
+from splinemotion.optimization import OptimizationSettings, Problem
+from splinemotion.trajectory_windows import CLEARANCE_UNIT, TrajectoryWindows
+from splinemotion.verify import torques
+
+
+def windows_problem(**settings):
+    r = robot("talos")
+    motion = excerpt_motion("talos", 0.5)
+    model = default_model("talos")
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(**settings),
+                      motion.hand_frames, motion.hand_positions, collision=model)
+    P = problem.clipped_start()
+    knots = problem.start + problem.T * np.arange(problem.K - 3)
+    problem.contacts = {3: knots[::2], 40: knots[1::3] + 0.3 * problem.T}
+    return r, motion, problem, P, TrajectoryWindows(problem, P, Evaluator(r, model))
+
+
+def central_difference(function, P, column, h=1e-6):
+    step = np.zeros(P.size)
+    step[column] = h
+    step = step.reshape(P.shape)
+    return (function(P + step) - function(P - step)) / (2 * h)
+
+
+def test_rows_match_the_oracles():
+    r, motion, problem, P, nlp = windows_problem()
+    velocity, torque, contacts = nlp.evaluate(P, True).rows
+    np.testing.assert_allclose(velocity.value, np.diff(P, axis=0) / problem.T
+                               / r.velocity_limit, atol=1e-12)
+    at = problem.torque_times()
+    spline = bspline.Spline(P, problem.T, problem.start)
+    tau = torques(r.model, *(spline.evaluate(at, d) for d in range(3)))
+    np.testing.assert_allclose(torque.value, tau / r.torque_limit, atol=1e-9)
+    evaluator = Evaluator(r, default_model("talos"))
+    for pair, times in problem.contacts.items():
+        rows = np.flatnonzero(nlp.groups[2].pairs == pair)
+        clear = evaluator.clearances(spline.evaluate(times))[:, pair]
+        np.testing.assert_allclose(contacts.value[rows, 0], clear / CLEARANCE_UNIT, atol=1e-9)
+
+
+def test_jacobians_match_central_differences():
+    r, motion, problem, P, nlp = windows_problem(weight=2.0)
+    evaluation = nlp.evaluate(P, True)
+    rng = np.random.default_rng(0)
+    for group, windows in enumerate(evaluation.rows):
+        dense = np.zeros((windows.value.size, P.size))
+        for column in range(P.size):
+            unit = np.zeros(P.shape)
+            unit.ravel()[column] = 1.0
+            dense[:, column] = windows.apply(unit).ravel()
+        for column in rng.choice(P.size, 12, replace=False):
+            numeric = central_difference(lambda Q, g=group: nlp.evaluate(Q, False).rows[g]
+                                         .value.ravel(), P, column)
+            np.testing.assert_allclose(dense[:, column], numeric, atol=1e-5, rtol=1e-5)
+    # the objective's gradient (tracking and the hand term)
+    for column in rng.choice(P.size, 12, replace=False):
+        numeric = central_difference(lambda Q: np.array([nlp.objective(Q, False)[0]]), P,
+                                     column)
+        np.testing.assert_allclose(evaluation.gradient.ravel()[column], numeric[0],
+                                   rtol=1e-5, atol=1e-7)
+
+
+def test_tracking_hessian_is_the_exact_one():
+    r, motion, problem, P, _ = windows_problem()
+    nlp = TrajectoryWindows(problem, P, None)
+    hessian = nlp.objective(P, True)[2].dense()
+    B = nlp.collocation.toarray()
+    expected = np.kron(B.T @ B, np.eye(problem.J)) * 2.0 * nlp.scale / len(problem.times)
+    np.testing.assert_allclose(hessian, expected, atol=1e-10)
+
+
+def test_hand_term_is_forward_kinematics():
+    r, motion, problem, P, nlp = windows_problem(weight=3.0)
+    tracking = TrajectoryWindows(problem, P, None)
+    tracking.hand = None
+    stride = problem.settings.hand_stride
+    at = problem.times[::stride]
+    q = bspline.evaluate(P, problem.T, at, problem.start)
+    error = 0.0
+    for qi, goal in zip(q, motion.hand_positions[::stride]):
+        pin.framesForwardKinematics(r.model, r.data, qi)
+        for h, frame in enumerate(motion.hand_frames):
+            error += float(np.sum((r.data.oMf[r.frame_id(frame)].translation - goal[h]) ** 2))
+    expected = tracking.objective(P, False)[0] + nlp.scale * 3.0 * error / len(at)
+    assert np.isclose(nlp.objective(P, False)[0], expected, rtol=1e-12)
+    assert nlp.objective(P, False)[0] > tracking.objective(P, False)[0] + 1e-3
