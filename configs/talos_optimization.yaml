@@ -16,7 +16,12 @@ optimization:
   lazy_rounds: 6            # ... plus where the 1 kHz re-check finds a violation
   lazy_reach: 10            # later rounds re-solve the control points this near to what
                             # they add, the rest held (0: the whole curve every round)
+  solver: ipopt             # or interior: the banded interior point (10-20x faster than
+                            # IPOPT without collision; with collision its warm lazy rounds
+                            # stall: bench/README.md)
   tolerance: 1.0e-4         # IPOPT tol (1e-6: 5-10x the iterations for < 0.3 % RMS)
+  progress: false           # interior: iteration, objective, worst row violation, elapsed
+                            # on one updating line (stderr)
   weight: 0.0               # w of objective (13): hand-position term
   collision: true           # the capsule model's contacts as hard constraints (false: 10x
                             # faster or more, and no self-collision guarantee)

@@ -42,7 +42,7 @@ def test_rows_match_the_oracles():
     np.testing.assert_allclose(torque.value, tau / r.torque_limit, atol=1e-9)
     evaluator = Evaluator(r, default_model("talos"))
     for pair, times in problem.contacts.items():
-        rows = np.flatnonzero(nlp.groups[2].pairs == pair)
+        rows = [i for i, key in enumerate(nlp.groups[2].keys) if key[0] == pair]
         clear = evaluator.clearances(spline.evaluate(times))[:, pair]
         np.testing.assert_allclose(contacts.value[rows, 0], clear / CLEARANCE_UNIT, atol=1e-9)
 

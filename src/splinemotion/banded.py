@@ -34,20 +34,34 @@ class Windows:
     per_joint: np.ndarray | None = None
     linear: bool = False
 
+    def dense_jacobian(self) -> np.ndarray:
+        """``jacobian`` (n, r, 4, J); a ValueError for windows with values only."""
+        if self.jacobian is None:
+            raise ValueError("these windows carry values only, no Jacobian")
+        return self.jacobian
+
     def apply(self, step: np.ndarray) -> np.ndarray:
         """The rows' first-order change (n, r) for a step of the control points (K, J)."""
         gathered = step[_gather(self.first)]
         if self.per_joint is not None:
             return np.einsum("ncj,ncj->nj", self.per_joint, gathered)
-        return np.einsum("nrcj,ncj->nr", self.jacobian, gathered)
+        return np.einsum("nrcj,ncj->nr", self.dense_jacobian(), gathered)
 
     def transpose_apply(self, weights: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
         """``A' weights`` for row weights (n, r), as control points (K, J)."""
-        out = np.zeros(shape)
         spread = (self.per_joint * weights[:, None, :] if self.per_joint is not None
-                  else np.einsum("nrcj,nr->ncj", self.jacobian, weights))
-        np.add.at(out, _gather(self.first), spread)
-        return out
+                  else np.einsum("nrcj,nr->ncj", self.dense_jacobian(), weights))
+        J = shape[1]
+        index = (_gather(self.first)[:, :, None] * J + np.arange(J)).ravel()
+        return np.bincount(index, spread.ravel(), minlength=shape[0] * J).reshape(shape)
+
+
+def _run_order(first: np.ndarray) -> np.ndarray:
+    """The order that sorts ``first`` (the identity when already sorted: no copies)."""
+    first = np.asarray(first)
+    if (first[1:] >= first[:-1]).all():
+        return np.arange(len(first))
+    return np.argsort(first, kind="stable")
 
 
 def _gather(first: np.ndarray) -> np.ndarray:
@@ -73,37 +87,39 @@ class BandMatrix:
         if not len(first):
             return
         J = self.shape[1]
-        split = windows.reshape(len(first), WIDTH, J, WIDTH, J)
-        self._add_blocks(first, lambda d, b: split[:, b + d, :, b, :])
+        order = _run_order(first)
+        split = windows[order].reshape(len(first), WIDTH, J, WIDTH, J)
+        self._add_blocks(np.asarray(first)[order], lambda d, b: split[:, b + d, :, b, :])
 
     def add_gram(self, windows: Windows, weights: np.ndarray) -> None:
         """Add ``A' diag(weights) A`` of the windows' rows (weights (n, r), >= 0), block
         by block: (n, J, J) products, never the (n, 4J, 4J) windows."""
         if not len(windows.first):
             return
+        order = _run_order(windows.first)
+        first = windows.first[order]
         if windows.per_joint is not None:  # diagonal blocks
-            weighted = windows.per_joint * weights[:, None, :]
+            per_joint = windows.per_joint[order]
+            weighted = per_joint * weights[order][:, None, :]
             index = np.arange(self.shape[1])
-            self._add_blocks(windows.first, lambda d, b: weighted[:, b + d] * windows.per_joint[
-                :, b], diagonal=index)
+            self._add_blocks(first, lambda d, b: weighted[:, b + d] * per_joint[:, b],
+                             diagonal=index)
             return
-        jacobian = windows.jacobian
-        weighted = jacobian * weights[:, :, None, None]
-        self._add_blocks(windows.first, lambda d, b: np.matmul(
+        jacobian = windows.dense_jacobian()[order]
+        weighted = jacobian * weights[order][:, :, None, None]
+        self._add_blocks(first, lambda d, b: np.matmul(
             weighted[:, :, b + d].transpose(0, 2, 1), jacobian[:, :, b]))
 
     def _add_blocks(self, first: np.ndarray, block, diagonal: np.ndarray | None = None
                     ) -> None:
         """Add ``block(d, b)`` (n, J, J), or (n, J) on the ``diagonal``, of every window to
-        the lower block (first + b + d, first + b), summing the windows that start
-        together first (sorted runs: plain += is then exact)."""
-        order = np.argsort(first, kind="stable")
-        ordered = np.asarray(first)[order]
-        starts = np.flatnonzero(np.r_[True, ordered[1:] != ordered[:-1]])
-        at = ordered[starts]
+        the lower block (first + b + d, first + b); ``first`` sorted: the windows that start
+        together are summed first (plain += is then exact)."""
+        starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
+        at = first[starts]
         for d in range(WIDTH):
             for b in range(WIDTH - d):
-                summed = np.add.reduceat(block(d, b)[order], starts, axis=0)
+                summed = np.add.reduceat(block(d, b), starts, axis=0)
                 if diagonal is None:
                     self.blocks[at + b, d] += summed
                 else:

@@ -71,6 +71,16 @@ class CollisionModel:
                              for c in self.capsules],
                 "pairs": [[self.points[i].name, self.capsules[j].name] for i, j in self.pairs]}
 
+    def subset(self, pairs: np.ndarray) -> CollisionModel:
+        """The model of ``pairs`` (indices) alone: their points and capsules, the pairs in
+        that order."""
+        chosen = [self.pairs[int(k)] for k in pairs]
+        points = sorted({i for i, _ in chosen})
+        capsules = sorted({j for _, j in chosen})
+        return CollisionModel(tuple(self.points[i] for i in points),
+                              tuple(self.capsules[j] for j in capsules),
+                              tuple((points.index(i), capsules.index(j)) for i, j in chosen))
+
     @classmethod
     def from_dict(cls, content: dict, where: str = "collision") -> CollisionModel:
         """From the ``to_dict`` layout (as found in a YAML config); errors name the field."""

@@ -72,6 +72,10 @@ class InteriorSettings:
     box_push: float = 1e-2  # share of a bound's range a start is pushed inside it
     fraction: float = 0.995  # fraction to the boundary
     max_backtracks: int = 30
+    # largest change of a control point a first trial step makes (x's units: rad): the rows'
+    # linearization holds that far; doubled after an accepted first trial, else what the
+    # line search accepted
+    max_step: float = 0.1
     # "mehrotra": predictor-corrector; "monotone": mu held until its barrier problem is
     # solved, then decreased (IPOPT's default)
     mu_strategy: str = "mehrotra"
@@ -129,6 +133,10 @@ class _Sides:
         room = np.where(both, np.minimum(push, 0.5 * (self.upper - self.lower)), push)
         value = np.where(self.has_lower, np.maximum(value, self.lower + room), value)
         return np.where(self.has_upper, np.minimum(value, self.upper - room), value)
+
+    def inside(self, value: np.ndarray) -> bool:
+        low, high = self.slacks(value)
+        return bool((low > 0).all() and (high > 0).all())
 
     def log_barrier(self, value: np.ndarray) -> float:
         low, high = self.slacks(value)
@@ -233,12 +241,18 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
     if duals is not None:
         z = [flat(duals.rows_lower), flat(duals.rows_upper), duals.box_lower.copy(),
              duals.box_upper.copy()]
-        z = [np.where(h & (zi <= 0), mu / v, zi) for zi, h, v in zip(z, has, sides)]
+        known = [zi > 0 for zi in z]
+        # a warm start: mu from the known duals' complementarity, new rows centred at it
+        products = sum(float((v * zi)[k].sum()) for v, zi, k in zip(sides, z, known))
+        mu = min(mu, max(products / max(sum(int(k.sum()) for k in known), 1),
+                         s.complementarity))
+        z = [np.where(h & ~k, mu / v, zi) for zi, h, k, v in zip(z, has, known, sides)]
     else:
         z = [mu / v for v in sides]
     z = [zi * h for zi, h in zip(z, has)]
     count = max(rows.count + box.count, 1)
     weight = 0.0  # of the merit's l1 term
+    trust = s.max_step
     status, iteration = "max_iter", 0
     for iteration in range(1, s.max_iter + 1):
         sides = [*rows.slacks(slack), *box.slacks(x)]
@@ -265,8 +279,8 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
         sigma_rows = z[0] / sides[0] + z[1] / sides[1]
         for w, part in zip(evaluation.rows, split(sigma_rows)):
             matrix.add_gram(w, part)
-        sigma_box = np.where(fixed, 0.0, z[2] / sides[2] + z[3] / sides[3])
-        matrix.add_diagonal(sigma_box)
+        box_sigma = np.where(fixed, 0.0, z[2] / sides[2] + z[3] / sides[3])
+        matrix.add_diagonal(box_sigma)
         scale = max(float(np.abs(matrix.blocks[:, 0]).max(initial=1.0)), 1.0)
         matrix.add_diagonal(np.where(fixed, 1e12 * scale, 0.0))
         timings["assembly_s"] += time.perf_counter() - tick
@@ -296,40 +310,27 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
         # the l1 merit; its weight above the multipliers makes the step a descent direction
         weight = max(weight, 1.1 * float(np.abs(y + dual_step * (dz[0] - dz[1])).max(
             initial=0.0)) + 1e-6)
-        slope = (float((evaluation.gradient * dx).sum())
-                 - mu * sum(float((d / v)[h].sum()) for d, v, h in zip(steps, sides, has))
-                 - weight * float(np.abs(primal).sum()))
+        slope = _slope(evaluation.gradient, dx, steps, sides, has, mu, weight, primal)
+        if slope >= 0 and s.mu_strategy == "mehrotra":  # the corrector spoiled descent
+            c = [(mu + ci) * h for ci, h in zip(centring, has)]
+            dx, ds, steps, dz = direction(c, primal)
+            step = min(_fraction_to_boundary(v, d, fraction) for v, d in zip(sides, steps))
+            dual_step = min(_fraction_to_boundary(zi, d, fraction) for zi, d in zip(z, dz))
+            slope = _slope(evaluation.gradient, dx, steps, sides, has, mu, weight, primal)
+        # the trust region: no control point moves more than ``trust`` at the first trial
+        largest = float(np.abs(dx).max(initial=0.0))
+        first_step = min(step, trust / largest) if largest > 0 else step
         current = _merit(evaluation.objective, value, slack, x, rows, box, mu, weight)
-        accepted, trial_step, corrected = None, step, False
-        trial_dx, trial_ds = dx, ds
-        for _ in range(s.max_backtracks):
-            trial_x, trial_slack = x + trial_step * trial_dx, slack + trial_step * trial_ds
-            trial = evaluate(trial_x, False)
-            trial_value = flat([w.value for w in trial.rows])
-            if _merit(trial.objective, trial_value, trial_slack, trial_x, rows, box, mu,
-                      weight) <= current + 1e-4 * trial_step * min(slope, 0.0):
-                accepted = trial_x, trial_slack
-                break
-            if not corrected and trial_step == step:
-                # the second-order correction (IPOPT's): the rows' residual after the full
-                # step, added to the linearized one, corrects the curvature the Jacobian
-                # missed, from the same factor
-                corrected = True
-                soc_dx, soc_ds, soc_steps, _ = direction(
-                    c, step * primal + trial_value - trial_slack)
-                soc_step = min(_fraction_to_boundary(v, d, fraction) for v, d in
-                               zip(sides, soc_steps))
-                soc_x, soc_slack = x + soc_step * soc_dx, slack + soc_step * soc_ds
-                soc = evaluate(soc_x, False)
-                if _merit(soc.objective, flat([w.value for w in soc.rows]), soc_slack, soc_x,
-                          rows, box, mu, weight) <= current + 1e-4 * step * min(slope, 0.0):
-                    accepted, trial_step = (soc_x, soc_slack), soc_step
-                    break
-            trial_step *= 0.5
+        accepted, trial_step, corrected = _line_search(
+            evaluate, layout, direction, x, slack, dx, ds, primal, c, sides, rows, box, mu,
+            weight, current, slope, first_step, fraction, s.max_backtracks)
         if accepted is None:
             status = "stalled"
             break
         x, slack = accepted
+        moved = trial_step * largest
+        trust = (max(2.0 * trust, 2.0 * moved) if trial_step == first_step
+                 else max(moved, 1e-8))
         evaluation = evaluate(x, True)
         value = flat([w.value for w in evaluation.rows])
         sides = [*rows.slacks(slack), *box.slacks(x)]
@@ -346,9 +347,50 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
                           _violation(rows, value), timings)
 
 
+def _line_search(evaluate, layout, direction, x, slack, dx, ds, primal, c, sides, rows, box,
+                 mu, weight, current, slope, first_step, fraction, backtracks):
+    """Backtracking from ``first_step`` on the merit (Armijo), with one second-order
+    correction after the first trial (IPOPT's: the rows' residual after that step, added to
+    the linearized one, corrects the curvature the Jacobian missed, from the same factor).
+    Returns the accepted (x, slack) or None, the step length and whether it was corrected."""
+    trial_step, corrected = first_step, False
+    for _ in range(backtracks):
+        trial_x, trial_slack = x + trial_step * dx, slack + trial_step * ds
+        trial = evaluate(trial_x, False)
+        trial_value = layout.flat([w.value for w in trial.rows])
+        if _merit(trial.objective, trial_value, trial_slack, trial_x, rows, box, mu,
+                  weight) <= current + 1e-4 * trial_step * min(slope, 0.0):
+            return (trial_x, trial_slack), trial_step, corrected
+        if not corrected:
+            corrected = True
+            soc_dx, soc_ds, soc_steps, _ = direction(
+                c, trial_step * primal + trial_value - trial_slack)
+            soc_step = min(_fraction_to_boundary(v, d, fraction) for v, d in
+                           zip(sides, soc_steps))
+            soc_x, soc_slack = x + soc_step * soc_dx, slack + soc_step * soc_ds
+            soc = evaluate(soc_x, False)
+            if _merit(soc.objective, layout.flat([w.value for w in soc.rows]), soc_slack,
+                      soc_x, rows, box, mu, weight) <= current + 1e-4 * first_step * min(
+                          slope, 0.0):
+                return (soc_x, soc_slack), soc_step, corrected
+        trial_step *= 0.5
+    return None, trial_step, corrected
+
+
+def _slope(gradient, dx, steps, sides, has, mu, weight, primal) -> float:
+    """The merit's directional derivative along the step (the rows' residual vanishing at a
+    full step)."""
+    return (float((gradient * dx).sum())
+            - mu * sum(float((d / v)[h].sum()) for d, v, h in zip(steps, sides, has))
+            - weight * float(np.abs(primal).sum()))
+
+
 def _merit(objective: float, value: np.ndarray, slack: np.ndarray, x: np.ndarray,
            rows: _Sides, box: _Sides, mu: float, weight: float) -> float:
-    """f - mu (log barrier of the slacks and the box) + weight |g(x) - s|_1."""
+    """f - mu (log barrier of the slacks and the box) + weight |g(x) - s|_1 (inf outside
+    the bounds)."""
+    if not (rows.inside(slack) and box.inside(x)):
+        return np.inf
     return (objective - mu * (rows.log_barrier(slack) + box.log_barrier(x))
             + weight * float(np.abs(value - slack).sum()))
 

@@ -529,9 +529,10 @@ def _interior_round(problem: Problem, warm: np.ndarray, duals: dict | None,
     return result.x, [stats], result.status, result.timings["total_s"], out
 
 
-def _progress_line(iteration: int, objective: float, relaxed: float, elapsed: float) -> None:
-    print(f"\r  iteration {iteration:4d}  objective {objective:.6g}  worst relaxed row "
-          f"{relaxed:.3g}  {elapsed:6.2f} s", end="", file=sys.stderr, flush=True)
+def _progress_line(iteration: int, objective: float, violation: float, elapsed: float
+                   ) -> None:
+    print(f"\r  iteration {iteration:4d}  objective {objective:.6g}  worst row violation "
+          f"{violation:.3g}  {elapsed:6.2f} s", end="", file=sys.stderr, flush=True)
 
 
 def _ipopt_round(problem: Problem, warm: np.ndarray, duals: tuple | None,

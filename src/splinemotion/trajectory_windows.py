@@ -12,7 +12,7 @@ barrier parameter and tolerances mean the same on every clip).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import pinocchio as pin
@@ -121,7 +121,7 @@ class TrajectoryWindows:
             error, jacobian = _hand_errors(self.robot.model, self.data, q, frames, goal,
                                            derivatives)
             value += scale * float((error**2).sum())
-            if derivatives:
+            if gradient is not None and hessian is not None:
                 windows = Windows(points.first, error.reshape(len(q), -1),
                                   points.weights[0][:, None, :, None] * jacobian[:, :, None])
                 gradient += windows.transpose_apply(2.0 * scale * windows.value, self.shape)
@@ -152,14 +152,17 @@ def _hand_errors(model, data, q, frames, goal, derivatives):
     return error, jacobian
 
 
-class _Group:
+class _Group(Protocol):
+    """A group of rows: a key per window (what it is across rebuilt problems), bounds
+    (n, r) and its windows at x."""
+
     keys: list
     bounds: tuple[np.ndarray, np.ndarray]
 
     def windows(self, x: np.ndarray, derivatives: bool) -> Windows: ...
 
 
-class _Velocity(_Group):
+class _Velocity:
     """Linear rows sum_c stencil[c] p[f + c] / limit (eqs. 3-4, or the derivative control
     points), each joint in [-1, 1]."""
 
@@ -180,7 +183,7 @@ class _Velocity(_Group):
         return Windows(self.first, value, per_joint=self.per_joint, linear=True)
 
 
-class _Torque(_Group):
+class _Torque:
     """|tau| / limit <= share at the torque points (RNEA with armature, eq. 6)."""
 
     def __init__(self, times, points: _Points, robot, data, share: float):
@@ -211,21 +214,30 @@ class _Torque(_Group):
                        jacobian / self.limit[None, :, None, None])
 
 
-class _Contacts(_Group):
-    """Clearance >= margin of each (pair, time) contact, in centimetres."""
+class _Contacts:
+    """Clearance >= margin of each (pair, time) contact, in centimetres. The bodies are
+    placed once per distinct time; values alone need no Jacobians."""
 
     def __init__(self, pairs, times, points: _Points, evaluator: Evaluator, margin: float):
-        self.pairs, self.points, self.evaluator = pairs, points, evaluator
+        self.points = points
         self.keys = [(int(p), round(float(t), 9)) for p, t in zip(pairs, times)]
         self.bounds = (np.full((len(pairs), 1), margin / CLEARANCE_UNIT),
                        np.full((len(pairs), 1), np.inf))
+        _, self.unique, self.posture = np.unique(np.round(times, 9), return_index=True,
+                                                 return_inverse=True)
+        # an evaluator of the contacts' pairs alone: only their frames and points placed
+        distinct, self.pairs = np.unique(pairs, return_inverse=True)
+        self.distinct = np.arange(len(distinct))
+        self.evaluator = Evaluator(evaluator.robot, evaluator.model.subset(distinct))
 
     def windows(self, x, derivatives):
-        q = self.points.state(x, 0)
-        bodies = self.evaluator.bodies(q, jacobians=True)
-        clear, gradient = self.evaluator.pair_gradients(bodies, np.arange(len(q)), self.pairs)
-        value = clear[:, None] / CLEARANCE_UNIT
+        q = self.points.state(x, 0)[self.unique]
+        bodies = self.evaluator.bodies(q, jacobians=derivatives)
         if not derivatives:
+            clear = self.evaluator.pair_clearances(bodies, self.distinct)
+            value = clear[self.posture, self.pairs][:, None] / CLEARANCE_UNIT
             return Windows(self.points.first, value)
+        clear, gradient = self.evaluator.pair_gradients(bodies, self.posture, self.pairs)
         jacobian = self.points.weights[0][:, None, :, None] * gradient[:, None, None, :]
-        return Windows(self.points.first, value, jacobian / CLEARANCE_UNIT)
+        return Windows(self.points.first, clear[:, None] / CLEARANCE_UNIT,
+                       jacobian / CLEARANCE_UNIT)
