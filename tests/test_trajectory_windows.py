@@ -93,3 +93,21 @@ def test_hand_term_is_forward_kinematics():
     expected = tracking.objective(P, False)[0] + nlp.scale * 3.0 * error / len(at)
     assert np.isclose(nlp.objective(P, False)[0], expected, rtol=1e-12)
     assert nlp.objective(P, False)[0] > tracking.objective(P, False)[0] + 1e-3
+
+
+def test_rows_on_held_control_points_alone_are_left_out():
+    """A local re-solve holds most control points: a row none of the free ones moves is a
+    constant (IPOPT's build leaves it out too) and must not be a row of the problem."""
+    r, motion, problem, P, _ = windows_problem()
+    problem.frozen = np.ones(problem.K, bool)
+    problem.frozen[8:12] = False  # control points 8..11 free
+    nlp = TrajectoryWindows(problem, P, Evaluator(r, default_model("talos")))
+    evaluation = nlp.evaluate(P, True)
+    for windows in evaluation.rows:
+        assert len(windows.first)
+        touched = windows.first[:, None] + np.arange(4)
+        assert (~problem.frozen[touched]).any(axis=1).all()
+    velocity = evaluation.rows[0]  # p[k+1] - p[k] for k = 7..11: the steps a free point makes
+    np.testing.assert_array_equal(nlp.groups[0].at, np.arange(7, 12))
+    assert (nlp.lower[problem.frozen] == nlp.upper[problem.frozen]).all()
+    assert velocity.value.shape == (5, r.n_joints)

@@ -66,6 +66,7 @@ class TrajectoryWindows:
             held[:3] = held[-3:] = True
             pinned[:3], pinned[-3:] = ends[:3], ends[-3:]
         self.lower[held] = self.upper[held] = pinned[held]
+        self.held = held
         # objective (12): sum over samples of |B P - theta|^2 / N, a constant band Hessian
         self.samples = len(problem.times)
         self.scale = float(K)  # objective multiplier (module docstring)
@@ -88,17 +89,30 @@ class TrajectoryWindows:
         self.groups: list[_Group] = []
         stencils = ({"velocity": [-1.0, 1.0]} if s.velocity_mode == "guaranteed" else
                     {"knot": [-0.5, 0.0, 0.5], "mid": [-0.125, -0.625, 0.625, 0.125]})
+        # only the rows a free control point moves: a row on held ones alone is a constant
+        # (and an active one, its slack pushed inside, a residual nothing could close)
         for kind, stencil in stencils.items():
-            self.groups.append(_Velocity(kind, np.array(stencil) / T, robot.velocity_limit, K))
+            self.groups.append(_Velocity(kind, np.array(stencil) / T, robot.velocity_limit,
+                                         held))
         if s.torque:
-            at = problem.torque_times()
+            at = self._moving(problem.torque_times(), problem)
             self.groups.append(_Torque(at, _Points.at(at, t0, T, K), robot, self.data,
                                        1.0 - s.torque_margin))
         if evaluator is not None and problem.contacts:
             pairs = np.concatenate([np.full(len(t), p) for p, t in problem.contacts.items()])
             at = np.concatenate(list(problem.contacts.values()))
-            self.groups.append(_Contacts(pairs, at, _Points.at(at, t0, T, K), evaluator,
-                                         s.collision_margin))
+            moving = self._moving(at, problem, mask=True)
+            if moving.any():
+                self.groups.append(_Contacts(pairs[moving], at[moving],
+                                             _Points.at(at[moving], t0, T, K), evaluator,
+                                             s.collision_margin))
+
+    def _moving(self, at: np.ndarray, problem: Problem, mask: bool = False) -> np.ndarray:
+        """The times among ``at`` (or, with ``mask``, which of them) whose window a free
+        control point is in."""
+        first, _ = bspline.locate(at, problem.start, problem.T, problem.K - 3)
+        keep = ~self.held[first[:, None] + np.arange(WIDTH)].all(axis=1)
+        return keep if mask else at[keep]
 
     def row_bounds(self) -> list[tuple[np.ndarray, np.ndarray]]:
         return [group.bounds for group in self.groups]
@@ -166,9 +180,10 @@ class _Velocity:
     """Linear rows sum_c stencil[c] p[f + c] / limit (eqs. 3-4, or the derivative control
     points), each joint in [-1, 1]."""
 
-    def __init__(self, kind: str, stencil: np.ndarray, limit: np.ndarray, K: int):
-        length, J = len(stencil), len(limit)
-        self.at = np.arange(K - length + 1)
+    def __init__(self, kind: str, stencil: np.ndarray, limit: np.ndarray, held: np.ndarray):
+        length, J, K = len(stencil), len(limit), len(held)
+        at = np.arange(K - length + 1)
+        self.at = at[~held[at[:, None] + np.arange(length)].all(axis=1)]
         self.first = np.minimum(self.at, K - WIDTH)
         shift = self.at - self.first
         self.keys = [(kind, int(f)) for f in self.at]
