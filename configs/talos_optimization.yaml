@@ -16,9 +16,10 @@ optimization:
   lazy_rounds: 6            # ... plus where the 1 kHz re-check finds a violation
   lazy_reach: 10            # later rounds re-solve the control points this near to what
                             # they add, the rest held (0: the whole curve every round)
-  solver: ipopt             # or interior: the banded interior point (10-20x faster than
-                            # IPOPT without collision; with collision its warm lazy rounds
-                            # stall: bench/README.md)
+  solver: ipopt             # or interior: the banded interior point (1.7-5.7x faster than
+                            # IPOPT up to 10 s without collision, the same RMS; slower at
+                            # 30 s and with collision: bench/README.md); with interior,
+                            # drop torque_points below (its default is 3)
   tolerance: 1.0e-4         # IPOPT tol (1e-6: 5-10x the iterations for < 0.3 % RMS)
   progress: false           # interior: iteration, objective, worst row violation, elapsed
                             # on one updating line (stderr)

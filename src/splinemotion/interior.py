@@ -70,6 +70,7 @@ class InteriorSettings:
     max_iter: int = 300
     mu_init: float = 1e-1  # barrier parameter of a start with no duals
     box_push: float = 1e-2  # share of a bound's range a start is pushed inside it
+    warm_push: float = 1e-3  # the same for a warm start (IPOPT's warm_start_bound_push)
     fraction: float = 0.995  # fraction to the boundary
     max_backtracks: int = 30
     # largest change of a control point a first trial step makes (x's units: rad): the rows'
@@ -216,7 +217,10 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
     fixed = lower >= upper
     box = _Sides(np.where(fixed, -np.inf, lower), np.where(fixed, np.inf, upper))
     span = np.where(np.isfinite(upper - lower), upper - lower, 1.0)
-    x = np.where(fixed, lower, box.push_inside(np.asarray(start, float), s.box_push * span))
+    # a warm start (a previous solution, its duals) is pushed inside only a little: at 1 %
+    # of the range its active angle bounds would throw its velocity and torque rows off
+    push = s.box_push if duals is None else s.warm_push
+    x = np.where(fixed, lower, box.push_inside(np.asarray(start, float), push * span))
 
     def evaluate(point, derivatives):
         tick = time.perf_counter()
@@ -234,7 +238,7 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
     evaluation = evaluate(x, True)
     value = flat([w.value for w in evaluation.rows])
     row_span = np.where(rows.has_lower & rows.has_upper, rows.upper - rows.lower, 1.0)
-    slack = rows.push_inside(value, s.box_push * row_span)
+    slack = rows.push_inside(value, push * row_span)
     mu = s.mu_init
     sides = [rows.slacks(slack)[0], rows.slacks(slack)[1], *box.slacks(x)]
     has = [rows.has_lower, rows.has_upper, box.has_lower, box.has_upper]

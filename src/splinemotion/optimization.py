@@ -60,7 +60,10 @@ class OptimizationSettings:
     rate: float = 20.0  # control points per second
     velocity_mode: str = "guaranteed"  # "guaranteed" (all t) or "knots" (eqs. 3-4)
     torque: bool = True
-    torque_points: int = 2  # per period: the knot and evenly spaced points after it
+    # per period: the knot and evenly spaced points after it; None: the solver's own (IPOPT
+    # 2; interior 3: one more point per period usually leaves nothing for the 1 kHz check
+    # to add, and a warm-started lazy round is where an interior point is slow)
+    torque_points: int | None = None
     # share of the limit kept free at the constraint points, for the peaks between them:
     # 0.03 halves the rounds the 1 kHz re-check asks for on the CMU clips (bench/README.md)
     torque_margin: float = 0.03
@@ -96,6 +99,10 @@ class OptimizationSettings:
     # the interior point's dual residual and complementarity at which it stops
     interior_tolerance: float = 1e-2
     progress: bool = False  # one updating line per iteration on stderr
+
+    def __post_init__(self) -> None:
+        if self.torque_points is None:
+            self.torque_points = 3 if self.solver == "interior" else 2
 
     def check(self) -> None:
         for key, value, allowed in (("hessian", self.hessian, HESSIANS),
