@@ -99,7 +99,7 @@ def test_curved_rows_reach_ipopts_optimum_from_an_infeasible_start():
     start = np.full(problem.shape, 0.55)  # every ball row violated (12 x 0.3025 > 0.5)
     # the rows' curvature is not in the Newton matrix: a linear tail, stopped at 1e-4
     result = solve(problem, start, InteriorSettings(tolerance=1e-4, feasibility=1e-7,
-                                                    max_iter=1000))
+                                                    max_iter=1000, acceptable_decrease=0.0))
     assert result.success, result.status
     K, J = problem.shape
     x = ca.SX.sym("x", K * J)

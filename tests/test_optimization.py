@@ -368,7 +368,8 @@ def test_interior_and_ipopt_reach_the_same_optimum():
     motion = excerpt_motion("talos", DURATION)
     objectives = {}
     for solver, tight in (("ipopt", dict(tolerance=1e-9, hessian="exact")),
-                          ("interior", dict(interior_tolerance=1e-7))):
+                          ("interior", dict(interior_tolerance=1e-7,
+                                            interior_acceptable=0.0))):
         settings = OptimizationSettings(solver=solver, lazy_rounds=0, **tight)
         spline, report = optimize(r, motion.times, motion.angles, settings)
         assert report.rounds[0]["status"] in ("Solve_Succeeded", "solved"), report.status

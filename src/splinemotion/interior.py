@@ -68,6 +68,14 @@ class InteriorSettings:
     feasibility: float = 1e-4  # largest row residual |g(x) - s| it accepts (row units:
     # a share of a velocity or torque limit, cm of clearance)
     max_iter: int = 300
+    # "acceptable" (IPOPT's Solved_To_Acceptable_Level): the rows within this of their
+    # bounds, mu below this, and the objective down by less than this share over the last
+    # acceptable_window iterations: the linear tail the rows' missing curvature leaves
+    # (acceptable_decrease 0: never)
+    acceptable_feasibility: float = 1e-3
+    acceptable_complementarity: float = 1e-5
+    acceptable_decrease: float = 1e-4
+    acceptable_window: int = 10
     mu_init: float = 1e-1  # barrier parameter of a start with no duals
     box_push: float = 1e-2  # share of a bound's range a start is pushed inside it
     warm_push: float = 1e-3  # the same for a warm start (IPOPT's warm_start_bound_push)
@@ -93,9 +101,21 @@ class Duals:
 
 
 @dataclass
+class Progress:
+    """Where a solve stands after an iteration (the errors are those it started from)."""
+
+    iteration: int
+    objective: float
+    violation: float  # largest row excess past its bounds (row units)
+    dual_residual: float
+    complementarity: float
+    elapsed_s: float
+
+
+@dataclass
 class InteriorResult:
     x: np.ndarray
-    status: str  # "solved", "max_iter" or "stalled"
+    status: str  # "solved", "acceptable", "max_iter" or "stalled"
     iterations: int
     objective: float
     duals: Duals
@@ -104,7 +124,7 @@ class InteriorResult:
 
     @property
     def success(self) -> bool:
-        return self.status == "solved"
+        return self.status in ("solved", "acceptable")
 
 
 def _fraction_to_boundary(value: np.ndarray, change: np.ndarray, fraction: float) -> float:
@@ -204,11 +224,10 @@ class _Newton:
 
 def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings | None = None,
           duals: Duals | None = None,
-          progress: Callable[[int, float, float, float], None] | None = None
-          ) -> InteriorResult:
+          progress: Callable[[Progress], None] | None = None) -> InteriorResult:
     """Minimize from ``start`` (K, J); ``duals`` from a previous solve warm-start the
-    multipliers (zeros where a row is new: those start centred). ``progress(iteration,
-    objective, largest row violation, elapsed s)`` is called after every iteration."""
+    multipliers (zeros where a row is new: those start centred). ``progress`` is called
+    after every iteration."""
     s = settings or InteriorSettings()
     began = time.perf_counter()
     timings = {"evaluations_s": 0.0, "assembly_s": 0.0, "factor_solve_s": 0.0}
@@ -256,6 +275,7 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
     z = [zi * h for zi, h in zip(z, has)]
     count = max(rows.count + box.count, 1)
     weight = 0.0  # of the merit's l1 term
+    history: list[float] = []  # the objective at each iteration
     trust = s.max_step
     status, iteration = "max_iter", 0
     for iteration in range(1, s.max_iter + 1):
@@ -271,6 +291,14 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
         if dual_error <= s.tolerance and mu_now <= s.complementarity \
                 and infeasibility <= s.feasibility:
             status = "solved"
+            break
+        history.append(evaluation.objective)
+        if (s.acceptable_decrease > 0 and len(history) > s.acceptable_window
+                and infeasibility <= s.acceptable_feasibility
+                and mu_now <= s.acceptable_complementarity
+                and history[-1 - s.acceptable_window] - history[-1]
+                <= s.acceptable_decrease * abs(history[-1])):
+            status = "acceptable"  # the tail: the objective no longer moves
             break
         if s.mu_strategy == "monotone":
             # held until its barrier problem is solved, then decreased (IPOPT's rule)
@@ -343,8 +371,8 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
                                  KAPPA_DUAL * mu / v), 0.0)
              for zi, d, v, h in zip(z, dz, sides, has)]
         if progress is not None:
-            progress(iteration, evaluation.objective, _violation(rows, value),
-                     time.perf_counter() - began)
+            progress(Progress(iteration, evaluation.objective, _violation(rows, value),
+                              dual_error, mu_now, time.perf_counter() - began))
     timings["total_s"] = time.perf_counter() - began
     return InteriorResult(x, status, iteration, evaluation.objective,
                           Duals(z[2], z[3], split(z[0]), split(z[1])),

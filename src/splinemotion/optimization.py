@@ -42,7 +42,7 @@ from splinemotion.robot import Robot, mirror_upper_triangle
 from splinemotion.trajectory_windows import TrajectoryWindows
 from splinemotion.verify import sample_times, torques
 
-GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "solved")
+GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "solved", "acceptable")
 AUTO_OBJECTIVE_ITERATIONS = 60  # "auto" Hessian: switch to L-BFGS after these
 # L-BFGS pairs IPOPT keeps (its default 6): each costs two KKT backsolves per iteration, half
 # an L-BFGS iteration's time at 10 s of motion; 3 reaches the same optimum on the CMU clips at
@@ -96,8 +96,12 @@ class OptimizationSettings:
     tolerance: float = 1e-4  # IPOPT tol: 1e-6 took 5-10x the iterations for < 0.3 % RMS
     print_level: int = 0
     solver: str = "ipopt"
-    # the interior point's dual residual and complementarity at which it stops
+    # the interior point's dual residual at which it stops (scaled objective units, see
+    # trajectory_windows: 1e-2 is about IPOPT's tol 1e-4 on the unscaled objective at 5 s)
     interior_tolerance: float = 1e-2
+    # it also stops ("acceptable") once the objective falls by less than this share over
+    # 10 iterations with the rows within 1e-3 of their bounds (0: only at the tolerance)
+    interior_acceptable: float = 1e-4
     progress: bool = False  # one updating line per iteration on stderr
 
     def __post_init__(self) -> None:
@@ -524,7 +528,8 @@ def _interior_round(problem: Problem, warm: np.ndarray, duals: dict | None,
                               .reshape(low.shape))
         start = interior.Duals(duals["box"][0], duals["box"][1], rows_lower, rows_upper)
     result = interior.solve(nlp, warm, interior.InteriorSettings(
-        tolerance=settings.interior_tolerance, max_iter=settings.max_iter), start,
+        tolerance=settings.interior_tolerance, max_iter=settings.max_iter,
+        acceptable_decrease=settings.interior_acceptable), start,
         _progress_line if settings.progress else None)
     if settings.progress:
         print(file=sys.stderr)
@@ -536,10 +541,11 @@ def _interior_round(problem: Problem, warm: np.ndarray, duals: dict | None,
     return result.x, [stats], result.status, result.timings["total_s"], out
 
 
-def _progress_line(iteration: int, objective: float, violation: float, elapsed: float
-                   ) -> None:
-    print(f"\r  iteration {iteration:4d}  objective {objective:.6g}  worst row violation "
-          f"{violation:.3g}  {elapsed:6.2f} s", end="", file=sys.stderr, flush=True)
+def _progress_line(state: interior.Progress) -> None:
+    print(f"\r  iteration {state.iteration:4d}  objective {state.objective:.6g}  worst row "
+          f"violation {state.violation:.2e}  dual residual {state.dual_residual:.2e}  "
+          f"mu {state.complementarity:.1e}  {state.elapsed_s:6.2f} s", end="",
+          file=sys.stderr, flush=True)
 
 
 def _ipopt_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
