@@ -55,3 +55,16 @@ def test_apply_and_transpose_match_the_dense_jacobian():
     np.testing.assert_allclose(windows.apply(step).ravel(), A @ step.ravel(), atol=1e-12)
     np.testing.assert_allclose(windows.transpose_apply(weights, (K, J)).ravel(),
                                A.T @ weights.ravel(), atol=1e-12)
+
+
+def test_gram_of_single_rows_sharing_window_starts_matches_dense():
+    """Contact-like windows: one row each, many on the same start (the stacked path)."""
+    rng = np.random.default_rng(4)
+    K, J = 10, 3
+    windows = random_windows(rng, K, J, 40, 1)
+    weights = rng.uniform(0.0, 3.0, size=(40, 1))
+    matrix = BandMatrix((K, J))
+    matrix.add_gram(windows, weights)
+    A = dense_jacobian(windows, K, J)
+    np.testing.assert_allclose(matrix.dense(), A.T @ np.diag(weights.ravel()) @ A,
+                               atol=1e-12)

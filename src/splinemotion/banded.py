@@ -106,6 +106,18 @@ class BandMatrix:
                              diagonal=index)
             return
         jacobian = windows.dense_jacobian()[order]
+        n, r = windows.value.shape
+        if r == 1:  # single rows (contacts), many per window start: one product per start
+            starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
+            group = np.cumsum(np.r_[False, first[1:] != first[:-1]])
+            slot = np.arange(n) - starts[group]
+            stacked = np.zeros((len(starts), int(slot.max()) + 1, WIDTH * self.shape[1]))
+            stacked[group, slot] = jacobian.reshape(n, -1)
+            scale = np.zeros(stacked.shape[:2])
+            scale[group, slot] = weights[order][:, 0]
+            self.add_windows(first[starts], np.matmul(
+                (stacked * scale[:, :, None]).transpose(0, 2, 1), stacked))
+            return
         weighted = jacobian * weights[order][:, :, None, None]
         self._add_blocks(first, lambda d, b: np.matmul(
             weighted[:, :, b + d].transpose(0, 2, 1), jacobian[:, :, b]))
