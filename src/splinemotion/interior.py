@@ -259,7 +259,7 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
     row_span = np.where(rows.has_lower & rows.has_upper, rows.upper - rows.lower, 1.0)
     slack = rows.push_inside(value, push * row_span)
     mu = s.mu_init
-    sides = [rows.slacks(slack)[0], rows.slacks(slack)[1], *box.slacks(x)]
+    sides = [*rows.slacks(slack), *box.slacks(x)]
     has = [rows.has_lower, rows.has_upper, box.has_lower, box.has_upper]
     if duals is not None:
         z = [flat(duals.rows_lower), flat(duals.rows_upper), duals.box_lower.copy(),

@@ -23,6 +23,7 @@ the limits as hard constraints, solved by IPOPT.
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from dataclasses import dataclass, field
@@ -149,12 +150,19 @@ class Problem:
         self.K, self.J = self.initial.control_points.shape
         self.T, self.start = self.initial.knot_period, self.initial.start_time
         self.hand_frames, self.hand_positions = hand_frames, hand_positions
-        self.tau = inverse_dynamics(robot.model)
-        self.torque_structure = torque_structure(self.tau) if settings.torque else None
         self.extra_times = np.zeros(0)  # torque points added lazily (absolute times)
         self.collision = collision
         self.contacts: dict[int, np.ndarray] = {}  # pair -> times, added lazily
         self._clearance_functions: dict[int, tuple[ca.Function, np.ndarray]] = {}
+
+    @functools.cached_property
+    def tau(self) -> ca.Function:
+        """The symbolic dynamics, built on first use (by the IPOPT backend only)."""
+        return inverse_dynamics(self.robot.model)
+
+    @functools.cached_property
+    def torque_structure(self) -> np.ndarray | None:
+        return torque_structure(self.tau) if self.settings.torque else None
 
     def torque_times(self) -> np.ndarray:
         """Knots and ``torque_points - 1`` more points per period (none when 0: lazy only),
@@ -408,26 +416,21 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     warm = duals = None
     swept = False  # warm is the sweep filter's curve, within every limit
     held = frozen  # rows of control points held in this round
-    if settings.solver == "interior" and evaluator is None and initial is None \
-            and frozen is None:
-        # the interior point keeps every iterate within the rows: it starts from the sweep
-        # filter's curve, within every limit (from the clipped decomposition, far outside
-        # the torque and velocity limits, its relaxed rows crawl)
-        sweep, _ = filter_motion(times, angles, robot, None, FilterSettings(rate=settings.rate))
+    starts: list[Spline] = []  # the first round's start curves (the contacts' sources)
+    if initial is None and frozen is None and (evaluator is not None
+                                               or settings.solver == "interior"):
+        # the first round starts from the sweep filter's curve, within every limit: from a
+        # colliding start IPOPT needs several times the iterations, and the interior point
+        # far more from the clipped decomposition (bench/README.md)
+        sweep, _ = filter_motion(times, angles, robot, collision,
+                                 FilterSettings(rate=settings.rate))
         if sweep.control_points.shape == problem.initial.control_points.shape:
             warm, swept = sweep.control_points, True
+            starts.append(sweep)
     if evaluator is not None:
         # the contacts (pairs nearer than contact_lookahead) of the clip itself and of the
-        # sweep filter's curve constrained from the first round, which starts from that
-        # curve (clear of them and within every limit): from a colliding start IPOPT needs
-        # several times the iterations (bench/README.md)
-        starts = [Spline(problem.clipped_start(), problem.T, problem.start)]
-        if initial is None and frozen is None:
-            sweep, _ = filter_motion(times, angles, robot, collision,
-                                     FilterSettings(rate=settings.rate))
-            if sweep.control_points.shape == problem.initial.control_points.shape:
-                warm, swept = sweep.control_points, True
-                starts.append(sweep)
+        # sweep filter's curve constrained from the first round
+        starts.insert(0, Spline(problem.clipped_start(), problem.T, problem.start))
         for curve in starts:
             near = _contact_check(evaluator, curve, settings.contact_band,
                                   settings.contact_lookahead)
