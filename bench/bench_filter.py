@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
+    parser.add_argument("--clips", default=str(ROOT / "data/mocap"))
     parser.add_argument("--torque-scale", type=float, default=1.0)
     parser.add_argument("--collision", action="store_true")
     parser.add_argument("--mode", default="sweep", choices=("sweep", "paper"))

@@ -103,7 +103,7 @@ def compare_with_drake(robot, clips: Path, durations, solver: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
+    parser.add_argument("--clips", default=str(ROOT / "data/mocap"))
     parser.add_argument("--torque-scale", type=float, default=0.5)
     parser.add_argument("--durations", type=float, nargs="+", default=[5.0, 10.0, 30.0])
     parser.add_argument("--solvers", nargs="+", default=["interior", "ipopt"],

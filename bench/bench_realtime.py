@@ -78,7 +78,7 @@ def row(name, clip, spent, error, velocity, torque, angle, note=""):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
+    parser.add_argument("--clips", default=str(ROOT / "data/mocap"))
     parser.add_argument("--torque-scale", type=float, default=1.0)
     parser.add_argument("--no-collision", action="store_true")
     parser.add_argument("--repeats", type=int, default=3,

@@ -169,7 +169,7 @@ def bound_table(args: argparse.Namespace) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
+    parser.add_argument("--clips", default=str(ROOT / "data/mocap"))
     parser.add_argument("--robots", nargs="+", default=["talos", "romeo", "g1"])
     parser.add_argument("--torque", type=float, nargs="+", default=[1.0, 0.5])
     parser.add_argument("--approaches", nargs="+", default=["filter", "stream", "optimization"])
@@ -178,7 +178,7 @@ def main() -> None:
     parser.set_defaults(table=reference_table)
     commands = parser.add_subparsers()
     bound = commands.add_parser("bound", help="the angle+velocity lower bound (raw reference)")
-    bound.add_argument("--clips", default=str(ROOT.parent / "shared/data/mocap"))
+    bound.add_argument("--clips", default=str(ROOT / "data/mocap"))
     bound.add_argument("--robot", default="talos")
     bound.add_argument("--rates", type=float, nargs="+", default=[20.0, 40.0, 80.0])
     bound.add_argument("--collision", action="store_true",

@@ -1,7 +1,7 @@
 # Problem instance: g1, 2 s of CMU 05_10 from 2.0 s, torque limits x 0.5.
 robot: g1
 motion:
-  bvh: ../../shared/data/mocap/cmu_05_10.bvh
+  bvh: ../data/mocap/cmu_05_10.bvh
   start: 2.0
   duration: 2.0
 retarget:

@@ -1,7 +1,7 @@
 # Problem instance: romeo, 2 s of CMU 05_03 from 0.5 s, torque limits x 0.5.
 robot: romeo
 motion:
-  bvh: ../../shared/data/mocap/cmu_05_03.bvh
+  bvh: ../data/mocap/cmu_05_03.bvh
   start: 0.5
   duration: 2.0
 limits:

@@ -1,7 +1,7 @@
 # Problem instance: talos, 2 s of CMU 05_01 from 0.0 s, torque limits x 0.5.
 robot: talos
 motion:
-  bvh: ../../shared/data/mocap/cmu_05_01.bvh
+  bvh: ../data/mocap/cmu_05_01.bvh
   start: 0.0
   duration: 2.0
 limits:

@@ -1,7 +1,7 @@
 # Problem instance: talos, 2 s of CMU 93_03 from 1.0 s, torque limits x 1.0.
 robot: talos
 motion:
-  bvh: ../../shared/data/mocap/cmu_93_03.bvh
+  bvh: ../data/mocap/cmu_93_03.bvh
   start: 1.0
   duration: 2.0
 limits:

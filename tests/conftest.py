@@ -1,4 +1,4 @@
-"""Shared fixtures: the CMU clips beside the repository and retargeted excerpts."""
+"""Shared fixtures: the CMU clips bundled in ``data/mocap/`` and retargeted excerpts."""
 
 import os
 from functools import cache
@@ -10,9 +10,9 @@ from splinemotion.bvh import load_clip
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
 
-MOCAP = Path(os.environ.get("SPLINEMOTION_MOCAP",
-                            Path(__file__).resolve().parents[1].parent / "shared/data/mocap"))
-CLIPS = sorted(p.stem for p in MOCAP.glob("*.bvh"))
+REPOSITORY = Path(__file__).resolve().parents[1]
+MOCAP = Path(os.environ.get("SPLINEMOTION_MOCAP", REPOSITORY / "data/mocap"))
+CLIPS = sorted(p.stem for p in MOCAP.glob("*.bvh")) or [f"<no clips in {MOCAP}>"]
 PROBLEM_ROWS: list[str] = []  # the CI constraint check's table (tests/test_problems.py)
 
 
@@ -24,9 +24,11 @@ def pytest_terminal_summary(terminalreporter):
 
 
 def clip_path(name: str) -> Path:
+    """A clip of the repository's ``data/mocap/`` (or ``$SPLINEMOTION_MOCAP``): a missing clip
+    fails the test (it never skips)."""
     path = MOCAP / f"{name}.bvh"
     if not path.exists():
-        pytest.skip(f"mocap clips not found in {MOCAP} (set SPLINEMOTION_MOCAP)")
+        pytest.fail(f"mocap clip {path} not found (data/mocap/ is part of the repository)")
     return path
 
 

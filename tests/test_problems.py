@@ -22,7 +22,7 @@ APPROACHES = ("filter", "optimization", "stream")
 @pytest.mark.parametrize("path", PROBLEMS, ids=[p.stem for p in PROBLEMS])
 def test_problem_is_solved_within_the_limits(path, approach, tmp_path):
     config = load_config(path)
-    clip_path(Path(config.motion.bvh).stem)  # skips when the shared clips are absent
+    clip_path(Path(config.motion.bvh).stem)  # fails when the bundled clip is missing
     config.output, config.approach, config.animation = str(tmp_path), approach, False
     code, report = run(config, echo=lambda line: None)
     limits = report["limits_at_1kHz"]
