@@ -102,8 +102,9 @@ def test_stream_writes_commands_and_a_verifiable_curve(tmp_path):
     np.testing.assert_allclose(table[:, 2:20], result.spline.evaluate(table[:, 0]), atol=1e-7)
     report = json.loads((tmp_path / "stream_report.json").read_text())
     assert report["settings"]["limiter"] == "joint" and report["relaxed_steps"] == 0
-    check = run("verify", trajectory)
-    assert check.returncode == 0, check.stdout
+    check = run("verify", trajectory)  # no capsule model in it (--collision none), no meshes
+    assert check.returncode == 3, check.stdout
+    assert check.stdout.splitlines()[-1].startswith("NOT VERIFIED: angle, velocity, torque hold")
 
 
 def test_stream_to_stdout(tmp_path):
@@ -138,7 +139,7 @@ def truncated_bvh(tmp_path):
     (lambda d: ("stream", "--duration", "0.04", "--commands", d / "c.csv", "--result",
                 d / "t.npz"), "frames over at least one control-point period (0.050 s)"),
     (lambda d: ("stream", "--rate", "0", "--duration", "1", "--commands", d / "c.csv",
-                "--result", d / "t.npz"), "stream.rate must be > 0 per second"),
+                "--result", d / "t.npz"), "argument --rate: must be a finite number in (0, 200]"),
 ])
 def test_user_mistakes_are_one_line_no_traceback_no_output(tmp_path, make_args, message):
     out = run(*make_args(tmp_path))

@@ -49,9 +49,9 @@ def test_paths_are_relative_to_the_config(tmp_path):
     (GOOD + "optimization: {hessian: newton}\n",
      "run.yaml: optimization.hessian must be one of auto, objective, exact, lbfgs"),
     (GOOD + "optimization: {torque_margin: 1.5}\n",
-     r"optimization.torque_margin must be in \[0, 1\)"),
+     r"optimization.torque_margin must be a finite number in \[0, 0.99\]"),
     (GOOD + "optimization: {contact_lookahead: -0.01}\n",
-     "optimization.contact_lookahead must be >= 0 m"),
+     "optimization.contact_lookahead must be a finite number in \\[0, 0.5\\] m"),
     (GOOD + "limits: {torque_scale: half}\n", "limits.torque_scale: expected float"),
     ("robot: g1\nmotion: {bvh: a.bvh, file: m.npz}\noutput: o\n", "exactly one of 'bvh'"),
     (GOOD + "colour: red\n", "unknown key 'colour'; allowed: robot, motion"),
@@ -71,16 +71,22 @@ def test_run_writes_result_and_report(tmp_path):
     config = write(tmp_path, GOOD)
     out = cli("run", config)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "every limit holds at 1 kHz" in out.stdout
+    assert "every limit holds" not in out.stdout  # (collision: none: not all four checked)
+    assert "self-collision NOT checked (collision: none)" in out.stdout
     report = json.loads((tmp_path / "out" / "report.json").read_text())
-    assert report["approach"] == "filter" and report["limits_at_1kHz"]["passed"]
+    limits = report["limits_at_1kHz"]
+    assert report["approach"] == "filter" and limits["passed"] and not limits["complete"]
+    assert limits["checked"] == ["angle", "velocity", "torque"]
+    assert list(limits["not_checked"]) == ["collision"]
     assert (tmp_path / "out" / "figures" / "summary.png").exists()
     assert (tmp_path / "out" / "animation.gif").exists()
     result = Result.load(tmp_path / "out" / "trajectory.npz")
     assert set(report["hand_error_m"]) == set(result.hand_frames) and result.hand_frames
     assert all(0 < e["rms"] <= e["max"] < 0.5 for e in report["hand_error_m"].values())
     check = cli("verify", tmp_path / "out" / "trajectory.npz")
-    assert check.returncode == 0, check.stdout
+    assert check.returncode == 3, check.stdout  # no capsule model in it, no --meshes
+    assert check.stdout.splitlines()[-1].startswith("NOT VERIFIED: angle, velocity, torque "
+                                                    "hold; collision not checked")
 
 
 def test_run_says_when_limits_are_not_met(tmp_path):

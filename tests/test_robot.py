@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 from splinemotion.errors import UserError
-from splinemotion.robot import ROBOTS, load_robot, robots_directory
+from splinemotion.robot import ROBOTS, load_robot, looser_than_urdf, robots_directory, urdf_limits
 
 
 @pytest.mark.parametrize("name", sorted(ROBOTS))
@@ -92,12 +92,39 @@ def test_locked_joints_hold_the_half_sitting_posture():
 
 def test_overrides_and_scales():
     base = load_robot("talos")
-    robot = load_robot("talos", overrides={"head_1_joint": {"velocity": 0.5, "armature": 0.02}},
+    robot = load_robot("talos", overrides={"head_1_joint": {"velocity": 0.5, "armature": 0.2}},
                        velocity_scale=0.8, torque_scale=0.5)
     j = robot.joint_names.index("head_1_joint")
     assert robot.velocity_limit[j] == pytest.approx(0.4)
-    assert robot.armature[j] == pytest.approx(0.02)
+    assert robot.armature[j] == pytest.approx(0.2)
     assert np.allclose(robot.torque_limit, 0.5 * base.torque_limit)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(velocity_scale=1.2), "velocity"),
+    (dict(torque_scale=1.0001), "effort"),
+    (dict(overrides={"head_1_joint": {"upper": 3.0}}), "upper"),
+    (dict(overrides={"head_1_joint": {"lower": -3.0}}), "lower"),
+    (dict(overrides={"arm_left_4_joint": {"effort": 1e4}}), "effort"),
+    (dict(overrides={"head_1_joint": {"armature": 0.0}}), "armature"),
+])
+def test_limits_looser_than_the_urdf_are_refused_unless_allowed(kwargs, field):
+    with pytest.raises(UserError, match=f"{field} .* is looser than the URDF's"):
+        load_robot("talos", **kwargs)
+    robot = load_robot("talos", allow_looser=True, **kwargs)
+    assert robot.allow_looser
+    assert any(f" {field} " in line for line in looser_than_urdf(robot))
+
+
+def test_urdf_limits_read_the_urdf_itself():
+    robot = load_robot("talos")  # arm_left_1's default stops 2 mm short of the URDF's
+    urdf = urdf_limits(robot)
+    j = robot.joint_names.index("arm_left_1_joint")
+    model = pin.buildModelFromUrdf(str(robots_directory() / robot.spec.urdf))
+    k = model.joints[model.getJointId("arm_left_1_joint")].idx_q
+    assert urdf["lower"][j] == model.lowerPositionLimit[k] < robot.position_lower[j]
+    assert urdf["effort"][j] == model.effortLimit[k] == robot.torque_limit[j]
+    assert looser_than_urdf(robot) == []
 
 
 def test_custom_joint_subset_any_order():
@@ -110,7 +137,7 @@ def test_custom_joint_subset_any_order():
     (dict(name="talos", joints=["arm_left_9_joint"]), "unknown joint 'arm_left_9_joint'"),
     (dict(name="talos", overrides={"nope": {"velocity": 1}}), "unknown joint in limit overrides"),
     (dict(name="talos", overrides={"head_1_joint": {"speed": 1}}), "unknown limit field"),
-    (dict(name="talos", torque_scale=0), "torque_scale must be > 0"),
+    (dict(name="talos", torque_scale=0), "torque_scale must be a finite number > 0"),
     (dict(name="talos", overrides={"head_1_joint": {"lower": 2}}), "lower limit 2.0 is above"),
 ])
 def test_bad_input_names_what_is_allowed(kwargs, message):

@@ -80,8 +80,14 @@ def test_angle_excess_and_tolerance():
     assert check.joints[j].angle_excess == pytest.approx(0.01, abs=1e-12)
     assert not check.passed
     result.position_upper = result.position_upper.copy()
-    result.position_upper[j] += 0.02
-    assert verify(result, rate=100).passed
+    result.position_upper[j] += 0.02  # the file's own limit, looser than the URDF's
+    check = verify(result, rate=100)
+    assert check.joints[j].angle_excess < 0 and not check.passed
+    assert any("left_elbow_joint': upper" in line and "looser than the URDF" in line
+               for line in check.failures())
+    result.allow_looser = True  # as a run with limits.allow_looser: true records it
+    check = verify(result, rate=100)
+    assert check.passed and "limits.allow_looser" in check.table()
 
 
 INTO_THE_BODY = {  # postures that put the left arm into the body

@@ -8,8 +8,6 @@ through a temporary file and a rename.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -21,6 +19,7 @@ import pinocchio as pin  # noqa: E402
 from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
 
 from splinemotion import bspline  # noqa: E402
+from splinemotion.output import atomic_file  # noqa: E402
 from splinemotion.result import Result  # noqa: E402
 from splinemotion.robot import Robot  # noqa: E402
 from splinemotion.verify import robot_of  # noqa: E402
@@ -84,13 +83,9 @@ def animate(result: Result, path: str | Path, fps: float = 15.0, max_seconds: fl
 
     movie = FuncAnimation(figure, draw, frames=len(times), blit=False)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".gif")
-    os.close(fd)
     try:
-        movie.save(tmp, writer=PillowWriter(fps=fps), dpi=80)
-        os.replace(tmp, path)
+        with atomic_file(path) as tmp:
+            movie.save(tmp, writer=PillowWriter(fps=fps), dpi=80)
     finally:
-        Path(tmp).unlink(missing_ok=True)
         plt.close(figure)
     return path

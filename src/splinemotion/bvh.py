@@ -16,6 +16,10 @@ import numpy as np
 from splinemotion.errors import UserError
 
 _CHANNELS = ("xposition", "yposition", "zposition", "xrotation", "yrotation", "zrotation")
+MAX_DEPTH = 64  # nesting of joints (a human skeleton: ~10)
+MAX_JOINTS = 1000
+MAX_FRAME_TIME = 10.0  # s
+MAX_BYTES = 1 << 30  # 1 GiB of text
 
 
 @dataclass(frozen=True)
@@ -87,9 +91,14 @@ def parse(path: str | Path, text: str | None = None) -> Motion:
     path = str(path)
     if text is None:
         try:
+            if Path(path).stat().st_size > MAX_BYTES:
+                raise UserError(f"{path}: larger than {MAX_BYTES >> 20} MiB; not a clip this "
+                                "tool reads (split it)")
             text = Path(path).read_text(encoding="utf-8", errors="replace")
         except OSError as exc:
             raise UserError(f"{path}: cannot read BVH file ({exc.strerror})") from None
+    if "\0" in text:
+        raise UserError(f"{path}: holds NUL bytes; not a BVH text file")
     lines = text.splitlines()
     motion_line = next((n for n, line in enumerate(lines) if line.strip().upper() == "MOTION"),
                        None)
@@ -102,8 +111,11 @@ def parse(path: str | Path, text: str | None = None) -> Motion:
     offsets: list[list[float]] = []
     channels: list[list[str]] = []
 
-    def joint(parent: int, is_end: bool) -> None:
+    def joint(parent: int, is_end: bool, depth: int) -> None:
         index = len(names)
+        if depth > MAX_DEPTH or index >= MAX_JOINTS:
+            raise tokens.error(f"skeleton deeper than {MAX_DEPTH} joints or larger than "
+                               f"{MAX_JOINTS}; not a human skeleton")
         if is_end:
             names.append(f"{names[parent]}_end")
         else:
@@ -121,8 +133,9 @@ def parse(path: str | Path, text: str | None = None) -> Motion:
         if not is_end:
             tokens.expect("CHANNELS")
             count_tok, line = tokens.next("a channel count")
-            if not count_tok.isdigit():
-                raise tokens.error(f"expected a channel count, found {count_tok!r}", line)
+            if not count_tok.isdigit() or int(count_tok) > len(_CHANNELS):
+                raise tokens.error(f"expected a channel count 0..{len(_CHANNELS)}, found "
+                                   f"{count_tok!r}", line)
             for _ in range(int(count_tok)):
                 tok, line = tokens.next("a channel name")
                 if tok.lower() not in _CHANNELS:
@@ -137,15 +150,15 @@ def parse(path: str | Path, text: str | None = None) -> Motion:
             if is_end:
                 raise tokens.error(f"an End Site cannot have children, found {tok!r}", line)
             if tok.upper() == "JOINT":
-                joint(index, False)
+                joint(index, False, depth + 1)
             elif tok.lower() == "end":
                 tokens.expect("Site")
-                joint(index, True)
+                joint(index, True, depth + 1)
             else:
                 raise tokens.error(f"expected 'JOINT', 'End Site' or '}}', found {tok!r}", line)
 
     tokens.expect("ROOT")
-    joint(-1, False)
+    joint(-1, False, 0)
     if tokens.pos != len(tokens.items):
         raise tokens.error(f"unexpected {tokens.items[tokens.pos][0]!r} after the skeleton")
 
@@ -164,13 +177,19 @@ def parse(path: str | Path, text: str | None = None) -> Motion:
                 from None
     if n_frames is None or frame_time is None:
         raise UserError(f"{path}:{motion_line + 2}: expected 'Frames: N' and 'Frame Time: dt'")
-    if n_frames < 2 or not frame_time > 0:
-        raise UserError(f"{path}:{motion_line + 2}: need at least 2 frames and a frame time > 0")
+    if n_frames < 2:
+        raise UserError(f"{path}:{motion_line + 2}: Frames is {n_frames}; need at least 2")
+    if not (np.isfinite(frame_time) and 0 < frame_time <= MAX_FRAME_TIME):
+        raise UserError(f"{path}:{motion_line + 3}: Frame Time must be a number of seconds in "
+                        f"(0, {MAX_FRAME_TIME:g}], got {frame_time}")
     n_channels = sum(len(c) for c in channels)
+    if n_channels == 0:
+        raise UserError(f"{path}: the skeleton has no channels; no motion to read")
     first = motion_line + 3
     rows = [line for line in lines[first:] if line.strip()]
-    if len(rows) < n_frames:
-        raise UserError(f"{path}: truncated: header says {n_frames} frames, file has {len(rows)}")
+    if len(rows) != n_frames:
+        raise UserError(f"{path}: {'truncated: ' if len(rows) < n_frames else ''}header says "
+                        f"{n_frames} frames, file has {len(rows)}")
     try:
         values = np.array([np.array(r.split(), dtype=float) for r in rows[:n_frames]])
     except ValueError:
@@ -269,12 +288,17 @@ def bundled_clip() -> Path:
 
 def excerpt(motion: Motion, start: float, duration: float | None) -> Motion:
     """Frames of ``motion`` from ``start`` seconds, ``duration`` seconds long (None: to the end)."""
-    first = int(round(start / motion.frame_time))
-    last = motion.n_frames if duration is None else first + int(round(duration
-                                                                      / motion.frame_time)) + 1
-    if start < 0 or first >= motion.n_frames - 1 or (duration is not None and duration <= 0):
+    length = (motion.n_frames - 1) * motion.frame_time
+    if not (np.isfinite(start) and 0 <= start < length) or (
+            duration is not None and not (np.isfinite(duration) and duration > 0)):
         raise UserError(f"{motion.path}: excerpt start={start} s, duration={duration} s is "
-                        f"outside the clip ({(motion.n_frames - 1) * motion.frame_time:.2f} s)")
+                        f"outside the clip ({length:.2f} s)")
+    first = int(round(start / motion.frame_time))
+    last = motion.n_frames if duration is None else first + int(round(
+        min(duration, length) / motion.frame_time)) + 1
+    if min(last, motion.n_frames) - first < 2:
+        raise UserError(f"{motion.path}: excerpt start={start} s, duration={duration} s holds "
+                        f"fewer than 2 frames (a frame lasts {motion.frame_time:g} s)")
     values = motion.values[first:min(last, motion.n_frames)]
     return Motion(motion.path, motion.joint_names, motion.parents, motion.offsets,
                       motion.channels, motion.frame_time, values)

@@ -1,13 +1,19 @@
 """The ``splinemotion`` command line: ``retarget``, ``decompose``, ``run``, ``stream``, ``plot``,
 ``animate``, ``view``, ``verify``.
 
-User mistakes print one line ``splinemotion: error: ...`` and exit 2; a verification that
-finds a limit exceeded exits 1.
+User mistakes print one line ``splinemotion: error: ...`` and exit 2 before any work; a
+verification that finds a limit exceeded exits 1, one that could not check every limit 3.
+SIGINT / SIGTERM end a command with exit 130 and no output written (every output is staged
+and renamed into place at the end, see ``splinemotion.output``); a closed stdout ends it
+quietly (exit 141, as a SIGPIPE would).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -17,19 +23,27 @@ import numpy as np
 from splinemotion import bspline
 from splinemotion.bvh import DEFAULT_CLIP, load_clip
 from splinemotion.errors import UserError
-from splinemotion.result import Result, atomic_write_json, atomic_write_text
+from splinemotion.output import Transaction, atomic_write_json, atomic_write_text, check_target
+from splinemotion.result import Result
 from splinemotion.retarget import MODES, RetargetedMotion, retarget
 from splinemotion.robot import ROBOTS, load_robot
+from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, int_option, option
 from splinemotion.verify import Tolerances, fidelity_table, verify
+
+START = option(at_least(0.0, 1e6, "s"))
+DURATION = option(Range(0.0, 1e6, unit="s"))
+SCALE = option(Range(0.0, 100.0))
 
 
 def cmd_retarget(args: argparse.Namespace) -> int:
-    motion = load_clip(args.bvh, args.start, args.duration, args.keep_first_frame)
-    robot = load_robot(args.robot, joints=args.joints)
-    started = time.perf_counter()
-    result = retarget(motion, robot, mode=args.mode)
-    elapsed = time.perf_counter() - started
-    result.save(args.output)
+    with Transaction() as out:
+        staged = out.file(args.output)
+        motion = load_clip(args.bvh, args.start, args.duration, args.keep_first_frame)
+        robot = load_robot(args.robot, joints=args.joints)
+        started = time.perf_counter()
+        result = retarget(motion, robot, mode=args.mode)
+        elapsed = time.perf_counter() - started
+        result.save(staged)
     stats = result.stats
     print(f"retargeted {motion.n_frames} frames of {motion.path} to {robot.spec.name} "
           f"({robot.n_joints} joints, {args.mode} reference) in {elapsed:.2f} s "
@@ -41,9 +55,21 @@ def cmd_retarget(args: argparse.Namespace) -> int:
 
 
 def cmd_decompose(args: argparse.Namespace) -> int:
+    output = Path(args.output)
+    with Transaction() as out:
+        staged = out.file(output), out.file(output.with_name("report.json"))
+        spline, rate, error = _decompose(args, *staged)
+    print(f"{args.method} decomposition at {rate:g} control points/s: "
+          f"{spline.control_points.shape[0]} control points, max error "
+          f"{error.max():.4f} rad -> {output}")
+    return 0
+
+
+def _decompose(args: argparse.Namespace, result_path: Path, report_path: Path):
     motion = RetargetedMotion.load(args.motion)
     robot = load_robot(motion.robot, joints=motion.joint_names,
-                       velocity_scale=args.velocity_scale, torque_scale=args.torque_scale)
+                       velocity_scale=args.velocity_scale, torque_scale=args.torque_scale,
+                       allow_looser=args.allow_looser)
     started = time.perf_counter()
     rate = args.rate
     if args.threshold is not None:
@@ -52,7 +78,6 @@ def cmd_decompose(args: argparse.Namespace) -> int:
     spline = bspline.DECOMPOSITIONS[args.method](motion.times, motion.angles, rate)
     elapsed = time.perf_counter() - started
     result = Result.of_motion(robot, spline, motion)
-    output = Path(args.output)
     error = bspline.tracking_error(spline, motion.times, motion.angles)
     report = {
         "approach": "decomposition",
@@ -67,12 +92,9 @@ def cmd_decompose(args: argparse.Namespace) -> int:
         "timings": {"decompose_s": elapsed},
         "limits_at_1kHz": verify(result, 1000.0).summary(),
     }
-    result.save(output)
-    atomic_write_json(output.with_name("report.json"), report)
-    print(f"{args.method} decomposition at {rate:g} control points/s: "
-          f"{spline.control_points.shape[0]} control points, max error "
-          f"{error.max():.4f} rad -> {output}")
-    return 0
+    result.save(result_path)
+    atomic_write_json(report_path, report)
+    return spline, rate, error
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -84,16 +106,33 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_stream(args: argparse.Namespace) -> int:
+    with Transaction() as out:
+        commands = None if args.commands == "-" else out.file(args.commands)
+        result_path = out.file(args.result)
+        report = _stream(args, commands, result_path,
+                         out.file(Path(args.result).with_name("stream_report.json")))
+    steps = report["step_ms"]
+    print(f"streamed {report['frames']} frames -> {report['control_points']} control points "
+          f"({args.limiter} limiter): {steps['p50']:.3f} ms p50, {steps['p99']:.3f} ms p99 "
+          f"per control point; segments final {report['segment_lag_s']['max'] * 1e3:.1f} ms "
+          f"after they end; {report['relaxed_steps']} relaxed; result {args.result}",
+          file=sys.stderr)
+    return 0
+
+
+def _stream(args: argparse.Namespace, commands: Path | None, result_path: Path,
+            report_path: Path) -> dict:
     from splinemotion.collision import default_model
     from splinemotion.realtime import Stream, StreamSettings, uniform_frame_period
 
     if args.input and args.input.endswith(".npz"):
         motion = RetargetedMotion.load(args.input)
         robot = load_robot(motion.robot, joints=motion.joint_names,
-                           velocity_scale=args.velocity_scale, torque_scale=args.torque_scale)
+                           velocity_scale=args.velocity_scale, torque_scale=args.torque_scale,
+                           allow_looser=args.allow_looser)
     else:  # the clip is retargeted (per-frame IK) first, then its frames are streamed
         robot = load_robot(args.robot, velocity_scale=args.velocity_scale,
-                           torque_scale=args.torque_scale)
+                           torque_scale=args.torque_scale, allow_looser=args.allow_looser)
         motion = retarget(load_clip(args.input, args.start, args.duration,
                                     args.keep_first_frame), robot, mode=args.mode)
     settings = StreamSettings(rate=args.rate, drive_rate=args.drive_rate, limiter=args.limiter,
@@ -114,21 +153,16 @@ def cmd_stream(args: argparse.Namespace) -> int:
             write_commands(handle, stream.push(t, q))
         write_commands(handle, stream.finish())
 
-    if args.commands == "-":
+    if commands is None:
         write(sys.stdout)
+        sys.stdout.flush()
     else:
-        atomic_write_text(args.commands, write)
+        atomic_write_text(commands, write)
     result = Result.of_motion(robot, stream.spline, motion, collision)
-    result.save(args.result)
-    report = stream.report()
-    atomic_write_json(Path(args.result).with_name("stream_report.json"), report)
-    steps = report["step_ms"]
-    print(f"streamed {len(motion.times)} frames -> {report['control_points']} control points "
-          f"({settings.limiter} limiter): {steps['p50']:.3f} ms p50, {steps['p99']:.3f} ms p99 "
-          f"per control point; segments final {report['segment_lag_s']['max'] * 1e3:.1f} ms "
-          f"after they end; {report['relaxed_steps']} relaxed; result {args.result}",
-          file=sys.stderr)
-    return 0
+    result.save(result_path)
+    report = {"frames": len(motion.times), **stream.report()}
+    atomic_write_json(report_path, report)
+    return report
 
 
 def write_commands(handle, commands) -> None:
@@ -142,8 +176,9 @@ def write_commands(handle, commands) -> None:
 def cmd_plot(args: argparse.Namespace) -> int:
     from splinemotion.plot import plot_result
 
+    folder = check_target(Path(args.output) if args.output
+                          else Path(args.result).parent / "figures", folder=True)
     result = Result.load(args.result)
-    folder = Path(args.output) if args.output else Path(args.result).parent / "figures"
     for path in plot_result(result, folder, tuple(args.format)):
         print(path)
     return 0
@@ -152,9 +187,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_animate(args: argparse.Namespace) -> int:
     from splinemotion.animate import animate
 
-    result = Result.load(args.result)
     output = Path(args.output) if args.output else Path(args.result).with_name("animation.gif")
-    print(animate(result, output, args.fps, args.max_seconds))
+    with Transaction() as out:
+        staged = out.file(output)
+        animate(Result.load(args.result), staged, args.fps, args.max_seconds)
+    print(output)
     return 0
 
 
@@ -176,11 +213,19 @@ def cmd_verify(args: argparse.Namespace) -> int:
           f"{result.spline.start_time:.3f}..{result.spline.end_time:.3f} s")
     print(fidelity_table(result))  # (the verdict last: the table ends with PASS or FAIL)
     print(check.table())
-    return 0 if check.passed else 1
+    return 0 if check.passed and check.complete else 1 if not check.passed else 3
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as the one line every other mistake gets (no usage block)."""
+
+    def error(self, message: str):
+        print(f"splinemotion: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
 
 
 def parser() -> argparse.ArgumentParser:
-    main = argparse.ArgumentParser(
+    main = _Parser(
         prog="splinemotion",
         description="Turn captured human motion into humanoid upper-body B-spline trajectories "
                     "that respect joint angle, velocity, torque and self-collision limits.")
@@ -191,8 +236,9 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("bvh", nargs="?", help=f"BVH file (default: the bundled {DEFAULT_CLIP})")
     sub.add_argument("--robot", default="talos", help="one of " + ", ".join(sorted(ROBOTS)))
     sub.add_argument("--joints", nargs="+", help="controlled joints (default: upper body)")
-    sub.add_argument("--start", type=float, default=0.0, help="excerpt start (s)")
-    sub.add_argument("--duration", type=float, help="excerpt length (s; default: to the end)")
+    sub.add_argument("--start", type=START, default=0.0, help="excerpt start (s)")
+    sub.add_argument("--duration", type=DURATION,
+                     help="excerpt length (s; default: to the end)")
     sub.add_argument("--keep-first-frame", action="store_true",
                      help="keep a leading reference pose (CMU clips start with one)")
     add_mode_argument(sub)
@@ -203,13 +249,12 @@ def parser() -> argparse.ArgumentParser:
                               "(trajectory.npz, no limits enforced)")
     sub.add_argument("motion", help="motion.npz written by 'retarget'")
     sub.add_argument("--method", default="redundant", choices=sorted(bspline.DECOMPOSITIONS))
-    sub.add_argument("--rate", type=float, default=20.0,
+    sub.add_argument("--rate", type=option(CONTROL_RATE), default=20.0,
                      help="control points per second (default 20, as in the paper)")
-    sub.add_argument("--threshold", type=float,
+    sub.add_argument("--threshold", type=option(Range(0.0, 10.0, unit="rad")),
                      help="instead of --rate, the lowest rate whose error detector (eq. 11) "
                      "finds no sample more than this many rad off")
-    sub.add_argument("--velocity-scale", type=float, default=1.0)
-    sub.add_argument("--torque-scale", type=float, default=1.0)
+    add_scale_arguments(sub)
     sub.add_argument("-o", "--output", default="out/trajectory.npz")
     sub.set_defaults(run=cmd_decompose)
 
@@ -227,8 +272,8 @@ def parser() -> argparse.ArgumentParser:
                      f"{DEFAULT_CLIP})")
     sub.add_argument("--robot", default="talos", help="for a BVH input: one of "
                      + ", ".join(sorted(ROBOTS)))
-    sub.add_argument("--start", type=float, default=0.0, help="BVH excerpt start (s)")
-    sub.add_argument("--duration", type=float, help="BVH excerpt length (s)")
+    sub.add_argument("--start", type=START, default=0.0, help="BVH excerpt start (s)")
+    sub.add_argument("--duration", type=DURATION, help="BVH excerpt length (s)")
     sub.add_argument("--keep-first-frame", action="store_true")
     add_mode_argument(sub)
     stream_defaults = _stream_defaults()
@@ -236,9 +281,10 @@ def parser() -> argparse.ArgumentParser:
                      choices=["paper", "eq19", "joint"],
                      help="paper: angle, collision, velocity; eq19: + the paper's torque limit; "
                      "joint: one QP over all joints with torque (default)")
-    sub.add_argument("--rate", type=float, default=stream_defaults.rate,
+    sub.add_argument("--rate", type=option(CONTROL_RATE), default=stream_defaults.rate,
                      help="control points per second")
-    sub.add_argument("--drive-rate", type=float, default=stream_defaults.drive_rate,
+    sub.add_argument("--drive-rate", type=option(SAMPLE_RATE),
+                     default=stream_defaults.drive_rate,
                      help="commands per second")
     sub.add_argument("--decomposition", default=stream_defaults.decomposition,
                      choices=["redundant", "two_redundant"], help="Fig. 9 or Fig. 10")
@@ -246,8 +292,7 @@ def parser() -> argparse.ArgumentParser:
                      choices=["hull", "knots"], help="hull: for all t; knots: eq. 3")
     sub.add_argument("--collision", default="none", choices=["none", "default"],
                      help="the robot's default capsule model (slow), or none")
-    sub.add_argument("--velocity-scale", type=float, default=1.0)
-    sub.add_argument("--torque-scale", type=float, default=1.0)
+    add_scale_arguments(sub)
     sub.add_argument("--pace", default="fast", choices=["fast", "realtime"],
                      help="push frames as fast as possible or at their own times")
     sub.add_argument("--commands", default="-", help="CSV file for the commands (- : stdout)")
@@ -267,8 +312,8 @@ def parser() -> argparse.ArgumentParser:
                               "executing it beside the retargeted motion it tracks")
     sub.add_argument("result", help="trajectory.npz")
     sub.add_argument("-o", "--output", help="GIF file (default: animation.gif beside it)")
-    sub.add_argument("--fps", type=float, default=15.0)
-    sub.add_argument("--max-seconds", type=float, default=20.0,
+    sub.add_argument("--fps", type=option(Range(0.0, 120.0, unit="frames/s")), default=15.0)
+    sub.add_argument("--max-seconds", type=option(Range(0.0, 3600.0, unit="s")), default=20.0,
                      help="at most this much of the motion (default 20 s)")
     sub.set_defaults(run=cmd_animate)
 
@@ -276,8 +321,9 @@ def parser() -> argparse.ArgumentParser:
                               "URDF's meshes) beside the retargeted motion it tracks; needs "
                               "pip install 'splinemotion[view]'")
     sub.add_argument("result", help="trajectory.npz")
-    sub.add_argument("--fps", type=float, default=30.0)
-    sub.add_argument("--loops", type=int, default=3, help="times to play it")
+    sub.add_argument("--fps", type=option(Range(0.0, 120.0, unit="frames/s")), default=30.0)
+    sub.add_argument("--loops", type=int_option(at_least(1, 1000)), default=3,
+                     help="times to play it")
     sub.add_argument("--no-browser", action="store_true",
                      help="do not open a browser tab (the URL is printed)")
     sub.set_defaults(run=cmd_view)
@@ -285,18 +331,31 @@ def parser() -> argparse.ArgumentParser:
     sub = commands.add_parser("verify", help="re-check a trajectory.npz densely; exit 1 when "
                               "a limit is exceeded")
     sub.add_argument("result", help="trajectory.npz")
-    sub.add_argument("--rate", type=float, default=1000.0, help="samples per second")
+    sub.add_argument("--rate", type=option(SAMPLE_RATE), default=1000.0,
+                     help="samples per second")
     sub.add_argument("--meshes", action="store_true",
                      help="also check self-collision on the URDF collision meshes")
     defaults = Tolerances()
-    sub.add_argument("--angle-tolerance", type=float, default=defaults.angle,
+    sub.add_argument("--angle-tolerance", type=option(at_least(0.0, 0.1, "rad")),
+                     default=defaults.angle,
                      help=f"rad beyond the limits (default {defaults.angle:g})")
-    sub.add_argument("--velocity-tolerance", type=float, default=defaults.velocity,
+    sub.add_argument("--velocity-tolerance", type=option(Range(0.0, 1.5)),
+                     default=defaults.velocity,
                      help=f"ratio to the limit (default {defaults.velocity:g})")
-    sub.add_argument("--torque-tolerance", type=float, default=defaults.torque,
+    sub.add_argument("--torque-tolerance", type=option(Range(0.0, 1.5)),
+                     default=defaults.torque,
                      help=f"ratio to the limit (default {defaults.torque:g})")
     sub.set_defaults(run=cmd_verify)
     return main
+
+
+def add_scale_arguments(sub: argparse.ArgumentParser) -> None:
+    sub.add_argument("--velocity-scale", type=SCALE, default=1.0,
+                     help="multiplies the velocity limits (> 1 needs --allow-looser)")
+    sub.add_argument("--torque-scale", type=SCALE, default=1.0,
+                     help="multiplies the torque limits (> 1 needs --allow-looser)")
+    sub.add_argument("--allow-looser", action="store_true",
+                     help="allow limits looser than the URDF's (recorded in the result)")
 
 
 def add_mode_argument(sub: argparse.ArgumentParser) -> None:
@@ -312,13 +371,40 @@ def _stream_defaults():
     return StreamSettings()
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM ends a command as Ctrl-C does: staged outputs removed
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = parser().parse_args(argv)
     try:
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread: the caller handles signals
+        previous = None
+    try:
+        args = parser().parse_args(argv)
         return args.run(args)
     except UserError as exc:
         print(f"splinemotion: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("splinemotion: interrupted; nothing written (earlier outputs are intact)",
+              file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # the reader of stdout went away: stop quietly
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except OSError as exc:  # the machine's, not the input's: disk full, device gone, ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"splinemotion: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("splinemotion: error: out of memory (a shorter excerpt or a lower rate needs "
+              "less)", file=sys.stderr)
+        return 2
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

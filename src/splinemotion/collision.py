@@ -83,27 +83,32 @@ class CollisionModel:
 
     @classmethod
     def from_dict(cls, content: dict, where: str = "collision") -> CollisionModel:
-        """From the ``to_dict`` layout (as found in a YAML config); errors name the field."""
+        """From the ``to_dict`` layout (as found in a YAML config); errors name the field.
+        Radii are in [0, 1] m, offsets finite and within 10 m."""
+        if not isinstance(content, dict) or any(
+                not isinstance(content.get(key), list) for key in ("points", "capsules", "pairs")):
+            raise UserError(f"{where}: expected a mapping with lists points, capsules, pairs")
         try:
             points = tuple(CheckPoint(str(p["name"]), str(p["frame"]),
-                                      _vector(p.get("offset", (0, 0, 0))), float(p["radius"]))
+                                      _vector(p.get("offset", (0, 0, 0))), _radius(p["radius"]))
                            for p in content["points"])
             capsules = tuple(Capsule(str(c["name"]), str(c["side"]), str(c["frame_a"]),
                                      _vector(c.get("offset_a", (0, 0, 0))), str(c["frame_b"]),
                                      _vector(c.get("offset_b", (0, 0, 0))),
-                                     float(c["radius"])) for c in content["capsules"])
+                                     _radius(c["radius"])) for c in content["capsules"])
         except KeyError as exc:
             raise UserError(f"{where}: every point needs name, frame, radius and every "
                             f"capsule name, side, frame_a, frame_b, radius (missing {exc})") \
                 from None
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, AttributeError) as exc:
             raise UserError(f"{where}: {exc}") from None
         point_index = {p.name: i for i, p in enumerate(points)}
         capsule_index = {c.name: j for j, c in enumerate(capsules)}
         pairs = []
         for pair in content["pairs"]:
-            if (len(pair) != 2 or pair[0] not in point_index
-                    or pair[1] not in capsule_index):
+            if (not isinstance(pair, (list, tuple)) or len(pair) != 2
+                    or not all(isinstance(name, str) for name in pair)
+                    or pair[0] not in point_index or pair[1] not in capsule_index):
                 raise UserError(f"{where}.pairs: {pair!r} must be [point name, capsule name] "
                                 "of the points and capsules listed")
             pairs.append((point_index[pair[0]], capsule_index[pair[1]]))
@@ -120,9 +125,16 @@ class CollisionModel:
 
 def _vector(value) -> tuple[float, float, float]:
     out = tuple(float(v) for v in value)
-    if len(out) != 3:
-        raise ValueError(f"offset {value!r} must have 3 numbers")
-    return out
+    if len(out) != 3 or not all(np.isfinite(out)) or max(map(abs, out)) > 10.0:
+        raise ValueError(f"offset {value!r} must have 3 finite numbers within 10 m")
+    return out  # type: ignore[return-value]
+
+
+def _radius(value) -> float:
+    radius = float(value)
+    if not 0.0 <= radius <= 1.0:
+        raise ValueError(f"radius {value!r} must be a number in [0, 1] m")
+    return radius
 
 
 def segment_clearance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -14,9 +14,11 @@ the config file's folder. The layout::
       hand_position: 10.0             # ... and the other FeasibleSettings fields
     joints: null                      # controlled joints (default: the upper body)
     limits:
-      velocity_scale: 1.0
+      velocity_scale: 1.0             # <= 1 unless allow_looser
       torque_scale: 1.0
       overrides: {}                   # joint -> {lower, upper, velocity, effort, armature}
+      allow_looser: false             # true: limits looser than the URDF's are allowed
+                                      # (recorded in the result, printed by every verify)
     collision: default                # "default", "none", or {points, capsules, pairs}
     approach: filter                  # filter | optimization | stream
     filter: {...}                     # FilterSettings fields
@@ -31,11 +33,13 @@ the config file's folder. The layout::
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import yaml
 
@@ -48,6 +52,7 @@ from splinemotion.optimization import OptimizationSettings
 from splinemotion.realtime import StreamSettings
 from splinemotion.retarget import MODES
 from splinemotion.robot import ROBOTS
+from splinemotion.validation import Range, at_least, check_ranges
 
 APPROACHES = ("filter", "optimization", "stream")
 
@@ -60,12 +65,34 @@ class MotionSource:
     duration: float | None = None
     keep_first_frame: bool = False
 
+    RANGES: ClassVar[dict[str, Range]] = {"start": at_least(0.0, 1e6, "s"),
+                                          "duration": Range(0.0, 1e6, unit="s")}
+
+    def check(self) -> None:
+        check_ranges(self, self.RANGES, "motion")
+
 
 @dataclass
 class LimitSettings:
     velocity_scale: float = 1.0
     torque_scale: float = 1.0
     overrides: dict = field(default_factory=dict)
+    allow_looser: bool = False
+
+    RANGES: ClassVar[dict[str, Range]] = {"velocity_scale": Range(0.0, 100.0),
+                                          "torque_scale": Range(0.0, 100.0)}
+
+    def check(self) -> None:
+        check_ranges(self, self.RANGES, "limits")
+        for joint, values in self.overrides.items():
+            if not isinstance(values, dict):
+                raise UserError(f"limits.overrides.{joint} must be a mapping of lower, upper, "
+                                "velocity, effort, armature")
+            for key, value in values.items():
+                if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                        or not math.isfinite(value):
+                    raise UserError(f"limits.overrides.{joint}.{key} must be a finite "
+                                    f"number, got {value!r}")
 
 
 @dataclass
@@ -107,6 +134,8 @@ def _check_type(where: str, value, annotation):
             return value
         if base in (int, float) and isinstance(value, (int, float)) \
                 and not isinstance(value, bool):
+            if not math.isfinite(value):
+                raise UserError(f"{where}: expected a finite number, got {value!r}")
             if base is int and float(value) != int(value):
                 continue
             return base(value)
@@ -142,12 +171,39 @@ def _fields(cls) -> list[str]:
     return [f.name for f in dataclasses.fields(cls) if f.name != "path"]
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """YAML's safe loader, refusing a mapping that repeats a key (YAML says keys are unique;
+    PyYAML would keep the last one silently)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen: set = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            if isinstance(key, typing.Hashable) and key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep)
+
+
 def load_config(path: str | Path) -> RunConfig:
     path = Path(path)
     try:
-        content = yaml.safe_load(path.read_text())
+        raw = path.read_bytes()
     except OSError as exc:
         raise UserError(f"{path}: cannot read config ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise UserError(f"{path}:{line}: not UTF-8 text (byte {exc.start}); save the config "
+                        "as UTF-8") from None
+    if "\0" in text:
+        raise UserError(f"{path}: holds a NUL character; not a YAML text file")
+    try:
+        content = yaml.load(text, Loader=_UniqueKeyLoader)
+    except RecursionError:
+        raise UserError(f"{path}: nested too deeply to be a run config") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = f":{mark.line + 1}" if mark is not None else ""
@@ -183,12 +239,6 @@ def load_config(path: str | Path) -> RunConfig:
         raise UserError(f"{where}: collision must be 'default', 'none' or a mapping of "
                         "points, capsules and pairs")
     settings = _fill(FilterSettings, content.get("filter"), f"{where}: filter")
-    for key, allowed_values in (("decomposition", ("redundant", "conventional")),
-                                ("velocity_check", ("peak", "mid")),
-                                ("mode", ("sweep", "paper", "pollard"))):
-        if getattr(settings, key) not in allowed_values:
-            raise UserError(f"{where}: filter.{key} must be one of "
-                            f"{', '.join(allowed_values)}, got {getattr(settings, key)!r}")
     retarget_settings = _fill(RetargetSettings, content.get("retarget"), f"{where}: retarget")
     if retarget_settings.mode not in MODES:
         raise UserError(f"{where}: retarget.mode must be one of {', '.join(MODES)}, got "
@@ -200,7 +250,9 @@ def load_config(path: str | Path) -> RunConfig:
                          f"{where}: optimization")
     hierarchy = _fill(HierarchySettings, content.get("hierarchy"), f"{where}: hierarchy")
     stream = _fill(StreamSettings, content.get("stream"), f"{where}: stream")
-    for checked in (retarget_settings, optimization, stream):
+    limits = _fill(LimitSettings, content.get("limits"), f"{where}: limits")
+    for checked in (motion, limits, settings, retarget_settings, optimization, hierarchy,
+                    stream):
         try:
             checked.check()
         except UserError as exc:
@@ -208,8 +260,11 @@ def load_config(path: str | Path) -> RunConfig:
     plots = _check_type(f"{where}: plots", content.get("plots", True), bool)
     animation = _check_type(f"{where}: animation", content.get("animation", True), bool)
     joints = content.get("joints")
-    return RunConfig(str(path), robot, motion, os.path.normpath(base / _check_type(
-        f"{where}: output", content["output"], str)),
-        None if joints is None else _check_type(f"{where}: joints", joints, list[str]),
-        retarget_settings, _fill(LimitSettings, content.get("limits"), f"{where}: limits"),
-        collision, approach, settings, optimization, hierarchy, stream, plots, animation)
+    output = _check_type(f"{where}: output", content["output"], str)
+    if not output.strip() or "\0" in output:
+        raise UserError(f"{where}: output must name a folder, got {output!r}")
+    return RunConfig(str(path), robot, motion, os.path.normpath(base / output),
+                     None if joints is None else _check_type(f"{where}: joints", joints,
+                                                             list[str]),
+                     retarget_settings, limits, collision, approach, settings, optimization,
+                     hierarchy, stream, plots, animation)

@@ -27,6 +27,7 @@ frame is solved from the previous frame's posture, so the same code runs online
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -36,6 +37,7 @@ from splinemotion.collision import CollisionModel, Evaluator
 from splinemotion.errors import UserError
 from splinemotion.limits import Rows
 from splinemotion.robot import Robot
+from splinemotion.validation import Range, at_least, check_ranges
 
 #: Weights of the soft rows (per squared metre of clearance, per squared relative torque)
 #: against the task's squared residuals: the limits first.
@@ -65,20 +67,17 @@ class FeasibleSettings:
     #: alone can lose (CMU 05_10: Talos' right arm stuck straight, rotated 3.7 rad away)
     guide: float = 0.1
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "hand_position": at_least(0.0, 1e6), "margin": at_least(0.0, 0.1, "m"),
+        "activation": Range(0.0, 1.0, unit="m"), "gravity_ratio": Range(0.0, 1.0),
+        "iterations": at_least(1, 1000), "first_iterations": at_least(1, 10_000),
+        "trust_region": Range(0.0, 3.2, unit="rad"), "damping": at_least(0.0, 1e6),
+        "guide": at_least(0.0, 1e6)}
+
     def check(self) -> None:
-        for key in ("hand_position", "margin", "activation", "gravity_ratio", "trust_region",
-                    "damping"):
-            value = getattr(self, key)
-            if not np.isfinite(value) or value < 0:
-                raise UserError(f"retarget.{key} must be a finite number >= 0, got {value!r}")
+        check_ranges(self, self.RANGES, "retarget")
         if self.activation <= self.margin:
             raise UserError("retarget.activation must be larger than retarget.margin")
-        if not 0 < self.gravity_ratio <= 1:
-            raise UserError(f"retarget.gravity_ratio must be in (0, 1], got "
-                            f"{self.gravity_ratio!r}")
-        for key in ("iterations", "first_iterations"):
-            if getattr(self, key) < 1:
-                raise UserError(f"retarget.{key} must be >= 1")
 
 
 class _BroadPhase:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from typing import ClassVar
 
 import numpy as np
 
@@ -31,6 +32,7 @@ from splinemotion.errors import UserError
 from splinemotion.limits import AngleLimit, CollisionLimit, TorqueLimit, VelocityLimit
 from splinemotion.realtime import Stream, StreamSettings
 from splinemotion.robot import Robot
+from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, check_ranges
 
 
 @dataclass
@@ -51,6 +53,24 @@ class FilterSettings:
     torque_points: int = 4  # sweep: torque checks per period (the stream's default is 3)
     collision_rounds: int = 4  # critical-distance raises for periods that still collide
     dense_rate: float = 1000.0  # Hz of the collision re-check that drives the raises
+
+    RANGES: ClassVar[dict[str, Range]] = {
+        "rate": CONTROL_RATE, "threshold": Range(0.0, 10.0, unit="rad"),
+        "fraction": Range(0.0, 1.0), "passes": at_least(0, 10_000),
+        "tolerance": Range(0.0, 1.0), "samples_per_period": at_least(1, 100),
+        "torque_points": at_least(1, 100), "collision_rounds": at_least(0, 100),
+        "dense_rate": SAMPLE_RATE}
+    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {
+        "mode": ("sweep", "paper", "pollard"), "decomposition": ("redundant", "conventional"),
+        "velocity_check": ("peak", "mid")}
+
+    def check(self) -> None:
+        """Every value in its range or among its choices (errors name ``filter.<key>``)."""
+        check_ranges(self, self.RANGES, "filter")
+        for key, allowed in self.CHOICES.items():
+            if getattr(self, key) not in allowed:
+                raise UserError(f"filter.{key} must be one of {', '.join(allowed)}, got "
+                                f"{getattr(self, key)!r}")
 
 
 @dataclass
@@ -81,6 +101,7 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
                   settings: FilterSettings | None = None) -> tuple[Spline, FilterReport]:
     """Decompose Theta(n) and filter its control points (``settings.mode``, see above)."""
     settings = settings or FilterSettings()
+    settings.check()
     started = time.perf_counter()
     if settings.mode == "pollard":
         angles = pollard_baseline(times, angles, robot)

@@ -14,14 +14,17 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 import scipy.signal
 
 from splinemotion import bspline
 from splinemotion.bspline import Spline
+from splinemotion.errors import UserError
 from splinemotion.optimization import OptimizationReport, OptimizationSettings, optimize
 from splinemotion.robot import Robot
+from splinemotion.validation import Range, at_least, check_ranges
 
 
 @dataclass
@@ -30,6 +33,16 @@ class HierarchySettings:
     error_threshold: float = 0.05  # thErr of eq. (11), rad
     fir_taps: int = 9  # odd: a type-I linear-phase FIR
     fir_cutoff: float = 6.0  # Hz
+
+    RANGES: ClassVar[dict[str, Range]] = {
+        "levels": at_least(0, 10), "error_threshold": Range(0.0, 10.0, unit="rad"),
+        "fir_taps": at_least(1, 1001), "fir_cutoff": Range(0.0, 1000.0, unit="Hz")}
+
+    def check(self) -> None:
+        check_ranges(self, self.RANGES, "hierarchy")
+        if self.fir_taps % 2 == 0:
+            raise UserError(f"hierarchy.fir_taps must be odd (a type-I FIR), got "
+                            f"{self.fir_taps}")
 
 
 def velocity_zero_crossings(times: np.ndarray, angles: np.ndarray, taps: int = 9,
@@ -79,6 +92,7 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
     one row per level (marked periods, control points, error, time)."""
     settings = settings or OptimizationSettings()
     hierarchy = hierarchy or HierarchySettings()
+    hierarchy.check()
     started = time.perf_counter()
     spline, report = optimize(robot, times, angles, settings, **optimize_kw)
     crossings = velocity_zero_crossings(times, angles, hierarchy.fir_taps, hierarchy.fir_cutoff)

@@ -27,6 +27,7 @@ import functools
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import casadi as ca
 import numpy as np
@@ -41,6 +42,7 @@ from splinemotion.errors import UserError
 from splinemotion.filtering import FilterSettings, filter_motion
 from splinemotion.robot import Robot, mirror_upper_triangle
 from splinemotion.trajectory_windows import TrajectoryWindows
+from splinemotion.validation import CONTROL_RATE, Range, at_least, check_ranges
 from splinemotion.verify import sample_times, torques
 
 GOOD_STATUS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "solved", "acceptable")
@@ -105,11 +107,23 @@ class OptimizationSettings:
     interior_acceptable: float = 1e-4
     progress: bool = False  # one updating line per iteration on stderr
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "rate": CONTROL_RATE, "torque_points": at_least(1, 100),
+        "torque_margin": at_least(0.0, 0.99), "collision_margin": at_least(0.0, 0.1, "m"),
+        "contact_band": at_least(0.0, 0.5, "m"), "contact_lookahead": at_least(0.0, 0.5, "m"),
+        "weight": at_least(0.0, 1e6), "hand_stride": at_least(1, 1000),
+        "lazy_rounds": at_least(0, 100), "lazy_reach": at_least(0, 1_000_000),
+        "lazy_tolerance": Range(0.0, 1.5), "torque_tolerance": Range(0.0, 1.5),
+        "max_iter": at_least(1, 1_000_000), "tolerance": Range(0.0, 1.0),
+        "print_level": at_least(0, 12), "interior_tolerance": Range(0.0, 1.0),
+        "interior_acceptable": at_least(0.0, 1.0)}
+
     def __post_init__(self) -> None:
         if self.torque_points is None:
             self.torque_points = 3 if self.solver == "interior" else 2
 
     def check(self) -> None:
+        check_ranges(self, self.RANGES, "optimization")
         for key, value, allowed in (("hessian", self.hessian, HESSIANS),
                                     ("solver", self.solver, SOLVERS),
                                     ("velocity_mode", self.velocity_mode, VELOCITY_MODES)):

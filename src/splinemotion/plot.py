@@ -7,8 +7,6 @@ result's knot period (raw samples are too noisy to differentiate twice).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -19,6 +17,7 @@ import numpy as np  # noqa: E402
 
 from splinemotion import bspline  # noqa: E402
 from splinemotion import verify as check  # noqa: E402
+from splinemotion.output import atomic_file  # noqa: E402
 from splinemotion.result import Result  # noqa: E402
 
 QUANTITIES = (("angle", "rad"), ("velocity", "rad/s"), ("torque", "N m"))
@@ -26,14 +25,8 @@ QUANTITIES = (("angle", "rad"), ("velocity", "rad/s"), ("torque", "N m"))
 
 def _save(figure, path: Path) -> None:
     """Write through a temporary file and a rename (no partial figures)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
+    with atomic_file(path) as tmp:
         figure.savefig(tmp, dpi=110, format=path.suffix[1:])
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 def curves(result: Result, rate: float = 200.0):
@@ -118,7 +111,9 @@ def _summary(result: Result):
                       check.hand_errors(result).items())
     arms = check.arm_direction_errors(result)
     worst_arm = max(arms, key=lambda k: arms[k]["rms"]) if arms else None
-    verdict = "every limit holds" if verification.passed else "limits NOT met"
+    verdict = ("limits NOT met" if not verification.passed else "every limit holds"
+               if verification.complete else "angle, velocity, torque hold; collision not "
+               "checked")
     excess = max(j.angle_excess for j in verification.joints)
     figure.suptitle(f"{result.robot}: {verdict} (worst angle excess {excess:.2g} rad), "
                     f"{result.reference_mode} reference"

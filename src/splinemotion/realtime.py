@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -47,6 +48,7 @@ from splinemotion.errors import UserError
 from splinemotion.limits import AngleLimit, CollisionLimit, Rows, TorqueLimit, VelocityLimit
 from splinemotion.qp import nearest_point
 from splinemotion.robot import Robot
+from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, check_ranges
 
 LIMITERS = ("paper", "eq19", "joint")
 DECOMPOSITIONS = ("redundant", "two_redundant")
@@ -81,20 +83,18 @@ class StreamSettings:
     relinearizations: int = 1  # joint limiter: QP solves per point (later ones: secant rows)
     collision: bool = False  # runs: limit the run's collision model too (slow with the default)
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "rate": CONTROL_RATE, "drive_rate": SAMPLE_RATE, "torque_points": at_least(1, 100),
+        "collision_samples": at_least(1, 100), "relinearizations": at_least(1, 100)}
+
     def check(self) -> None:
+        check_ranges(self, self.RANGES, "stream")
         for key, value, allowed in (("limiter", self.limiter, LIMITERS),
                                     ("decomposition", self.decomposition, DECOMPOSITIONS),
                                     ("velocity_check", self.velocity_check, VELOCITY_CHECKS)):
             if value not in allowed:
                 raise UserError(f"stream.{key} must be one of {', '.join(allowed)}, got "
                                 f"{value!r}")
-        for key in ("rate", "drive_rate"):
-            if not getattr(self, key) > 0:
-                raise UserError(f"stream.{key} must be > 0 per second, got "
-                                f"{getattr(self, key)}")
-        for key in ("torque_points", "collision_samples", "relinearizations"):
-            if getattr(self, key) < 1:
-                raise UserError(f"stream.{key} must be >= 1, got {getattr(self, key)}")
 
 
 @dataclass

@@ -27,7 +27,11 @@ reference_hand_positions  (N, H, 3) Pos(n) in the base frame (m), when used
 hand_frames               (H,)      robot frames those positions are for, when used
 collision_model           ()        JSON of the check points, capsules and pairs the run
                                     enforced (see ``collision.CollisionModel``), when used
+limits_allow_looser       ()        True when the run was told to use limits looser than the
+                                    URDF's (``limits.allow_looser``); absent: False
 ========================= ========= ===========================================================
+
+Every number must be finite; :meth:`Result.load` refuses a file that breaks the layout above.
 
 Writes are atomic: a temporary file in the same folder, then a rename.
 """
@@ -35,8 +39,6 @@ Writes are atomic: a temporary file in the same folder, then a rename.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,35 +48,8 @@ import numpy as np
 from splinemotion.bspline import Spline
 from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
+from splinemotion.output import atomic_savez
 from splinemotion.robot import Robot
-
-
-def _atomic_write(path: str | Path, write, mode: str = "wb") -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode) as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_savez(path: str | Path, **arrays) -> None:
-    """``numpy.savez`` to ``path`` through a temporary file and a rename."""
-    _atomic_write(path, lambda handle: np.savez(handle, **arrays))
-
-
-def atomic_write_text(path: str | Path, write) -> None:
-    """``write(handle)`` into a text file at ``path`` through a temporary file and a rename."""
-    _atomic_write(path, write, "w")
-
-
-def atomic_write_json(path: str | Path, content: dict) -> None:
-    text = json.dumps(content, indent=2, sort_keys=False).encode() + b"\n"
-    _atomic_write(path, lambda handle: handle.write(text))
 
 
 def load_npz(path: str | Path, required: Iterable[str]) -> dict[str, np.ndarray]:
@@ -118,6 +93,7 @@ class Result:
     collision_model: CollisionModel | None = None
     reference_mode: str = "raw"
     reference_arm_directions: np.ndarray | None = None
+    allow_looser: bool = False
 
     @classmethod
     def from_robot(cls, robot: Robot, spline: Spline, reference_time: np.ndarray,
@@ -131,7 +107,7 @@ class Result:
                    robot.position_upper, robot.velocity_limit, robot.torque_limit,
                    robot.armature, reference_time, reference_angles,
                    reference_hand_positions, hand_frames, collision_model, reference_mode,
-                   reference_arm_directions)
+                   reference_arm_directions, robot.allow_looser)
 
     @classmethod
     def of_motion(cls, robot: Robot, spline: Spline, motion,
@@ -151,7 +127,8 @@ class Result:
                       velocity_limit=self.velocity_limit, torque_limit=self.torque_limit,
                       armature=self.armature, reference_time=self.reference_time,
                       reference_angles=self.reference_angles,
-                      reference_mode=self.reference_mode)
+                      reference_mode=self.reference_mode,
+                      limits_allow_looser=self.allow_looser)
         if self.reference_arm_directions is not None:
             arrays["reference_arm_directions"] = self.reference_arm_directions
         if self.reference_hand_positions is not None:
@@ -161,42 +138,96 @@ class Result:
             arrays["collision_model"] = json.dumps(self.collision_model.to_dict())
         atomic_savez(path, **arrays)
 
+    def problems(self) -> list[str]:
+        """Breaches of the file layout above: wrong shapes, non-finite numbers, a knot period
+        <= 0, reference times not increasing (empty when the content is well formed)."""
+        joints, out = len(self.joint_names), []
+        cp = np.asarray(self.spline.control_points)
+        if cp.ndim != 2 or cp.shape[1] != joints or cp.shape[0] < 4:
+            out.append(f"control_points has shape {cp.shape}, expected (K>=4, {joints})")
+        shapes = {"position_lower": (joints,), "position_upper": (joints,),
+                  "velocity_limit": (joints,), "torque_limit": (joints,),
+                  "armature": (joints,), "locked_joint_values": (len(self.locked_joint_names),)}
+        n = np.shape(self.reference_time)[0] if np.ndim(self.reference_time) == 1 else -1
+        shapes |= {"reference_time": (max(n, 0),), "reference_angles": (max(n, 0), joints)}
+        if self.reference_arm_directions is not None:
+            shapes["reference_arm_directions"] = (max(n, 0), 6, 3)
+        if self.reference_hand_positions is not None:
+            shapes["reference_hand_positions"] = (max(n, 0), len(self.hand_frames or ()), 3)
+        arrays = {"control_points": cp, "knot_period": np.asarray(self.spline.knot_period),
+                  "start_time": np.asarray(self.spline.start_time)}
+        for key, shape in shapes.items():
+            value = getattr(self, key)
+            if np.shape(value) != shape:
+                out.append(f"{key} has shape {np.shape(value)}, expected {shape}")
+            arrays[key] = value
+        for key, value in arrays.items():
+            value = np.asarray(value)
+            if not np.issubdtype(value.dtype, np.number):
+                out.append(f"{key} holds {value.dtype} values, not numbers")
+            elif not np.all(np.isfinite(value)):
+                out.append(f"{key} holds a non-finite value ({value[~np.isfinite(value)][0]})")
+        if not out:
+            if not self.spline.knot_period > 0:
+                out.append(f"knot_period must be > 0 s, got {self.spline.knot_period}")
+            if n < 1 or np.any(np.diff(self.reference_time) <= 0):
+                out.append("reference_time must hold at least one time, increasing")
+            if np.any(self.position_lower > self.position_upper):
+                out.append("position_lower is above position_upper")
+            if np.any(self.velocity_limit <= 0) or np.any(self.torque_limit <= 0):
+                out.append("velocity_limit and torque_limit must be > 0")
+        return out
+
     @classmethod
     def load(cls, path: str | Path) -> Result:
+        """Read ``trajectory.npz``; a file that breaks the layout above raises
+        :class:`UserError` naming the file and the field."""
         d = load_npz(path, REQUIRED)
-        joints = [str(n) for n in d["joint_names"]]
-        cp = d["control_points"]
-        if cp.ndim != 2 or cp.shape[1] != len(joints) or cp.shape[0] < 4:
-            raise UserError(f"{path}: control_points has shape {cp.shape}, expected (K>=4, "
-                            f"{len(joints)})")
-        for key in ("position_lower", "position_upper", "velocity_limit", "torque_limit",
-                    "armature"):
-            if d[key].shape != (len(joints),):
-                raise UserError(f"{path}: {key} has shape {d[key].shape}, expected "
-                                f"({len(joints)},)")
-        if not float(d["knot_period"]) > 0:
-            raise UserError(f"{path}: knot_period must be > 0")
-        hands = d.get("reference_hand_positions")
-        mode = str(d.get("reference_mode", "raw"))
+        text = {}
+        for key in ("robot", "reference_mode", "collision_model"):
+            if key in d and (d[key].ndim != 0 or d[key].dtype.kind != "U"):
+                raise UserError(f"{path}: {key} must be a text, got {d[key].dtype} "
+                                f"{d[key].shape}")
+            text[key] = str(d[key]) if key in d else None
+        for key in ("joint_names", "locked_joint_names", "hand_frames"):
+            if key in d and (d[key].ndim != 1 or d[key].dtype.kind != "U"):
+                if not (d[key].size == 0 and d[key].ndim == 1):
+                    raise UserError(f"{path}: {key} must be a list of names, got "
+                                    f"{d[key].dtype} {d[key].shape}")
+        for key in ("knot_period", "start_time", "limits_allow_looser"):
+            if key in d and d[key].ndim != 0:
+                raise UserError(f"{path}: {key} must be a single value, got shape "
+                                f"{d[key].shape}")
+        if "limits_allow_looser" in d and d["limits_allow_looser"].dtype.kind != "b":
+            raise UserError(f"{path}: limits_allow_looser must be true or false")
+        mode = text["reference_mode"] or "raw"
         if mode not in ("feasible", "raw"):
             raise UserError(f"{path}: reference_mode {mode!r} unknown; allowed: feasible, raw")
-        directions = d.get("reference_arm_directions")
-        n = len(d["reference_time"])
-        if directions is not None and directions.shape != (n, 6, 3):
-            raise UserError(f"{path}: reference_arm_directions has shape {directions.shape}, "
-                            f"expected ({n}, 6, 3)")
+        hands = d.get("reference_hand_positions")
+        if hands is not None and "hand_frames" not in d:
+            raise UserError(f"{path}: reference_hand_positions without hand_frames")
         collision = None
-        if "collision_model" in d:
+        if text["collision_model"] is not None:
             try:
-                content = json.loads(str(d["collision_model"]))
+                content = json.loads(text["collision_model"])
             except json.JSONDecodeError:
                 raise UserError(f"{path}: collision_model is not valid JSON") from None
             collision = CollisionModel.from_dict(content, f"{path}: collision_model")
-        return cls(str(d["robot"]), joints, [str(n) for n in d["locked_joint_names"]],
-                   d["locked_joint_values"],
-                   Spline(cp, float(d["knot_period"]), float(d["start_time"])),
-                   d["position_lower"], d["position_upper"], d["velocity_limit"],
-                   d["torque_limit"], d["armature"], d["reference_time"],
-                   d["reference_angles"], hands,
-                   None if hands is None else [str(n) for n in d["hand_frames"]], collision,
-                   mode, directions)
+        try:
+            result = cls(str(d["robot"]), [str(n) for n in d["joint_names"]],
+                         [str(n) for n in d["locked_joint_names"]],
+                         d["locked_joint_values"],
+                         Spline(d["control_points"], float(d["knot_period"]),
+                                float(d["start_time"])),
+                         d["position_lower"], d["position_upper"], d["velocity_limit"],
+                         d["torque_limit"], d["armature"], d["reference_time"],
+                         d["reference_angles"], hands,
+                         None if hands is None else [str(n) for n in d["hand_frames"]],
+                         collision, mode, d.get("reference_arm_directions"),
+                         bool(d.get("limits_allow_looser", False)))
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"{path}: malformed field ({exc})") from None
+        problems = result.problems()
+        if problems:
+            raise UserError(f"{path}: {problems[0]}")
+        return result

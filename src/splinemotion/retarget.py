@@ -34,7 +34,8 @@ from splinemotion.collision import CollisionModel, default_model
 from splinemotion.dynamics import joint_axis
 from splinemotion.errors import UserError
 from splinemotion.feasible import FeasibleIk, FeasibleSettings, feasible_settings
-from splinemotion.result import atomic_savez, load_npz
+from splinemotion.output import atomic_savez
+from splinemotion.result import load_npz
 from splinemotion.robot import Robot
 
 #: BVH joint names tried, in order, for each body point (CMU, Motionbuilder, Poser/DAZ).
@@ -62,7 +63,12 @@ HINGE_BLEND = np.sin(np.radians(10.0))
 
 
 def skeleton_map(motion: bvh.Motion) -> dict[str, int]:
-    """Index of the BVH joint used for each body point (the first candidate present)."""
+    """Index of the BVH joint used for each body point (the first candidate present).
+
+    Each arm must be a chain: the shoulder joint the elbow's parent, the elbow the wrist's,
+    the hand below the wrist. A name that matched another bone (``LeftShoulder``, a clavicle
+    in skeletons whose upper arm is named otherwise) is an error naming the joint that is
+    there instead, never a silent fallback."""
     found = {}
     for point, names in CANDIDATES.items():
         index = next((motion.joint_names.index(n) for n in names if n in motion.joint_names),
@@ -71,6 +77,25 @@ def skeleton_map(motion: bvh.Motion) -> dict[str, int]:
             raise UserError(f"{motion.path}: skeleton has no joint for the {point} "
                             f"(looked for {', '.join(names)})")
         found[point] = index
+    name = motion.joint_names
+    for side in ("left", "right"):
+        chain = [found[f"{side}_{p}"] for p in ("shoulder", "elbow", "wrist")]
+        for (upper, point), lower in zip(((chain[0], "shoulder"), (chain[1], "elbow")),
+                                         chain[1:]):
+            parent = int(motion.parents[lower])
+            if parent != upper:
+                raise UserError(
+                    f"{motion.path}: the {side} {point} matched joint {name[upper]!r}, but "
+                    f"{name[lower]!r}'s parent is {name[parent] if parent >= 0 else None!r}: "
+                    f"the skeleton names its {side} arm's bones differently from those known "
+                    f"({', '.join(CANDIDATES[f'{side}_{point}'])})")
+        hand = found[f"{side}_hand"]
+        while hand >= 0 and hand != chain[2]:
+            hand = int(motion.parents[hand])
+        if hand != chain[2]:
+            raise UserError(f"{motion.path}: the {side} hand joint "
+                            f"{name[found[f'{side}_hand']]!r} is not below the wrist "
+                            f"{name[chain[2]]!r}")
     return found
 
 

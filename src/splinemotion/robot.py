@@ -154,6 +154,7 @@ class Robot:
     position_upper: np.ndarray
     velocity_limit: np.ndarray
     torque_limit: np.ndarray
+    allow_looser: bool = False  # limits looser than the URDF's were asked for explicitly
     data: pin.Data = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -226,13 +227,16 @@ def _full_model(spec: RobotSpec) -> tuple[pin.Model, np.ndarray]:
 def load_robot(name: str, joints: Sequence[str] | None = None,
                overrides: Mapping[str, Mapping[str, float]] | None = None,
                velocity_scale: float = 1.0, torque_scale: float = 1.0,
-               locked_values: Mapping[str, float] | None = None) -> Robot:
+               locked_values: Mapping[str, float] | None = None,
+               allow_looser: bool = False) -> Robot:
     """Load a bundled robot, controlling ``joints`` (default: its upper body).
 
     ``overrides`` maps a joint to any of ``lower``, ``upper``, ``velocity``, ``effort`` (URDF
     units) and ``armature`` (kg m^2); the scale factors then multiply the velocity and torque
     limits (e.g. ``torque_scale=0.5`` as in the paper's Fig. 6). ``locked_values`` replaces
-    the rest posture of locked joints (e.g. the values a result file recorded).
+    the rest posture of locked joints (e.g. the values a result file recorded). Limits looser
+    than the URDF's (a scale > 1, a widening override, a smaller armature) raise
+    :class:`UserError` unless ``allow_looser`` (then recorded in ``Robot.allow_looser``).
     """
     spec = robot_spec(name)
     full, rest = _full_model(spec)
@@ -255,11 +259,8 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
     model = pin.buildReducedModel(full, locked_ids, rest)
     idx = np.array([model.joints[model.getJointId(n)].idx_v for n in joints])
 
-    lower = np.array(model.lowerPositionLimit)[idx]
-    upper = np.array(model.upperPositionLimit)[idx]
-    velocity = np.array(model.velocityLimit)[idx]
-    effort = np.array(model.effortLimit)[idx]
-    armature = np.array(model.armature)[idx]
+    urdf = _urdf_limits(model, idx)
+    lower, upper, velocity, effort, armature = (urdf[key].copy() for key in LIMIT_FIELDS)
     defaults = {j: v for j, v in spec.limit_defaults.items() if j in joints}
     for joint, values in (overrides or {}).items():
         _check_names("joint in limit overrides", [joint], joints, name)
@@ -268,10 +269,17 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
               "armature": armature}
     for joint, values in (*defaults.items(), *(overrides or {}).items()):
         for key, value in values.items():
+            if not isinstance(value, (int, float)) or isinstance(value, bool) \
+                    or not np.isfinite(value):
+                raise UserError(f"limit override {joint}.{key} must be a finite number, got "
+                                f"{value!r}")
             fields[key][joints.index(joint)] = float(value)
     for label, scale in (("velocity_scale", velocity_scale), ("torque_scale", torque_scale)):
-        if not scale > 0:
-            raise UserError(f"{label} must be > 0, got {scale}")
+        if not (np.isfinite(scale) and scale > 0):
+            raise UserError(f"{label} must be a finite number > 0, got {scale}")
+    if np.any(armature < 0):
+        j = int(np.argmax(armature < 0))
+        raise UserError(f"joint {joints[j]!r}: armature {armature[j]} kg m^2 is negative")
     if np.any(lower > upper):
         j = int(np.argmax(lower > upper))
         raise UserError(f"joint {joints[j]!r}: lower limit {lower[j]} is above upper {upper[j]}")
@@ -281,5 +289,47 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
                         "URDF; give one in the limit overrides")
     model.armature[idx] = armature
     locked_values = np.array([rest[full.joints[i].idx_q] for i in locked_ids])
-    return Robot(spec, model, full, joints, locked, locked_values, lower, upper,
-                 velocity * velocity_scale, effort * torque_scale)
+    robot = Robot(spec, model, full, joints, locked, locked_values, lower, upper,
+                  velocity * velocity_scale, effort * torque_scale, allow_looser)
+    looser = looser_than_urdf(robot, urdf)
+    if looser and not allow_looser:
+        raise UserError(f"{looser[0]} (allow_looser to run with limits looser than the "
+                        "robot's own)")
+    return robot
+
+
+def _urdf_limits(model: pin.Model, idx: np.ndarray) -> dict[str, np.ndarray]:
+    """The URDF's (and SRDF rotors') limits of the dofs ``idx``, keyed by ``LIMIT_FIELDS``."""
+    return {"lower": np.array(model.lowerPositionLimit)[idx],
+            "upper": np.array(model.upperPositionLimit)[idx],
+            "velocity": np.array(model.velocityLimit)[idx],
+            "effort": np.array(model.effortLimit)[idx],
+            "armature": np.array(model.armature)[idx]}
+
+
+def urdf_limits(robot: Robot) -> dict[str, np.ndarray]:
+    """The limits the robot's own URDF gives its controlled joints (no defaults, overrides or
+    scales), keyed by ``LIMIT_FIELDS``; a URDF without a velocity/effort limit gives 0."""
+    full, _ = _full_model(robot.spec)
+    idx = np.array([full.joints[full.getJointId(n)].idx_v for n in robot.joint_names])
+    return _urdf_limits(full, idx)
+
+
+def looser_than_urdf(robot: Robot, urdf: Mapping[str, np.ndarray] | None = None) -> list[str]:
+    """One line per limit of ``robot`` looser than its URDF's: a wider angle range, a higher
+    velocity or effort limit (where the URDF gives one), a smaller armature (it lowers the
+    torque eq. (6) predicts). Empty when every limit is the URDF's or tighter."""
+    urdf = urdf_limits(robot) if urdf is None else urdf
+    mine = {"lower": robot.position_lower, "upper": robot.position_upper,
+            "velocity": robot.velocity_limit, "effort": robot.torque_limit,
+            "armature": robot.armature}
+    slack = 1e-9
+    looser = {"lower": mine["lower"] < urdf["lower"] - slack,
+              "upper": mine["upper"] > urdf["upper"] + slack,
+              "velocity": (urdf["velocity"] > 0) & (mine["velocity"] > urdf["velocity"]
+                                                    * (1 + slack)),
+              "effort": (urdf["effort"] > 0) & (mine["effort"] > urdf["effort"] * (1 + slack)),
+              "armature": mine["armature"] < urdf["armature"] * (1 - slack)}
+    return [f"joint {robot.joint_names[j]!r}: {key} {float(mine[key][j]):.6g} is looser than "
+            f"the URDF's {float(urdf[key][j]):.6g}"
+            for key in LIMIT_FIELDS for j in np.flatnonzero(looser[key])]

@@ -18,8 +18,9 @@ from splinemotion.config import RunConfig
 from splinemotion.errors import UserError
 from splinemotion.filtering import filter_motion
 from splinemotion.hierarchy import refine
+from splinemotion.output import Transaction, atomic_write_json
 from splinemotion.realtime import stream_motion
-from splinemotion.result import Result, atomic_write_json
+from splinemotion.result import Result
 from splinemotion.retarget import RetargetedMotion, retarget
 from splinemotion.robot import Robot, load_robot
 from splinemotion.verify import against_clip_only, arm_direction_errors, hand_errors, verify
@@ -45,10 +46,22 @@ def load_motion(config: RunConfig, robot: Robot, collision: CollisionModel | Non
 
 
 def run(config: RunConfig, echo=print) -> tuple[int, dict]:
-    """Run ``config``; returns (exit code, report)."""
+    """Run ``config``; returns (exit code, report). The output folder is written as a
+    whole (``output.Transaction``): locked from the start, staged beside it, renamed into
+    place when everything is written; an error or interruption leaves the previous one."""
+    with Transaction() as out:
+        code, report = _run(config, out.folder(config.output), echo)
+    return code, report
+
+
+def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
     started = time.perf_counter()
-    robot = load_robot(config.robot, config.joints, config.limits.overrides,
-                       config.limits.velocity_scale, config.limits.torque_scale)
+    try:
+        robot = load_robot(config.robot, config.joints, config.limits.overrides,
+                           config.limits.velocity_scale, config.limits.torque_scale,
+                           allow_looser=config.limits.allow_looser)
+    except UserError as exc:
+        raise UserError(f"{config.path}: limits: {exc}") from None
     echo(f"[1/4] {robot.spec.name}: {robot.n_joints} joints, torque x "
          f"{config.limits.torque_scale:g}, velocity x {config.limits.velocity_scale:g}")
     collision = {"default": lambda: default_model(robot.spec.name),
@@ -112,7 +125,6 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
     result = Result.of_motion(robot, spline, motion, collision)
     check = verify(result, 1000.0)
     error = bspline.tracking_error(spline, motion.times, motion.angles)
-    output = Path(config.output)
     report = {
         "approach": config.approach,
         "config": config.path,
@@ -147,7 +159,7 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
     if config.approach == "optimization" and not approach_report.success:
         failures.insert(0, f"IPOPT did not solve the problem: {approach_report.status} (the "
                            "limits may be infeasible; see the worst limits below)")
-    echo(f"[4/4] wrote {output / 'trajectory.npz'}, report.json"
+    echo(f"[4/4] wrote {Path(config.output) / 'trajectory.npz'}, report.json"
          f"{', figures/' if config.plots else ''}"
          f"{', animation.gif' if config.animation else ''}")
     tracking = report["tracking_error"]
@@ -167,5 +179,22 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
         for line in failures[:10]:
             echo(f"  {line}")
         return 1, report
-    echo("every limit holds at 1 kHz")
+    if check.complete:
+        echo("every limit holds at 1 kHz")
+    else:
+        echo("angle, velocity and torque hold at 1 kHz; self-collision NOT checked ("
+             + _collision_off(config) + ")")
     return 0, report
+
+
+def _collision_off(config: RunConfig) -> str:
+    """Which setting left the run without a collision model."""
+    if config.collision == "none":
+        return "collision: none"
+    if config.approach == "optimization" and not config.optimization.collision:
+        return "optimization.collision: false"
+    if config.approach == "stream" and not config.stream.collision:
+        return "stream.collision: false"
+    if config.approach == "filter" and not config.filter.collision:
+        return "filter.collision: false"
+    return "the collision model holds no pairs"

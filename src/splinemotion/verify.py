@@ -16,17 +16,32 @@ from splinemotion import bspline
 from splinemotion.collision import Evaluator
 from splinemotion.errors import UserError
 from splinemotion.result import Result
-from splinemotion.robot import Robot, load_robot, robots_directory
+from splinemotion.robot import Robot, load_robot, looser_than_urdf, robots_directory
+
+MAX_SAMPLE_VALUES = 50_000_000  # samples x joints the dense re-check may hold (400 MB/array)
+MAX_RATE = 100_000.0  # Hz
 
 
 @dataclass(frozen=True)
 class Tolerances:
-    """How far past a limit a sample may go before the check fails."""
+    """How far past a limit a sample may go before the check fails; each must be finite and
+    within the range below (a looser tolerance would hide a violation)."""
 
-    angle: float = 1e-6  # rad beyond the position limits
-    velocity: float = 1.005  # ratio |qd| / limit
-    torque: float = 1.01  # ratio |tau| / limit
-    distance: float = 0.0  # m: mesh pairs must stay farther apart than this
+    angle: float = 1e-6  # rad beyond the position limits, in [0, 0.1]
+    velocity: float = 1.005  # ratio |qd| / limit, in (0, 1.5]
+    torque: float = 1.01  # ratio |tau| / limit, in (0, 1.5]
+    distance: float = 0.0  # m: mesh pairs must stay farther apart than this, in [0, 0.1]
+
+    def __post_init__(self) -> None:
+        for name, low, high, open_low in (("angle", 0.0, 0.1, False),
+                                          ("velocity", 0.0, 1.5, True),
+                                          ("torque", 0.0, 1.5, True),
+                                          ("distance", 0.0, 0.1, False)):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value)
+                    and (value > low if open_low else value >= low) and value <= high):
+                raise UserError(f"{name} tolerance must be a finite number in "
+                                f"{'(' if open_low else '['}{low:g}, {high:g}], got {value!r}")
 
 
 @dataclass
@@ -60,8 +75,14 @@ class CapsuleCheck:
     time: float
 
 
+LIMITS = ("angle", "velocity", "torque", "collision")
+
+
 @dataclass
 class Verification:
+    """What the dense re-check found. ``passed``: no limit it checked is exceeded and nothing
+    stopped it from checking; ``complete``: it checked all four limits (``LIMITS``)."""
+
     rate: float
     samples: int
     tolerances: Tolerances
@@ -69,10 +90,31 @@ class Verification:
     pairs: list[PairCheck] | None = None
     skipped_pairs: list[tuple[str, str]] = field(default_factory=list)
     capsules: list[CapsuleCheck] | None = None
+    problems: list[str] = field(default_factory=list)  # why (part of) the curve is uncheckable
+    looser: list[str] = field(default_factory=list)  # limits looser than the URDF's
+    allow_looser: bool = False  # ... which the run asked for explicitly
+
+    @property
+    def unchecked(self) -> dict[str, str]:
+        """Limit -> why it was not checked."""
+        if self.problems:
+            return {limit: "the file cannot be checked" for limit in LIMITS}
+        if self.capsules is None and self.pairs is None:
+            return {"collision": "not checked: the result carries no capsule model and the "
+                                 "meshes were not asked for (verify --meshes)"}
+        return {}
+
+    @property
+    def complete(self) -> bool:
+        return not self.unchecked
 
     def failures(self) -> list[str]:
-        """One line per exceeded limit (empty when everything holds)."""
-        tol, out = self.tolerances, []
+        """One line per exceeded limit or reason the check cannot pass (empty when every
+        limit it checked holds)."""
+        tol, out = self.tolerances, list(self.problems)
+        if not self.allow_looser:
+            out += [f"{line}; limits looser than the URDF's need limits.allow_looser: true"
+                    for line in self.looser]
         for j in self.joints:
             if j.angle_excess > tol.angle:
                 out.append(f"{j.name}: angle {j.angle_excess:.3g} rad beyond its limit at "
@@ -97,12 +139,30 @@ class Verification:
     def passed(self) -> bool:
         return not self.failures()
 
+    def verdict(self) -> str:
+        """``PASS`` only when all four limits were checked and hold."""
+        failures = self.failures()
+        if failures:
+            return f"FAIL: {len(failures)} limit(s) exceeded or not checkable"
+        if not self.complete:
+            return ("NOT VERIFIED: " + ", ".join(LIMITS[:3]) + " hold; "
+                    + "; ".join(f"{k} {v}" for k, v in self.unchecked.items()))
+        return "PASS"
+
     def summary(self) -> dict:
-        """Worst ratios and per-joint maxima for report.json."""
+        """Worst ratios and per-joint maxima for report.json (finite numbers only: a value
+        the check could not compute is null)."""
+        def worst(values) -> float | None:
+            return max(values) if self.joints else None
+
         out = {"rate": self.rate, "samples": self.samples, "passed": self.passed,
-               "worst_angle_excess": max(j.angle_excess for j in self.joints),
-               "worst_velocity_ratio": max(j.velocity_ratio for j in self.joints),
-               "worst_torque_ratio": max(j.torque_ratio for j in self.joints),
+               "complete": self.complete,
+               "checked": [k for k in LIMITS if k not in self.unchecked],
+               "not_checked": self.unchecked,
+               "limits_looser_than_urdf": self.looser, "allow_looser": self.allow_looser,
+               "worst_angle_excess": worst(j.angle_excess for j in self.joints),
+               "worst_velocity_ratio": worst(j.velocity_ratio for j in self.joints),
+               "worst_torque_ratio": worst(j.torque_ratio for j in self.joints),
                "per_joint": {j.name: {"angle_min": j.angle_min, "angle_max": j.angle_max,
                                       "angle_excess": j.angle_excess,
                                       "velocity_ratio": j.velocity_ratio,
@@ -146,8 +206,18 @@ class Verification:
         lines.append("")
         lines.append(f"{self.samples} samples at {self.rate:g} Hz; tolerances: angle "
                      f"{tol.angle:g} rad, velocity {tol.velocity:g} x, torque {tol.torque:g} x")
+        collision = ("capsule model" if self.capsules is not None else "") + \
+            (" + meshes" if self.capsules is not None and self.pairs is not None else
+             "meshes" if self.pairs is not None else "")
+        lines.append("checked: " + ", ".join(
+            (f"collision ({collision})" if k == "collision" else k)
+            for k in LIMITS if k not in self.unchecked)
+            + "".join(f"; {k}: {v}" for k, v in self.unchecked.items()))
+        if self.looser and self.allow_looser:
+            lines.append(f"limits looser than the URDF's, as the run asked "
+                         f"(limits.allow_looser): {'; '.join(self.looser)}")
         failures = self.failures()
-        lines.append("PASS" if not failures else f"FAIL: {len(failures)} limit(s) exceeded")
+        lines.append(self.verdict())
         lines += [f"  {f}" for f in failures]
         return "\n".join(lines)
 
@@ -162,15 +232,23 @@ def robot_of(result: Result) -> Robot:
     robot.velocity_limit = np.asarray(result.velocity_limit, float)
     robot.torque_limit = np.asarray(result.torque_limit, float)
     robot.model.armature = np.asarray(result.armature, float)
+    robot.allow_looser = result.allow_looser
     return robot
 
 
 def sample_times(spline, rate: float) -> np.ndarray:
-    """Evenly spaced times over the spline's domain, ``rate`` per second, both ends included."""
-    if not rate > 0:
-        raise UserError(f"--rate must be > 0 Hz, got {rate}")
-    count = int(np.ceil((spline.end_time - spline.start_time) * rate)) + 1
-    return np.linspace(spline.start_time, spline.end_time, max(count, 2))
+    """Evenly spaced times over the spline's domain, ``rate`` per second, both ends included;
+    the count is checked against ``MAX_SAMPLE_VALUES`` before anything is allocated."""
+    if not (isinstance(rate, (int, float)) and np.isfinite(rate) and 0 < rate <= MAX_RATE):
+        raise UserError(f"rate must be a finite number in (0, {MAX_RATE:g}] Hz, got {rate}")
+    duration = spline.end_time - spline.start_time
+    count = np.ceil(duration * rate) + 1
+    joints = spline.control_points.shape[1]
+    if not count * joints <= MAX_SAMPLE_VALUES:
+        raise UserError(f"a {duration:.6g} s curve at {rate:g} Hz is {count:.3g} samples of "
+                        f"{joints} joints, more than the {MAX_SAMPLE_VALUES:.0e} values the "
+                        "check holds (lower the rate or check an excerpt)")
+    return np.linspace(spline.start_time, spline.end_time, max(int(count), 2))
 
 
 def torques(model: pin.Model, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -188,10 +266,17 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
            tolerances: Tolerances | None = None) -> Verification:
     """Sample the curve at ``rate`` and check angle, velocity, torque (and mesh collisions)."""
     tolerances = tolerances or Tolerances()
+    problems = result.problems()
+    if problems:
+        return Verification(rate, 0, tolerances, [], problems=problems)
     robot = robot_of(result)
     t = sample_times(result.spline, rate)
     q, v, a = (result.spline.evaluate(t, d) for d in range(3))
     tau = torques(robot.model, q, v, a)
+    for name, values in (("angle", q), ("velocity", v), ("torque", tau)):
+        if not np.all(np.isfinite(values)):
+            return Verification(rate, len(t), tolerances, [], problems=[
+                f"the curve's {name} samples are not finite (control points too large?)"])
     excess = np.maximum(q - robot.position_upper, robot.position_lower - q)
     angle_excess, angle_time = _extreme(excess, t)
     vel_ratio, vel_time = _extreme(np.abs(v) / robot.velocity_limit, t)
@@ -201,7 +286,8 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
                          float(angle_excess[j]), float(angle_time[j]), float(vel_ratio[j]),
                          float(vel_time[j]), float(tau_ratio[j]), float(tau_time[j]))
               for j, name in enumerate(robot.joint_names)]
-    check = Verification(rate, len(t), tolerances, joints)
+    check = Verification(rate, len(t), tolerances, joints, looser=looser_than_urdf(robot),
+                         allow_looser=result.allow_looser)
     if result.collision_model is not None and result.collision_model.pairs:
         evaluator = Evaluator(robot, result.collision_model)
         clear = evaluator.clearances(q)
