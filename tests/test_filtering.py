@@ -108,7 +108,7 @@ def test_pollard_baseline_scales_and_clips():
 
 
 @pytest.mark.parametrize("settings, message", [
-    (dict(decomposition="wavelet"), "filter.decomposition must be 'redundant' or"),
+    (dict(decomposition="wavelet"), "filter.decomposition must be one of redundant, conventional"),
 ])
 def test_bad_settings(settings, message):
     from splinemotion.errors import UserError

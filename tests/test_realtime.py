@@ -56,7 +56,7 @@ def test_knot_period_snaps_to_whole_frames_only_when_close():
 def test_unlimited_stream_is_the_offline_redundant_decomposition():
     """Section 5.1 with nothing to limit: the same control points as Fig. 2's offline
     decomposition of the same samples (the stream ends at the last whole period)."""
-    rob = load_robot("talos", velocity_scale=100.0)
+    rob = load_robot("talos", velocity_scale=100.0, allow_looser=True)
     times, angles = smooth_motion(rob)
     stream, commands = stream_motion(rob, times, angles, StreamSettings(limiter="paper"))
     offline = bspline.decompose_redundant(times, angles, 20.0)
@@ -67,7 +67,7 @@ def test_unlimited_stream_is_the_offline_redundant_decomposition():
 
 
 def test_commands_are_the_final_curve_on_the_drive_grid():
-    rob = load_robot("talos", velocity_scale=100.0)
+    rob = load_robot("talos", velocity_scale=100.0, allow_looser=True)
     times, angles = smooth_motion(rob, 1.0)
     settings = StreamSettings(limiter="paper", drive_rate=1000.0)
     stream, commands = stream_motion(rob, times, angles, settings)
@@ -86,7 +86,7 @@ def test_output_delay_is_measured(decomposition, lag_periods, shift_periods):
     """Fig. 9: a segment becomes final one control-point period after it ends (processing
     delay), on the input's time axis. Fig. 10: final as it ends, but the curve itself runs
     one period late (physical delay), found here as the best-fitting time shift."""
-    rob = load_robot("talos", velocity_scale=100.0)
+    rob = load_robot("talos", velocity_scale=100.0, allow_looser=True)
     times, angles = smooth_motion(rob, 3.0, amplitude=0.3)
     stream, commands = stream_motion(rob, times, angles,
                                      StreamSettings(limiter="paper", decomposition=decomposition))

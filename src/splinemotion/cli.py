@@ -35,6 +35,17 @@ DURATION = option(Range(0.0, 1e6, unit="s"))
 SCALE = option(Range(0.0, 100.0))
 
 
+@contextlib.contextmanager
+def about(path: str | Path):
+    """Errors inside the block name ``path`` (the file they come from)."""
+    try:
+        yield
+    except UserError as exc:
+        if str(path) in str(exc):
+            raise
+        raise UserError(f"{path}: {exc}") from None
+
+
 def cmd_retarget(args: argparse.Namespace) -> int:
     with Transaction() as out:
         staged = out.file(args.output)
@@ -67,9 +78,10 @@ def cmd_decompose(args: argparse.Namespace) -> int:
 
 def _decompose(args: argparse.Namespace, result_path: Path, report_path: Path):
     motion = RetargetedMotion.load(args.motion)
-    robot = load_robot(motion.robot, joints=motion.joint_names,
-                       velocity_scale=args.velocity_scale, torque_scale=args.torque_scale,
-                       allow_looser=args.allow_looser)
+    with about(args.motion):
+        robot = load_robot(motion.robot, joints=motion.joint_names,
+                           velocity_scale=args.velocity_scale, torque_scale=args.torque_scale,
+                           allow_looser=args.allow_looser)
     started = time.perf_counter()
     rate = args.rate
     if args.threshold is not None:
@@ -127,9 +139,10 @@ def _stream(args: argparse.Namespace, commands: Path | None, result_path: Path,
 
     if args.input and args.input.endswith(".npz"):
         motion = RetargetedMotion.load(args.input)
-        robot = load_robot(motion.robot, joints=motion.joint_names,
-                           velocity_scale=args.velocity_scale, torque_scale=args.torque_scale,
-                           allow_looser=args.allow_looser)
+        with about(args.input):
+            robot = load_robot(motion.robot, joints=motion.joint_names,
+                               velocity_scale=args.velocity_scale,
+                               torque_scale=args.torque_scale, allow_looser=args.allow_looser)
     else:  # the clip is retargeted (per-frame IK) first, then its frames are streamed
         robot = load_robot(args.robot, velocity_scale=args.velocity_scale,
                            torque_scale=args.torque_scale, allow_looser=args.allow_looser)
@@ -179,7 +192,9 @@ def cmd_plot(args: argparse.Namespace) -> int:
     folder = check_target(Path(args.output) if args.output
                           else Path(args.result).parent / "figures", folder=True)
     result = Result.load(args.result)
-    for path in plot_result(result, folder, tuple(args.format)):
+    with about(args.result):
+        paths = plot_result(result, folder, tuple(args.format))
+    for path in paths:
         print(path)
     return 0
 
@@ -190,7 +205,9 @@ def cmd_animate(args: argparse.Namespace) -> int:
     output = Path(args.output) if args.output else Path(args.result).with_name("animation.gif")
     with Transaction() as out:
         staged = out.file(output)
-        animate(Result.load(args.result), staged, args.fps, args.max_seconds)
+        result = Result.load(args.result)
+        with about(args.result):
+            animate(result, staged, args.fps, args.max_seconds)
     print(output)
     return 0
 
@@ -199,7 +216,8 @@ def cmd_view(args: argparse.Namespace) -> int:
     from splinemotion.view import play
 
     result = Result.load(args.result)
-    shown = play(result, args.fps, args.loops, open_browser=not args.no_browser)
+    with about(args.result):
+        shown = play(result, args.fps, args.loops, open_browser=not args.no_browser)
     print(f"played {shown} frames of {args.result}")
     return 0
 
@@ -208,7 +226,8 @@ def cmd_verify(args: argparse.Namespace) -> int:
     result = Result.load(args.result)
     tolerances = Tolerances(args.angle_tolerance, args.velocity_tolerance,
                             args.torque_tolerance)
-    check = verify(result, args.rate, args.meshes, tolerances)
+    with about(args.result):
+        check = verify(result, args.rate, args.meshes, tolerances)
     print(f"{args.result}: {result.robot}, {len(result.joint_names)} joints, "
           f"{result.spline.start_time:.3f}..{result.spline.end_time:.3f} s")
     print(fidelity_table(result))  # (the verdict last: the table ends with PASS or FAIL)

@@ -84,6 +84,10 @@ class LimitSettings:
 
     def check(self) -> None:
         check_ranges(self, self.RANGES, "limits")
+        for key in ("velocity_scale", "torque_scale"):
+            if getattr(self, key) > 1 and not self.allow_looser:
+                raise UserError(f"limits.{key} {getattr(self, key):g} > 1 loosens the URDF's "
+                                "limits; set limits.allow_looser: true to run with them")
         for joint, values in self.overrides.items():
             if not isinstance(values, dict):
                 raise UserError(f"limits.overrides.{joint} must be a mapping of lower, upper, "
@@ -246,6 +250,10 @@ def load_config(path: str | Path) -> RunConfig:
     if motion.file is not None and "retarget" in content:
         raise UserError(f"{where}: retarget applies to a BVH motion; motion.file was "
                         "retargeted already (its mode is recorded in it)")
+    for key in ("bvh", "file"):
+        source = getattr(motion, key)
+        if source not in (None, "bundled") and not Path(source).is_file():
+            raise UserError(f"{where}: motion.{key}: {source}: no such file")
     optimization = _fill(OptimizationSettings, content.get("optimization"),
                          f"{where}: optimization")
     hierarchy = _fill(HierarchySettings, content.get("hierarchy"), f"{where}: hierarchy")

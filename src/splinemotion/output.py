@@ -140,6 +140,7 @@ class Transaction:
     def __init__(self) -> None:
         self._staged: list[tuple[Path, Path, bool]] = []  # (staged, target, folder)
         self._locks: list[tuple[Path, int]] = []
+        self._made: list[Path] = []  # parent folders created for the targets
 
     def __enter__(self) -> Transaction:
         return self
@@ -150,12 +151,14 @@ class Transaction:
                 self.commit()
         finally:
             self._discard()
-            self._unlock()
 
     def file(self, target: str | Path) -> Path:
         target = self._claim(target, folder=False)
-        fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.",
-                                    suffix=f".tmp{target.suffix}")
+        try:
+            fd, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.",
+                                        suffix=f".tmp{target.suffix}")
+        except OSError as exc:
+            raise UserError(f"{target}: cannot write there ({exc.strerror})") from None
         os.close(fd)
         self._staged.append((Path(name), target, False))
         return Path(name)
@@ -168,8 +171,11 @@ class Transaction:
                 raise UserError(f"{target}: holds {foreign[0]!r}, which a run does not write; "
                                 "a run replaces its output folder as a whole: give an empty "
                                 "or new folder, or a previous run's")
-        staged = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.",
-                                       suffix=".tmp"))
+        try:
+            staged = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.",
+                                           suffix=".tmp"))
+        except OSError as exc:
+            raise UserError(f"{target}: cannot write there ({exc.strerror})") from None
         self._staged.append((staged, target, True))
         return staged
 
@@ -177,8 +183,13 @@ class Transaction:
         target = check_target(target, folder).absolute()
         if any(t == target for _, t, _ in self._staged):
             raise UserError(f"{target}: named twice as an output")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        self._lock(target)
+        missing = [p for p in (target.parent, *target.parent.parents) if not p.exists()]
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            self._made += missing
+            self._lock(target)
+        except OSError as exc:
+            raise UserError(f"{target}: cannot write there ({exc.strerror})") from None
         return target
 
     def _lock(self, target: Path) -> None:
@@ -226,12 +237,20 @@ class Transaction:
             signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
     def _discard(self) -> None:
+        """Remove what was staged and not committed, and the folders made for it."""
+        if not self._staged:
+            self._made.clear()
         for staged, _, folder in self._staged:
             if folder:
                 shutil.rmtree(staged, ignore_errors=True)
             else:
                 staged.unlink(missing_ok=True)
         self._staged.clear()
+        self._unlock()
+        for made in self._made:  # deepest first
+            with contextlib.suppress(OSError):
+                made.rmdir()
+        self._made.clear()
 
 
 def _replace_folder(staged: Path, target: Path) -> None:

@@ -39,6 +39,7 @@ Writes are atomic: a temporary file in the same folder, then a rename.
 from __future__ import annotations
 
 import json
+import zipfile
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -59,12 +60,32 @@ def load_npz(path: str | Path, required: Iterable[str]) -> dict[str, np.ndarray]
             data = {key: archive[key] for key in archive.files}
     except FileNotFoundError:
         raise UserError(f"{path}: no such file") from None
-    except (OSError, ValueError) as exc:
-        raise UserError(f"{path}: not a NumPy .npz archive ({exc})") from None
+    except IsADirectoryError:
+        raise UserError(f"{path}: is a folder, not an .npz file") from None
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        raise UserError(f"{path}: not a NumPy .npz archive ({exc or type(exc).__name__})") \
+            from None
     missing = [key for key in required if key not in data]
     if missing:
         raise UserError(f"{path}: missing field {missing[0]!r}")
     return data
+
+
+def check_numeric(path: str | Path, data: dict[str, np.ndarray], keys: Iterable[str]) -> None:
+    """Each of ``keys`` present in ``data`` holds numbers (not text, objects or booleans)."""
+    for key in keys:
+        if key in data and data[key].dtype.kind not in "fiu":
+            raise UserError(f"{path}: {key} holds {data[key].dtype} values, not numbers")
+
+
+def check_names(path: str | Path, data: dict[str, np.ndarray], keys: Iterable[str]) -> None:
+    """Each of ``keys`` present in ``data`` is a list of names (may be empty)."""
+    for key in keys:
+        value = data.get(key)
+        if value is not None and (value.ndim != 1 or (value.dtype.kind != "U"
+                                                       and value.size)):
+            raise UserError(f"{path}: {key} must be a list of names, got {value.dtype} "
+                            f"{value.shape}")
 
 
 REQUIRED = ("robot", "joint_names", "locked_joint_names", "locked_joint_values", "knot_period",
@@ -189,11 +210,11 @@ class Result:
                 raise UserError(f"{path}: {key} must be a text, got {d[key].dtype} "
                                 f"{d[key].shape}")
             text[key] = str(d[key]) if key in d else None
-        for key in ("joint_names", "locked_joint_names", "hand_frames"):
-            if key in d and (d[key].ndim != 1 or d[key].dtype.kind != "U"):
-                if not (d[key].size == 0 and d[key].ndim == 1):
-                    raise UserError(f"{path}: {key} must be a list of names, got "
-                                    f"{d[key].dtype} {d[key].shape}")
+        check_names(path, d, ("joint_names", "locked_joint_names", "hand_frames"))
+        check_numeric(path, d, ("control_points", "knot_period", "start_time", "position_lower",
+                                "position_upper", "velocity_limit", "torque_limit", "armature",
+                                "locked_joint_values", "reference_time", "reference_angles",
+                                "reference_hand_positions", "reference_arm_directions"))
         for key in ("knot_period", "start_time", "limits_allow_looser"):
             if key in d and d[key].ndim != 0:
                 raise UserError(f"{path}: {key} must be a single value, got shape "

@@ -35,8 +35,8 @@ from splinemotion.dynamics import joint_axis
 from splinemotion.errors import UserError
 from splinemotion.feasible import FeasibleIk, FeasibleSettings, feasible_settings
 from splinemotion.output import atomic_savez
-from splinemotion.result import load_npz
-from splinemotion.robot import Robot
+from splinemotion.result import check_names, check_numeric, load_npz
+from splinemotion.robot import ROBOTS, Robot
 
 #: BVH joint names tried, in order, for each body point (CMU, Motionbuilder, Poser/DAZ).
 CANDIDATES: dict[str, tuple[str, ...]] = {
@@ -209,11 +209,30 @@ class RetargetedMotion:
 
     @classmethod
     def load(cls, path: str | Path) -> RetargetedMotion:
+        """Read motion.npz; shapes, finiteness, increasing times and the robot's name are
+        checked (a :class:`UserError` names the file and the field)."""
         data = load_npz(path, ("robot", "joint_names", "time", "angles", "hand_frames",
                                "hand_positions", "source"))
         mode = str(data.get("mode", "raw"))
         if mode not in MODES:
             raise UserError(f"{path}: mode {mode!r} unknown; allowed: {', '.join(MODES)}")
+        robot = str(data["robot"])
+        if data["robot"].ndim != 0 or robot not in ROBOTS:
+            raise UserError(f"{path}: robot {robot!r} unknown; allowed: "
+                            f"{', '.join(sorted(ROBOTS))}")
+        check_names(path, data, ("joint_names", "hand_frames"))
+        check_numeric(path, data, ("time", "angles", "hand_positions", "arm_directions"))
+        n, joints, hands = len(data["time"]), len(data["joint_names"]), len(data["hand_frames"])
+        shapes = {"time": (n,), "angles": (n, joints), "hand_positions": (n, hands, 3)}
+        if "arm_directions" in data:
+            shapes["arm_directions"] = (n, 6, 3)
+        for key, shape in shapes.items():
+            if data[key].shape != shape:
+                raise UserError(f"{path}: {key} has shape {data[key].shape}, expected {shape}")
+            if not np.all(np.isfinite(data[key])):
+                raise UserError(f"{path}: {key} holds a non-finite value")
+        if n < 2 or np.any(np.diff(data["time"]) <= 0):
+            raise UserError(f"{path}: time must hold at least 2 samples, increasing")
         return cls(str(data["robot"]), [str(n) for n in data["joint_names"]], data["time"],
                    data["angles"], [str(n) for n in data["hand_frames"]],
                    data["hand_positions"], str(data["source"]), mode=mode,

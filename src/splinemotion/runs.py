@@ -60,14 +60,14 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
         robot = load_robot(config.robot, config.joints, config.limits.overrides,
                            config.limits.velocity_scale, config.limits.torque_scale,
                            allow_looser=config.limits.allow_looser)
+        collision = {"default": lambda: default_model(robot.spec.name),
+                     "none": lambda: None}.get(config.collision, lambda: config.collision)()
+        if collision is not None:
+            collision.check_frames(robot)
     except UserError as exc:
-        raise UserError(f"{config.path}: limits: {exc}") from None
+        raise UserError(f"{config.path}: {exc}") from None
     echo(f"[1/4] {robot.spec.name}: {robot.n_joints} joints, torque x "
          f"{config.limits.torque_scale:g}, velocity x {config.limits.velocity_scale:g}")
-    collision = {"default": lambda: default_model(robot.spec.name),
-                 "none": lambda: None}.get(config.collision, lambda: config.collision)()
-    if collision is not None:
-        collision.check_frames(robot)
     motion = load_motion(config, robot, collision)
     retarget_s = time.perf_counter() - started
     echo(f"[2/4] motion: {len(motion.times)} samples over {motion.times[-1]:.2f} s, "
