@@ -16,6 +16,14 @@ CLIPS = sorted(p.stem for p in MOCAP.glob("*.bvh")) or [f"<no clips in {MOCAP}>"
 PROBLEM_ROWS: list[str] = []  # the CI constraint check's table (tests/test_problems.py)
 
 
+def pytest_runtest_logreport(report):
+    """Rows the problems' tests record (``record_property("constraint_row", ...)``), gathered
+    where the summary is printed (the main process, also with pytest-xdist workers)."""
+    if report.when == "call":
+        PROBLEM_ROWS.extend(value for key, value in report.user_properties
+                            if key == "constraint_row")
+
+
 def pytest_terminal_summary(terminalreporter):
     if PROBLEM_ROWS:
         terminalreporter.section("constraint check: problems/ x approaches, verified at 1 kHz")

@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from splinemotion import bvh
@@ -128,3 +130,36 @@ def test_nan_and_short_frames_are_reported(values):
 def test_missing_file():
     with pytest.raises(UserError, match="nope.bvh: cannot read BVH file"):
         bvh.parse("nope.bvh")
+
+
+SMALL_CLIP = ("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition "
+              "Zposition Zrotation Yrotation Xrotation\n  JOINT Spine\n  {\n    OFFSET 0 1 0\n"
+              "    CHANNELS 3 Zrotation Yrotation Xrotation\n    End Site\n    {\n      OFFSET 0 "
+              "1 0\n    }\n  }\n}\nMOTION\nFrames: 3\nFrame Time: 0.0083333\n"
+              "0 1 0 0 0 0 10 20 30\n0 1 0 1 2 3 11 21 31\n0 1 0 2 4 6 12 22 32\n")
+HOSTILE_TOKENS = ["nan", "inf", "-inf", "1e400", "-0", "", "{", "}", "JOINT", "End", "Site",
+                  "CHANNELS", "OFFSET", "MOTION", "Frames:", "Frame", "Time:", "99", "-1",
+                  "0.0", "\x00", "\ufeff", "é", "\r", "\n"]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 10_000), st.integers(0, 8),
+                          st.sampled_from(HOSTILE_TOKENS) | st.text(max_size=6)),
+                max_size=4))
+def test_the_parser_returns_a_finite_clip_or_a_user_error(edits):
+    """Property: any edit of a valid clip (tokens replaced, cut, NaN, inf, braces, NUL...)
+    parses to a clip whose numbers are finite and whose shapes agree, or raises UserError;
+    never another exception."""
+    text = SMALL_CLIP
+    for position, removed, token in edits:
+        position %= len(text) + 1
+        text = text[:position] + token + text[position + removed:]
+    try:
+        clip = bvh.parse("edited.bvh", text)
+    except UserError as exc:
+        assert str(exc).startswith("edited.bvh")
+        return
+    assert clip.n_frames >= 2 and np.isfinite(clip.frame_time) and clip.frame_time > 0
+    assert np.all(np.isfinite(clip.values)) and np.all(np.isfinite(clip.offsets))
+    assert clip.values.shape[1] == sum(len(c) for c in clip.channels)
+    assert len(clip.parents) == len(clip.joint_names) == len(clip.offsets)

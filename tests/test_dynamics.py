@@ -64,3 +64,35 @@ def test_frame_placements_match_forward_kinematics(make_model):
             placement = data.oMf[model.getFrameId(name)]
             assert np.abs(positions[:, k] - placement.translation).max() <= 1e-9
             assert np.abs(rotations[:, 3 * k : 3 * k + 3] - placement.rotation).max() <= 1e-9
+
+
+def pendulum(mass: float, length: float, inertia: float, armature: float) -> pin.Model:
+    """One revolute joint about x, gravity along -z, a body hanging ``length`` below it with
+    ``inertia`` (kg m^2) about its own centre and a rotor of ``armature`` (kg m^2)."""
+    model = pin.Model()
+    joint = model.addJoint(0, pin.JointModelRX(), pin.SE3.Identity(), "swing")
+    model.appendBodyToJoint(joint, pin.Inertia(mass, np.array([0.0, 0.0, -length]),
+                                               np.diag([inertia, inertia, inertia])),
+                            pin.SE3.Identity())
+    model.armature[:] = armature
+    return model
+
+
+def test_armature_against_the_closed_form_pendulum():
+    """tau = (I_c + m l^2 + I_a) qdd + m g l sin q, eq. (6) with the rotor inertia I_a: the
+    project's CasADi dynamics and the verifier's torques (pinocchio.rnea) both give it."""
+    from splinemotion.verify import torques
+
+    m, length, inertia, rotor, g = 2.0, 0.3, 0.01, 0.05, 9.81
+    model = pendulum(m, length, inertia, rotor)
+    tau = inverse_dynamics(model)
+    q = np.array([[0.0], [0.4], [-1.2], [2.5]])
+    v = np.array([[0.0], [1.5], [-3.0], [0.7]])
+    a = np.array([[1.0], [-2.0], [0.5], [4.0]])
+    closed = (inertia + m * length**2 + rotor) * a[:, 0] + m * g * length * np.sin(q[:, 0])
+    np.testing.assert_allclose(torques(model, q, v, a)[:, 0], closed, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose([float(tau(qi, vi, ai)) for qi, vi, ai in zip(q, v, a)],
+                               closed, rtol=1e-12, atol=1e-12)
+    without = pendulum(m, length, inertia, 0.0)  # the rotor term is the armature's alone
+    np.testing.assert_allclose(torques(model, q, v, a) - torques(without, q, v, a),
+                               rotor * a, rtol=1e-12, atol=1e-12)

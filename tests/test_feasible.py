@@ -4,6 +4,7 @@ continuous as the performer, and nearer the performer's hands than the clipped r
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.spatial.transform import Rotation
 
 from conftest import CLIPS, clip_path, excerpt_motion, robot
 from splinemotion import bspline
@@ -18,7 +19,6 @@ from splinemotion.retarget import (
     _frame_targets,
     _Ik,
     human_features,
-    human_steps,
     retarget,
 )
 from splinemotion.robot import ROBOTS
@@ -49,7 +49,26 @@ def test_every_frame_is_within_the_limits_and_as_continuous_as_the_performer(cli
     clearance = Evaluator(r, default_model(name)).clearances(q)
     assert clearance.min() >= 0.0, clearance.min()
     steps = np.abs(np.diff(q, axis=0)).max(axis=1)
-    assert steps.max() <= human_steps(human_features(motion)).max() + 1e-12
+    assert steps.max() <= performer_step(motion)
+
+
+UPPER_BODY = ("Spine", "Neck", "Head", "Shoulder", "Arm", "Hand")
+
+
+def performer_step(motion) -> float:
+    """The performer's largest frame-to-frame joint rotation (rad) over the upper body,
+    from the clip's own Euler channels by scipy (independent of the retargeting's features
+    and of the step bound ``track`` applies)."""
+    column, largest = 0, 0.0
+    for name, channels in zip(motion.joint_names, motion.channels):
+        rotation = [i for i, c in enumerate(channels) if c.endswith("rotation")]
+        if rotation and any(part in name for part in UPPER_BODY):
+            order = "".join(channels[i][0].upper() for i in rotation)  # intrinsic, file order
+            local = Rotation.from_euler(order, motion.values[:, [column + i for i in rotation]],
+                                        degrees=True)
+            largest = max(largest, float((local[1:] * local[:-1].inv()).magnitude().max()))
+        column += len(channels)
+    return largest
 
 
 def test_a_posture_outside_the_limits_gets_a_nearer_hand_than_the_clipped_raw_one():

@@ -3,6 +3,7 @@
 import numpy as np
 import pinocchio as pin
 import pytest
+from scipy.interpolate import BSpline
 
 from conftest import robot
 from splinemotion import bspline
@@ -42,24 +43,25 @@ def test_velocity_eq3_sets_the_knot_velocity_to_the_limit():
     assert p[[0, 1, 2, 3, 4], 0] == pytest.approx(before[[0, 1, 2, 3, 4], 0])
 
 
+def scipy_velocity(p: np.ndarray, t: float) -> float:
+    """The first derivative of the uniform cubic B-spline (segment k on [kT, (k+1)T], control
+    points k..k+3) at ``t``, by scipy (the oracle)."""
+    knots = T * (np.arange(len(p) + 4) - 3.0)
+    return float(BSpline(knots, p[:, 0], 3).derivative()(t))
+
+
 def test_velocity_soft_limit_removes_half_per_pass():
     """Eqs. (9)-(10): x = 0.5 leaves half the excess after each pass on an isolated knot."""
     limit = np.array([1.0])
     velocity = VelocityLimit(limit, T, AngleLimit(np.array([-10.0]), np.array([10.0])),
                              check="mid")
     p = np.zeros((8, 1))
-    p[4] = 3 * 2 * T  # knot 2: (p4 - p2) / 2T = 3 rad/s, excess 2
+    p[4] = 3 * 2 * T  # the knot at t = 2T: 3 rad/s, excess 2 rad/s
     excess = []
-    for _ in range(3):
-        v = (p[4, 0] - p[2, 0]) / (2 * T)
-        excess.append(abs(v) - 1.0)
-        v_new = p[4, 0] - 0.5 * (abs(v) - 1.0) * 2 * T
-        p[4, 0] = v_new
-    assert excess == pytest.approx([2.0, 1.0, 0.5])
-    q = np.zeros((8, 1))
-    q[4] = 3 * 2 * T
-    velocity.filter_knot(q, 2, fraction=0.5)
-    assert (q[4, 0] - q[2, 0]) / (2 * T) == pytest.approx(2.0)
+    for _ in range(4):
+        excess.append(abs(scipy_velocity(p, 2 * T)) - 1.0)
+        velocity.filter_knot(p, 2, fraction=0.5)
+    assert excess == pytest.approx([2.0, 1.0, 0.5, 0.25], abs=1e-12)
 
 
 def test_velocity_peak_check_holds_between_knots():

@@ -132,19 +132,25 @@ def test_a_signal_mid_run_leaves_the_previous_output_and_no_temporary_file(
 
 
 def test_two_runs_into_one_folder_one_is_refused(tmp_path):
-    config = tmp_path / "run.yaml"
-    config.write_text(CONFIG.replace("plots: true", "plots: false"))
-    first = cli("run", config)
-    wait_for_staging(tmp_path / "out", first)
-    second = cli("run", config)
+    """The first streams at the clip's own pace (5 s), so the second surely starts while it
+    runs: it is refused at once, the first finishes and writes its outputs."""
+    result = tmp_path / "out" / "trajectory.npz"
+    first = cli("stream", "--duration", "5", "--mode", "raw", "--pace", "realtime",
+                "--commands", tmp_path / "out" / "commands.csv", "--result", result)
+    deadline = time.monotonic() + 120
+    while not list((tmp_path / "out").glob(".trajectory.npz.*.tmp.npz")):
+        assert first.poll() is None and time.monotonic() < deadline, first.stderr.read()
+        time.sleep(0.05)
+    second = cli("stream", "--duration", "1", "--mode", "raw", "--result", result)
     _, err = second.communicate(timeout=120)
     assert second.returncode == 2
     assert err.strip().splitlines() == [
-        f"splinemotion: error: {tmp_path / 'out'}: in use by another splinemotion run "
+        f"splinemotion: error: {result}: in use by another splinemotion run "
         "(wait for it to finish)"]
     _, err = first.communicate(timeout=300)
     assert first.returncode == 0, err
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "run.yaml"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [
+        "commands.csv", "stream_report.json", "trajectory.npz"]
 
 
 def test_a_closed_stdout_ends_the_stream_quietly_and_writes_no_result(tmp_path):

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import PROBLEM_ROWS, clip_path
+from conftest import clip_path
 from splinemotion.config import load_config
 from splinemotion.runs import run
 
@@ -20,17 +20,17 @@ APPROACHES = ("filter", "optimization", "stream")
 
 @pytest.mark.parametrize("approach", APPROACHES)
 @pytest.mark.parametrize("path", PROBLEMS, ids=[p.stem for p in PROBLEMS])
-def test_problem_is_solved_within_the_limits(path, approach, tmp_path):
+def test_problem_is_solved_within_the_limits(path, approach, tmp_path, record_property):
     config = load_config(path)
     clip_path(Path(config.motion.bvh).stem)  # fails when the bundled clip is missing
     config.output, config.approach, config.animation = str(tmp_path), approach, False
     code, report = run(config, echo=lambda line: None)
     limits = report["limits_at_1kHz"]
     capsules = limits.get("min_capsule_clearance")
-    PROBLEM_ROWS.append(
+    record_property("constraint_row", (
         f"{path.stem:<13} {approach:<13} exit {code}  angle excess "
         f"{limits['worst_angle_excess']:8.1e} rad  velocity {limits['worst_velocity_ratio']:.4f} x"
         f"  torque {limits['worst_torque_ratio']:.4f} x  capsules "
         f"{'  -   ' if capsules is None else f'{capsules:+.3f}'} m  tracking RMS "
-        f"{report['tracking_error']['rms']:.4f} rad  {report['timings']['total_s']:6.1f} s")
+        f"{report['tracking_error']['rms']:.4f} rad  {report['timings']['total_s']:6.1f} s"))
     assert code == 0, limits["failures"]

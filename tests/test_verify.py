@@ -1,15 +1,20 @@
 """The verifier against curves whose angle, velocity and torque are known in closed form."""
 
+import json
+
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from conftest import excerpt_motion, robot
 from splinemotion import bspline
 from splinemotion.bspline import Spline
 from splinemotion.dynamics import frame_placements
+from splinemotion.errors import UserError
 from splinemotion.result import Result
-from splinemotion.verify import collision_model, hand_errors, verify
+from splinemotion.verify import Tolerances, collision_model, hand_errors, verify
 
 
 def constant_result(name, posture, duration=1.0, knot_period=0.1):
@@ -59,15 +64,7 @@ def test_linear_motion_velocity_is_exact_and_fails_above_limit():
     assert check.joints[j].velocity_ratio == pytest.approx(1.5, rel=1e-9)
     assert not check.passed
     assert any("head_2_joint: velocity 1.500 x limit" in f for f in check.failures())
-    # the torque includes the armature: a quadratic motion has constant acceleration
-    p[:, j] = 0.3 * ((np.arange(23) - 1) * period) ** 2
-    spline = Spline(p, period)
-    result = Result.from_robot(r, spline, t, spline.evaluate(t))
-    tq = [pin.rnea(r.model, r.model.createData(), q, v, a) for q, v, a in zip(
-        *(spline.evaluate(np.array([0.3]), d) for d in range(3)))]
-    assert np.allclose(spline.evaluate(np.array([0.3]), 2)[0, j], 0.6)
-    check = verify(result, rate=200)
-    assert check.joints[j].torque_ratio >= abs(tq[0][j]) / r.torque_limit[j] - 1e-12
+    # (the torque with the armature, against a closed form: test_dynamics.py's pendulum)
 
 
 def test_angle_excess_and_tolerance():
@@ -170,3 +167,85 @@ def test_against_clip_only():
     for posture, share in ((safe, 0.0), (hanging, 1.0)):
         result = replace(constant_result("talos", posture), collision_model=model)
         assert against_clip_only(result)["clip_only_in_collision"] == share
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_non_finite_control_points_fail(value):
+    result = constant_result("talos", safe_posture("talos"))
+    result.spline.control_points[5, 3] = value
+    check = verify(result, rate=100)
+    assert not check.passed and not check.complete
+    assert check.failures() == ["control_points holds a non-finite value "
+                                f"({result.spline.control_points[5, 3]})"]
+    assert check.verdict().startswith("FAIL") and check.table().count("PASS") == 0
+    assert check.summary()["worst_torque_ratio"] is None
+
+
+@pytest.mark.parametrize("field", ["torque_limit", "velocity_limit", "position_upper",
+                                   "armature", "locked_joint_values", "reference_time"])
+def test_non_finite_limits_armature_or_times_fail(field):
+    result = constant_result("talos", safe_posture("talos"))
+    values = np.array(getattr(result, field), dtype=float)
+    values[1] = np.nan
+    setattr(result, field, values)
+    check = verify(result, rate=100)
+    assert not check.passed
+    assert check.failures()[0].startswith(f"{field} holds a non-finite value")
+
+
+def test_a_curve_whose_samples_overflow_fails():
+    result = constant_result("talos", safe_posture("talos"))
+    result.spline.control_points[4:6, 0] = [1e307, -1e307]  # finite points, infinite torque
+    check = verify(result, rate=100)
+    assert not check.passed
+    assert "samples are not finite" in check.failures()[0]
+
+
+@pytest.mark.parametrize("tolerance", [dict(angle=np.nan), dict(velocity=np.nan),
+                                       dict(torque=np.inf), dict(torque=-1.0),
+                                       dict(velocity=10.0), dict(distance=np.nan)])
+def test_nan_or_nonsense_tolerances_are_refused(tolerance):
+    with pytest.raises(UserError, match=f"{next(iter(tolerance))} tolerance must be a finite"):
+        Tolerances(**tolerance)
+
+
+def test_an_oversized_curve_is_refused_before_sampling():
+    result = constant_result("talos", safe_posture("talos"))
+    result.spline = Spline(result.spline.control_points, 1e6)
+    with pytest.raises(UserError, match="more than the 5e\\+07 values the check holds"):
+        verify(result)
+
+
+FIELDS = ("control_points", "position_lower", "position_upper", "velocity_limit",
+          "torque_limit", "armature", "reference_time")
+ODD_VALUES = st.sampled_from([np.nan, np.inf, -np.inf, 0.0, -1.0, 1e308, -1e308, 1e-300,
+                              5e-324, 1e6])
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(FIELDS), st.integers(0, 10_000), ODD_VALUES),
+                min_size=1, max_size=3))
+def test_the_verifier_never_passes_a_non_finite_file(edits):
+    """Property: odd values written anywhere into a result (NaN, inf, huge, zero, negative
+    limits) never give a PASS unless every number is finite and the curve meets limits at
+    least as tight as the URDF's; the verifier answers or raises UserError, nothing else."""
+    result = constant_result("talos", safe_posture("talos"), duration=0.5)
+    arrays = {key: np.array(getattr(result, key) if key != "control_points"
+                            else result.spline.control_points, dtype=float) for key in FIELDS}
+    for key, index, value in edits:
+        arrays[key].flat[index % arrays[key].size] = value
+    result.spline = Spline(arrays.pop("control_points"), result.spline.knot_period)
+    for key, value in arrays.items():
+        setattr(result, key, value)
+    try:
+        check = verify(result, rate=50)
+    except UserError:
+        return
+    finite = all(np.all(np.isfinite(v)) for v in (*arrays.values(),
+                                                    result.spline.control_points))
+    if not finite:
+        assert not check.passed and check.verdict().startswith("FAIL")
+    if check.passed:
+        assert finite and np.all(result.velocity_limit <= robot("talos").velocity_limit)
+        assert np.all(result.torque_limit <= robot("talos").torque_limit)
+        json.dumps(check.summary(), allow_nan=False)
