@@ -474,7 +474,19 @@ RESULT_CASES = {  # id -> (edit, substrings)
     "text-file": (lambda a: b"robot: talos\n", ("bad.npz", "not a NumPy .npz")),
     "truncated-zip": (lambda a: zipped(a)[:300], ("bad.npz", "not a NumPy .npz")),
     "zip-without-arrays": (lambda a: zipped({"note.txt": "hello"}, raw=True), ("bad.npz",)),
+    "array-header-huge": (lambda a: zipped({"control_points.npy": huge_header()}, raw=True),
+                          ("bad.npz", "GiB")),
 }
+
+
+def huge_header() -> bytes:
+    """An .npy member whose header claims a 80 GB array (a zip bomb's effect, in 128 bytes)."""
+    import io
+
+    buffer = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buffer, {"descr": "<f8", "fortran_order": False,
+                                                  "shape": (100_000, 100_000)})
+    return buffer.getvalue()
 
 
 def zipped(arrays: dict, raw: bool = False) -> bytes:
@@ -483,8 +495,8 @@ def zipped(arrays: dict, raw: bool = False) -> bytes:
     buffer = io.BytesIO()
     if raw:
         with zipfile.ZipFile(buffer, "w") as archive:
-            for name, text in arrays.items():
-                archive.writestr(name, text)
+            for name, content in arrays.items():
+                archive.writestr(name, content)
     else:
         np.savez(buffer, **arrays)
     return buffer.getvalue()

@@ -52,10 +52,32 @@ from splinemotion.errors import UserError
 from splinemotion.output import atomic_savez
 from splinemotion.robot import Robot
 
+MAX_NPZ_BYTES = 1 << 30  # what the arrays of one result or motion file may hold (1 GiB)
+
+
+def _array_bytes(path: str | Path) -> int:
+    """The bytes the arrays of an ``.npz`` would take, read from their headers (a small
+    compressed file may expand to any size)."""
+    total = 0
+    with zipfile.ZipFile(path) as archive:
+        for info in archive.infolist():
+            with archive.open(info) as member:
+                version = np.lib.format.read_magic(member)
+                read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                        else np.lib.format.read_array_header_2_0)
+                shape, _, dtype = read(member)
+                total += int(np.prod(shape, dtype=float) * dtype.itemsize)
+    return total
+
 
 def load_npz(path: str | Path, required: Iterable[str]) -> dict[str, np.ndarray]:
-    """Arrays of an ``.npz`` file, with a clear error for a missing file or key."""
+    """Arrays of an ``.npz`` file, with a clear error for a missing file or key; the
+    arrays' size is checked from their headers before any is read."""
     try:
+        size = _array_bytes(path)
+        if size > MAX_NPZ_BYTES:
+            raise UserError(f"{path}: its arrays would take {size / 2**30:.3g} GiB, more than "
+                            f"the {MAX_NPZ_BYTES >> 30} GiB a result or motion file may hold")
         with np.load(path, allow_pickle=False) as archive:
             data = {key: archive[key] for key in archive.files}
     except FileNotFoundError:
