@@ -376,8 +376,9 @@ def test_interior_and_ipopt_reach_the_same_optimum():
         problem = Problem(r, motion.times, motion.angles, settings)
         nlp = TrajectoryWindows(problem, spline.control_points, None)
         objectives[solver] = nlp.objective(spline.control_points, False)[0]
-        _, torque = nlp.evaluate(spline.control_points, False).rows
-        assert np.abs(torque.value).max() <= (1 - settings.torque_margin) * (1 + 1e-4)
+        _, torque, hold = nlp.evaluate(spline.control_points, False).rows
+        for rows in (torque, hold):  # (hold: the first posture's gravity torque)
+            assert np.abs(rows.value).max() <= (1 - settings.torque_margin) * (1 + 1e-4)
     assert objectives["interior"] == pytest.approx(objectives["ipopt"], rel=1e-4)
 
 

@@ -33,16 +33,19 @@ def central_difference(function, P, column, h=1e-6):
 
 def test_rows_match_the_oracles():
     r, motion, problem, P, nlp = windows_problem()
-    velocity, torque, contacts = nlp.evaluate(P, True).rows
+    velocity, torque, hold, contacts = nlp.evaluate(P, True).rows
     np.testing.assert_allclose(velocity.value, np.diff(P, axis=0) / problem.T
                                / r.velocity_limit, atol=1e-12)
     at = problem.torque_times()
     spline = bspline.Spline(P, problem.T, problem.start)
     tau = torques(r.model, *(spline.evaluate(at, d) for d in range(3)))
     np.testing.assert_allclose(torque.value, tau / r.torque_limit, atol=1e-9)
+    first = spline.evaluate(np.array([problem.start]))[0]  # held at rest before the start
+    np.testing.assert_allclose(hold.value[0], pin.computeGeneralizedGravity(
+        r.model, r.model.createData(), first) / r.torque_limit, atol=1e-9)
     evaluator = Evaluator(r, default_model("talos"))
     for pair, times in problem.contacts.items():
-        rows = [i for i, key in enumerate(nlp.groups[2].keys) if key[0] == pair]
+        rows = [i for i, key in enumerate(nlp.groups[3].keys) if key[0] == pair]
         clear = evaluator.clearances(spline.evaluate(times))[:, pair]
         np.testing.assert_allclose(contacts.value[rows, 0], clear / CLEARANCE_UNIT, atol=1e-9)
 

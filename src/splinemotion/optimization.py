@@ -260,12 +260,19 @@ class Problem:
                     shape=(len(first), self.K))
                 bound(_dm(rows) @ P, -v, v, None, kind, first, joints)
         at = self._moving(self.torque_times()) if s.torque else np.zeros(0)
+        limit = (1.0 - s.torque_margin) * robot.torque_limit
         if len(at):
             state = [(self._matrix(at, d) @ P).T for d in range(3)]
             tau = self.tau.map(len(at))(*state)  # (J, points)
-            limit = (1.0 - s.torque_margin) * robot.torque_limit
             bound(tau.T, -limit, limit,
                   self._torque_jacobian(at, state), "torque", np.round(at, 9), joints)
+        if s.torque and not s.fixed_end and len(self._moving(np.array([self.start]))):
+            # the first posture (eq. 1 at u = 0), where the robot stands before it starts:
+            # its gravity torque within the limit too
+            first = ((P[0, :] + 4.0 * P[1, :] + P[2, :]) / 6.0).T
+            rest = ca.DM.zeros(self.J, 1)
+            bound(self.tau(first, rest, rest).T, -limit, limit, None, "hold",
+                  [round(self.start, 9)], joints)
         for pair, at in sorted(self.contacts.items()):
             at = self._moving(at)
             if not len(at):
@@ -421,7 +428,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         report.holds["torque"] = (f"at knots and {settings.torque_points - 1} more point(s) "
                                   "per period (within "
                                   f"{1 - settings.torque_margin:g} x the limit there), plus "
-                                  "the points the 1 kHz re-check added")
+                                  "the points the 1 kHz re-check added; the first "
+                                  "posture's gravity torque too (held before the start)")
     if collision is not None:
         report.holds["collision"] = ("at the (pair, time) contacts (nearer than "
                                      f"{settings.contact_lookahead:g} m) of the clip and of "
@@ -431,8 +439,10 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     swept = False  # warm is the sweep filter's curve, within every limit
     held = frozen  # rows of control points held in this round
     starts: list[Spline] = []  # the first round's start curves (the contacts' sources)
-    if initial is None and frozen is None and (evaluator is not None
-                                               or settings.solver == "interior"):
+    fresh = initial is None and frozen is None
+    stranded = fresh and not settings.fixed_end and not holdable_start(
+        robot, problem.clipped_start(), evaluator, settings)
+    if fresh and (evaluator is not None or settings.solver == "interior" or stranded):
         # the first round starts from the sweep filter's curve, within every limit: from a
         # colliding start IPOPT needs several times the iterations, and the interior point
         # far more from the clipped decomposition (bench/README.md)
@@ -441,6 +451,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         if sweep.control_points.shape == problem.initial.control_points.shape:
             warm, swept = sweep.control_points, True
             starts.append(sweep)
+
     if evaluator is not None:
         # the contacts (pairs nearer than contact_lookahead) of the clip itself and of the
         # sweep filter's curve constrained from the first round
@@ -602,6 +613,20 @@ def _dm(matrix: scipy.sparse.spmatrix) -> ca.DM:
     matrix.sort_indices()
     return ca.DM(ca.Sparsity(*matrix.shape, matrix.indptr.tolist(), matrix.indices.tolist()),
                  matrix.data)
+
+
+def holdable_start(robot: Robot, control_points: np.ndarray,
+                   evaluator: Evaluator | None, settings: OptimizationSettings) -> bool:
+    """Whether the curve's first posture q(t0) = (p0 + 4 p1 + p2) / 6 (eq. 1 at u = 0) is
+    one the robot can stand at before it starts: capsules apart (with an ``evaluator``) and
+    its gravity torque within ``1 - torque_margin`` of the limit (with ``settings.torque``)."""
+    posture = (control_points[0] + 4.0 * control_points[1] + control_points[2]) / 6.0
+    if evaluator is not None and evaluator.clearances(posture[None]).min() < 0.0:
+        return False
+    if not settings.torque:
+        return True
+    gravity = pin.computeGeneralizedGravity(robot.model, robot.data, posture)
+    return bool(np.all(np.abs(gravity) <= (1.0 - settings.torque_margin) * robot.torque_limit))
 
 
 def _held_rows(problem: Problem, at: np.ndarray, reach: int, held: np.ndarray | None

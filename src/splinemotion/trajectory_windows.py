@@ -98,6 +98,8 @@ class TrajectoryWindows:
             at = self._moving(problem.torque_times(), problem)
             self.groups.append(_Torque(at, _Points.at(at, t0, T, K), robot, self.data,
                                        1.0 - s.torque_margin))
+            if not held[:3].all():  # the first posture, held at rest before the start
+                self.groups.append(_Hold(t0, T, K, robot, self.data, 1.0 - s.torque_margin))
         if evaluator is not None and problem.contacts:
             pairs = np.concatenate([np.full(len(t), p) for p, t in problem.contacts.items()])
             at = np.concatenate(list(problem.contacts.values()))
@@ -227,6 +229,19 @@ class _Torque:
         jacobian = np.einsum("dnc,dnrj->nrcj", self.points.weights, partials)
         return Windows(self.points.first, tau / self.limit,
                        jacobian / self.limit[None, :, None, None])
+
+
+class _Hold(_Torque):
+    """|G(q(t0))| / limit <= share: the gravity torque of the first posture, where the
+    robot stands before the motion starts (the torque rows with no velocity or
+    acceleration)."""
+
+    def __init__(self, start: float, knot_period: float, count: int, robot, data,
+                 share: float):
+        points = _Points.at(np.array([start]), start, knot_period, count)
+        points.weights[1:] = 0.0
+        super().__init__(np.array([start]), points, robot, data, share)
+        self.keys = [("hold", key) for key in self.keys]
 
 
 class _Contacts:
