@@ -85,7 +85,7 @@ def write(folder: Path, name: str, content: str | bytes) -> str:
 # --- numeric command-line options -------------------------------------------------------------
 
 BAD_NUMBERS = {"nan": "nan", "inf": "inf", "neg_inf": "-inf", "negative": "-1",
-               "huge": "1e300", "word": "abc", "empty": ""}
+               "huge": "1e300", "word": "abc", "empty": "", "zero": "0"}
 OPTIONS = [  # (command and its other arguments, option, values that are out of range)
     (("retarget", "-o", "{d}/motion.npz"), "--start", ("nan", "inf", "negative", "huge", "word")),
     (("retarget", "-o", "{d}/motion.npz"), "--duration", tuple(BAD_NUMBERS)),
@@ -96,20 +96,24 @@ OPTIONS = [  # (command and its other arguments, option, values that are out of 
      ("nan", "inf", "negative", "huge", "word")),
     (("decompose", "{d}/motion.npz", "-o", "{d}/trajectory.npz"), "--torque-scale",
      ("nan", "inf", "negative", "huge")),
-    (("stream", "--result", "{d}/trajectory.npz"), "--rate", ("nan", "inf", "negative", "huge")),
+    (("stream", "--result", "{d}/trajectory.npz"), "--rate",
+     ("nan", "inf", "negative", "huge", "zero")),
     (("stream", "--result", "{d}/trajectory.npz"), "--drive-rate",
      ("nan", "inf", "negative", "huge")),
     (("stream", "--result", "{d}/trajectory.npz"), "--duration", ("nan", "inf", "negative")),
     (("stream", "--result", "{d}/trajectory.npz"), "--torque-scale", ("nan", "negative")),
     (("animate", "{d}/trajectory.npz", "-o", "{d}/a.gif"), "--fps",
-     ("nan", "inf", "negative", "huge", "word")),
+     ("nan", "inf", "negative", "huge", "word", "zero")),
     (("animate", "{d}/trajectory.npz", "-o", "{d}/a.gif"), "--max-seconds", ("nan", "negative")),
-    (("verify", "{d}/trajectory.npz"), "--rate", ("nan", "inf", "negative", "huge", "word")),
+    (("verify", "{d}/trajectory.npz"), "--rate",
+     ("nan", "inf", "negative", "huge", "word", "zero")),
     (("verify", "{d}/trajectory.npz"), "--angle-tolerance", ("nan", "inf", "negative", "huge")),
     (("verify", "{d}/trajectory.npz"), "--velocity-tolerance",
      ("nan", "inf", "negative", "huge")),
     (("verify", "{d}/trajectory.npz"), "--torque-tolerance", ("nan", "inf", "negative", "huge")),
-    (("view", "{d}/trajectory.npz", "--no-browser"), "--loops", ("negative", "word", "huge")),
+    (("view", "{d}/trajectory.npz", "--no-browser"), "--loops",
+     ("negative", "word", "huge", "zero")),
+    (("view", "{d}/trajectory.npz", "--no-browser"), "--fps", ("nan", "zero", "huge")),
 ]
 for command, name, values in OPTIONS:
     for value in values:

@@ -199,8 +199,8 @@ def load_config(path: str | Path) -> RunConfig:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        line = raw[:exc.start].count(b"\n") + 1
-        raise UserError(f"{path}:{line}: not UTF-8 text (byte {exc.start}); save the config "
+        number = raw[:exc.start].count(b"\n") + 1
+        raise UserError(f"{path}:{number}: not UTF-8 text (byte {exc.start}); save the config "
                         "as UTF-8") from None
     if "\0" in text:
         raise UserError(f"{path}: holds a NUL character; not a YAML text file")

@@ -188,9 +188,10 @@ class Result:
         cp = np.asarray(self.spline.control_points)
         if cp.ndim != 2 or cp.shape[1] != joints or cp.shape[0] < 4:
             out.append(f"control_points has shape {cp.shape}, expected (K>=4, {joints})")
-        shapes = {"position_lower": (joints,), "position_upper": (joints,),
-                  "velocity_limit": (joints,), "torque_limit": (joints,),
-                  "armature": (joints,), "locked_joint_values": (len(self.locked_joint_names),)}
+        shapes: dict[str, tuple[int, ...]] = {
+            "position_lower": (joints,), "position_upper": (joints,),
+            "velocity_limit": (joints,), "torque_limit": (joints,), "armature": (joints,),
+            "locked_joint_values": (len(self.locked_joint_names),)}
         n = np.shape(self.reference_time)[0] if np.ndim(self.reference_time) == 1 else -1
         shapes |= {"reference_time": (max(n, 0),), "reference_angles": (max(n, 0), joints)}
         if self.reference_arm_directions is not None:

@@ -236,9 +236,9 @@ def robot_of(result: Result) -> Robot:
     return robot
 
 
-def sample_times(spline, rate: float) -> np.ndarray:
-    """Evenly spaced times over the spline's domain, ``rate`` per second, both ends included;
-    the count is checked against ``MAX_SAMPLE_VALUES`` before anything is allocated."""
+def sample_count(spline, rate: float) -> int:
+    """How many samples ``rate`` per second over the spline's domain makes (both ends
+    included), checked against ``MAX_SAMPLE_VALUES`` before anything is allocated."""
     if not (isinstance(rate, (int, float)) and np.isfinite(rate) and 0 < rate <= MAX_RATE):
         raise UserError(f"rate must be a finite number in (0, {MAX_RATE:g}] Hz, got {rate}")
     duration = spline.end_time - spline.start_time
@@ -248,7 +248,13 @@ def sample_times(spline, rate: float) -> np.ndarray:
         raise UserError(f"a {duration:.6g} s curve at {rate:g} Hz is {count:.3g} samples of "
                         f"{joints} joints, more than the {MAX_SAMPLE_VALUES:.0e} values the "
                         "check holds (lower the rate or check an excerpt)")
-    return np.linspace(spline.start_time, spline.end_time, max(int(count), 2))
+    return max(int(count), 2)
+
+
+def sample_times(spline, rate: float) -> np.ndarray:
+    """Evenly spaced times over the spline's domain, ``rate`` per second, both ends
+    included (``sample_count`` of them)."""
+    return np.linspace(spline.start_time, spline.end_time, sample_count(spline, rate))
 
 
 def torques(model: pin.Model, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ from splinemotion import bspline
 from splinemotion.errors import UserError
 from splinemotion.result import Result
 from splinemotion.robot import Robot
-from splinemotion.verify import robot_of, sample_times
+from splinemotion.verify import robot_of, sample_count
 
 REFERENCE_OFFSET = np.array([0.0, 1.2, 0.0])  # m: where the reference robot stands
 
@@ -57,7 +57,8 @@ def play(result: Result, fps: float = 30.0, loops: int = 1, open_browser: bool =
     """Play the result (and its reference) ``loops`` times; returns the frames shown."""
     viewer, generated, reference = open_view(result, open_browser)
     spline = result.spline
-    times = sample_times(spline, fps)  # (its size checked before anything is allocated)
+    sample_count(spline, fps)  # (the size checked before anything is allocated)
+    times = np.arange(spline.start_time, spline.end_time + 1e-9, 1.0 / fps)
     curve = spline.evaluate(times)
     target = bspline.resample(result.reference_time, result.reference_angles, times)
     shown = 0
