@@ -27,7 +27,7 @@ from splinemotion.output import Transaction, atomic_write_json, atomic_write_tex
 from splinemotion.result import Result
 from splinemotion.retarget import MODES, RetargetedMotion, retarget
 from splinemotion.robot import ROBOTS, load_robot
-from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, int_option, option
+from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, option
 from splinemotion.verify import Tolerances, fidelity_table, verify
 
 START = option(at_least(0.0, 1e6, "s"))
@@ -341,7 +341,7 @@ def parser() -> argparse.ArgumentParser:
                               "pip install 'splinemotion[view]'")
     sub.add_argument("result", help="trajectory.npz")
     sub.add_argument("--fps", type=option(Range(0.0, 120.0, unit="frames/s")), default=30.0)
-    sub.add_argument("--loops", type=int_option(at_least(1, 1000)), default=3,
+    sub.add_argument("--loops", type=option(at_least(1, 1000), int), default=3,
                      help="times to play it")
     sub.add_argument("--no-browser", action="store_true",
                      help="do not open a browser tab (the URL is printed)")

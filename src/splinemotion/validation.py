@@ -51,30 +51,18 @@ def check_ranges(settings: object, ranges: dict[str, Range], prefix: str) -> Non
             check_number(f"{prefix}.{key}", value, allowed)
 
 
-def option(allowed: Range):
-    """An ``argparse`` type: a float within ``allowed`` (argparse names the option)."""
-    def parse(text: str) -> float:
+def option(allowed: Range, convert: type = float):
+    """An ``argparse`` type: a number (``convert``: float or int) within ``allowed``
+    (argparse names the option in its error)."""
+    def parse(text: str):
         try:
-            value = float(text)
+            value = convert(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+            kind = "an integer" if convert is int else "a number"
+            raise argparse.ArgumentTypeError(f"expected {kind}, got {text!r}") from None
         if not allowed.contains(value):
             raise argparse.ArgumentTypeError(
                 f"must be a finite number in {allowed.describe()}, got {text!r}")
-        return value
-
-    return parse
-
-
-def int_option(allowed: Range):
-    """An ``argparse`` type: an integer within ``allowed``."""
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if not allowed.contains(value):
-            raise argparse.ArgumentTypeError(f"must be in {allowed.describe()}, got {text!r}")
         return value
 
     return parse
