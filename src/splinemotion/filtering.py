@@ -86,9 +86,7 @@ class FilterReport:
 
 
 def decompose(times, angles, settings: FilterSettings) -> tuple[Spline, float]:
-    if settings.decomposition not in ("redundant", "conventional"):
-        raise UserError("filter.decomposition must be 'redundant' or 'conventional', got "
-                        f"{settings.decomposition!r}")
+    """Theta(n) as the settings' decomposition (already checked), at its rate or eq. (11)'s."""
     method = bspline.DECOMPOSITIONS[settings.decomposition]
     rate = settings.rate
     if rate is None:
