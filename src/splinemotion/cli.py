@@ -16,6 +16,7 @@ import os
 import signal
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -186,6 +187,34 @@ def write_commands(handle, commands) -> None:
         np.savetxt(handle, table, fmt="%.9g", delimiter=",")
 
 
+def cmd_batch(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from splinemotion.batch import BatchSettings, batch
+
+    settings = BatchSettings(tuple(args.robots) if args.robots else None, args.workers,
+                             args.scheduler, args.task_timeout, args.meshes, args.force)
+    bar = tqdm(unit="task", disable=args.no_progress, file=sys.stderr, dynamic_ncols=True)
+
+    def progress(done: int, failed: int, running: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.set_postfix(failed=failed, running=running, refresh=False)
+        bar.refresh()
+
+    try:
+        code, rows = batch(args.config, args.clips, args.output, settings, progress)
+    finally:
+        bar.close()
+    counts = Counter(row["status"] for row in rows)
+    print(f"{counts.get('passed', 0)} of {len(rows)} tasks passed -> "
+          f"{Path(args.output) / 'summary.csv'}")
+    for status in sorted(set(counts) - {"passed"}):
+        print(f"  {counts[status]} {status}: " + ", ".join(
+            f"{r['robot']}/{r['clip']}" for r in rows if r["status"] == status)[:200])
+    return code
+
+
 def cmd_plot(args: argparse.Namespace) -> int:
     from splinemotion.plot import plot_result
 
@@ -318,6 +347,26 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--result", default="out/stream/trajectory.npz",
                      help="the final curve, for 'verify' and 'plot'")
     sub.set_defaults(run=cmd_stream)
+
+    sub = commands.add_parser("batch", help="a library of clips (x robots) on Dask: one "
+                              "verified run per task into OUT/<robot>/<clip>/, a summary, "
+                              "resumable")
+    sub.add_argument("config", help="run config (its motion is replaced per clip)")
+    sub.add_argument("clips", nargs="+", help="BVH files, folders, glob patterns or manifests "
+                     "(one clip a line: path [start [duration [robot]]])")
+    sub.add_argument("-o", "--output", required=True, help="folder for the tasks and summary")
+    sub.add_argument("--robots", nargs="+", choices=sorted(ROBOTS),
+                     help="run every clip on each (default: the config's robot)")
+    sub.add_argument("--workers", type=option(at_least(1, 4096), int),
+                     help="local worker processes (default: one per core)")
+    sub.add_argument("--scheduler", help="address of a running Dask scheduler "
+                     "(tcp://HOST:8786) instead of local workers")
+    sub.add_argument("--task-timeout", type=option(Range(0.0, 1e6, unit="s")),
+                     help="seconds a task may take (its worker is restarted after)")
+    sub.add_argument("--meshes", action="store_true", help="also verify on the meshes")
+    sub.add_argument("--force", action="store_true", help="redo tasks already done")
+    sub.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sub.set_defaults(run=cmd_batch)
 
     sub = commands.add_parser("plot", help="figures of a trajectory.npz: angle, velocity, "
                               "torque per joint (original red, generated blue, limits "

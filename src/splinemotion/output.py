@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import glob
 import json
 import math
 import os
@@ -264,3 +265,28 @@ def _replace_folder(staged: Path, target: Path) -> None:
     os.replace(target, old)
     os.replace(staged, target)
     shutil.rmtree(old, ignore_errors=True)
+
+
+def remove_stale(folder: Path) -> list[Path]:
+    """Remove what transactions in ``folder`` left when their process was killed (staged
+    ``.NAME.*.tmp`` items and ``.NAME.lock`` files no process holds); returns them."""
+    removed: list[Path] = []
+    for lock in sorted(folder.glob(".*.lock")) if folder.is_dir() else []:
+        fd = os.open(lock, os.O_RDWR)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue  # held: a live transaction
+        try:
+            for staged in folder.glob(f".{glob.escape(lock.name[1:-5])}.*.tmp*"):
+                if staged.is_dir():
+                    shutil.rmtree(staged, ignore_errors=True)
+                else:
+                    staged.unlink(missing_ok=True)
+                removed.append(staged)
+            lock.unlink(missing_ok=True)
+            removed.append(lock)
+        finally:
+            os.close(fd)
+    return removed

@@ -137,6 +137,7 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
                            "per_joint_rms": dict(zip(robot.joint_names,
                                                      np.sqrt((error**2).mean(0)).tolist())),
                            **against_clip_only(result)},
+        "motion_s": float(motion.times[-1] - motion.times[0]),
         "reference": {"mode": motion.mode, **motion.stats},
         "hand_error_m": hand_errors(result),
         "arm_direction_error_deg": arm_direction_errors(result),
