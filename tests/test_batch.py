@@ -163,3 +163,15 @@ def test_ctrl_c_leaves_no_half_written_clip_folder(tmp_path):
     for entry in robot.iterdir():  # only whole clip folders: no staged one, no lock
         assert not entry.name.startswith("."), entry
         assert sorted(p.name for p in entry.iterdir()) == ["report.json", "trajectory.npz"]
+
+
+def test_the_schedule_estimate_is_the_motion_a_task_covers():
+    from splinemotion.batch import cost
+    from splinemotion.bvh import parse
+
+    path = clip_path("cmu_05_02")
+    clip = parse(path)
+    assert cost(Clip(str(path))) == pytest.approx(clip.n_frames * clip.frame_time)
+    assert cost(Clip(str(path), 2.0, 3.0)) == 3.0
+    assert cost(Clip(str(path), 9.0, 3.0)) == pytest.approx(clip.n_frames * clip.frame_time
+                                                           - 9.0)

@@ -126,6 +126,25 @@ def _manifest(path: Path) -> list[Clip]:
     return out
 
 
+def cost(clip: Clip) -> float:
+    """A clip's expected compute, for scheduling: the seconds of motion its task covers,
+    from the BVH header (``Frames`` x ``Frame Time``), 0 when the header is unreadable (the
+    task then fails fast)."""
+    try:
+        with open(clip.path, encoding="utf-8", errors="replace") as handle:
+            header = {}
+            for line in handle:
+                key, _, value = line.partition(":")
+                if key.strip().lower() in ("frames", "frame time"):
+                    header[key.strip().lower()] = float(value)
+                    if len(header) == 2:
+                        break
+        seconds = header["frames"] * header["frame time"] - clip.start
+    except (OSError, KeyError, ValueError):
+        return 0.0
+    return max(0.0, seconds if clip.duration is None else min(seconds, clip.duration))
+
+
 def fingerprint(config: RunConfig, clip: Clip, robot: str, meshes: bool) -> str:
     """What makes a task's output what it is: the config, the clip's bytes, robot, excerpt,
     the mesh check and the package version."""
@@ -283,8 +302,11 @@ def batch(config_path: str | Path, sources: Sequence[str], output: str | Path,
             processes=True, dashboard_address=None)
         try:
             with Client(settings.scheduler or cluster) as client:
+                # the longest first (their length in frames as the estimate), so that no
+                # long task starts last while the other workers idle
                 futures = {client.submit(run_task, config, tasks[n], batch_id,
                                          settings.timeout, settings.meshes, pure=False,
+                                         priority=cost(tasks[n].clip),
                                          key=f"{tasks[n].robot}/{tasks[n].clip.name}-"
                                          f"{batch_id[:8]}"): n for n in todo}
                 for future in as_completed(futures):
