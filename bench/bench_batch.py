@@ -65,6 +65,8 @@ def main() -> None:
     parser.add_argument("--approach", default="filter", choices=("filter", "optimization",
                                                                  "stream"))
     parser.add_argument("--check-single", action="store_true")
+    parser.add_argument("--two-workers-only", action="store_true",
+                        help="only the 2 local workers' row (e.g. with --check-single)")
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}; approach {args.approach}, robots "
@@ -79,8 +81,10 @@ def main() -> None:
         config = config_file(folder, args.approach)
         settings = {"1 local worker": BatchSettings(tuple(args.robots), workers=1),
                     "2 local workers": BatchSettings(tuple(args.robots), workers=2)}
-        for name, batch_settings in [*settings.items(), ("dask scheduler + 2 dask worker",
-                                                         None)]:
+        grid = [*settings.items(), ("dask scheduler + 2 dask worker", None)]
+        if args.two_workers_only:
+            grid = [("2 local workers", settings["2 local workers"])]
+        for name, batch_settings in grid:
             processes: list[subprocess.Popen] = []
             if batch_settings is None:
                 address, processes = external_cluster(folder)
@@ -96,10 +100,11 @@ def main() -> None:
             passed = sum(r["status"] == "passed" for r in rows)
             workers = 1 if name.startswith("1 ") else 2
             busy = sum(r["compute_s"] or 0.0 for r in rows) / (workers * wall)
+            speed_up = walls.get("1 local worker", wall) / wall
             print(f"| {name} | {len(rows)} | {passed} | {wall:.1f} | "
-                  f"{60 * len(rows) / wall:.1f} | {walls['1 local worker'] / wall:.2f}x | "
-                  f"{100 * busy:.0f} % |", flush=True)
-        reference = results["1 local worker"]
+                  f"{60 * len(rows) / wall:.1f} | {speed_up:.2f}x | {100 * busy:.0f} % |",
+                  flush=True)
+        reference = next(iter(results.values()))
         for name, rows in results.items():
             for mine, theirs in zip(rows, reference):
                 assert (mine["clip"], mine["robot"], mine["status"]) == \
