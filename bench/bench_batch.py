@@ -100,9 +100,10 @@ def main() -> None:
             passed = sum(r["status"] == "passed" for r in rows)
             workers = 1 if name.startswith("1 ") else 2
             busy = sum(r["compute_s"] or 0.0 for r in rows) / (workers * wall)
-            speed_up = walls.get("1 local worker", wall) / wall
+            speed_up = (f"{walls['1 local worker'] / wall:.2f}x" if "1 local worker" in walls
+                        else "-")
             print(f"| {name} | {len(rows)} | {passed} | {wall:.1f} | "
-                  f"{60 * len(rows) / wall:.1f} | {speed_up:.2f}x | {100 * busy:.0f} % |",
+                  f"{60 * len(rows) / wall:.1f} | {speed_up} | {100 * busy:.0f} % |",
                   flush=True)
         reference = next(iter(results.values()))
         for name, rows in results.items():
