@@ -81,9 +81,9 @@ def test_each_row_equals_the_single_clip_run(tmp_path):
         "report.json", "trajectory.npz"]
 
 
-def long_clip(folder: Path, repeats: int = 5) -> Path:
-    """CMU 05_02 with its frames played ``repeats`` times (47 s): a task far slower than
-    the others."""
+def long_clip(folder: Path, repeats: int = 20) -> Path:
+    """CMU 05_02 with its frames played ``repeats`` times (187 s): a task far slower than
+    the others (over a minute alone)."""
     text = clip_path("cmu_05_02").read_text()
     head, _, frames = text.partition("MOTION\n")
     lines = frames.splitlines()
@@ -97,9 +97,10 @@ def test_a_corrupt_clip_and_a_timeout_are_rows_and_a_rerun_redoes_only_them(tmp_
     good = [f"{clip_path(name)} 0 1" for name in ("cmu_05_01", "cmu_05_03", "cmu_93_03")]
     text = clip_path("cmu_05_10").read_text()
     (tmp_path / "corrupt.bvh").write_text(text[: len(text) // 2])  # cut in its frames
-    config, clips = library(tmp_path, good + [f"{tmp_path / 'corrupt.bvh'}",
+    config, clips = library(tmp_path, good + [f"{tmp_path / 'corrupt.bvh'} 0 1",
                                               f"{long_clip(tmp_path)}"])
-    settings = BatchSettings(workers=2, timeout=20.0)
+    # the others take a few seconds each alone, 2-3x that on a loaded CI machine
+    settings = BatchSettings(workers=2, timeout=30.0)
     code, rows = batch(config, [str(clips)], tmp_path / "out", settings)
     status = {r["clip"]: r["status"] for r in rows}
     assert code == 1
@@ -112,8 +113,7 @@ def test_a_corrupt_clip_and_a_timeout_are_rows_and_a_rerun_redoes_only_them(tmp_
     done = {name: (tmp_path / "out" / "talos" / name / "report.json").stat().st_mtime_ns
             for name in ("cmu_05_01", "cmu_05_03", "cmu_93_03")}
     (tmp_path / "corrupt.bvh").write_text(clip_path("cmu_05_10").read_text())  # repaired
-    code, rows = batch(config, [str(clips)], tmp_path / "out",
-                       BatchSettings(workers=2, timeout=20.0))
+    code, rows = batch(config, [str(clips)], tmp_path / "out", settings)
     assert {r["clip"]: r["status"] for r in rows}["corrupt"] == "passed"
     assert {name: (tmp_path / "out" / "talos" / name / "report.json").stat().st_mtime_ns
             for name in done} == done  # the passed ones were not redone
