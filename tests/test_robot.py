@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 from splinemotion.errors import UserError
-from splinemotion.robot import ROBOTS, load_robot, looser_than_urdf, robots_directory, urdf_limits
+from splinemotion.robot import ROBOTS, load_robot, looser_than_urdf, robots_directory
 
 
 @pytest.mark.parametrize("name", sorted(ROBOTS))
@@ -118,7 +118,7 @@ def test_limits_looser_than_the_urdf_are_refused_unless_allowed(kwargs, field):
 
 def test_urdf_limits_read_the_urdf_itself():
     robot = load_robot("talos")  # arm_left_1's default stops 2 mm short of the URDF's
-    urdf = urdf_limits(robot)
+    urdf = robot.urdf  # the URDF's own, beside the limits the run enforces
     j = robot.joint_names.index("arm_left_1_joint")
     model = pin.buildModelFromUrdf(str(robots_directory() / robot.spec.urdf))
     k = model.joints[model.getJointId("arm_left_1_joint")].idx_q

@@ -145,17 +145,25 @@ def cost(clip: Clip) -> float:
     return max(0.0, seconds if clip.duration is None else min(seconds, clip.duration))
 
 
-def fingerprint(config: RunConfig, clip: Clip, robot: str, meshes: bool) -> str:
-    """What makes a task's output what it is: the config, the clip's bytes, robot, excerpt,
-    the mesh check and the package version."""
-    digest = hashlib.sha256()
+def fingerprint(settings: str, clip_digest: str, clip: Clip, robot: str, meshes: bool) -> str:
+    """What makes a task's output what it is: the config's settings (``settings_digest`` of
+    it), the clip's bytes (``file_digest``), robot, excerpt, the mesh check, the version."""
+    task = json.dumps([settings, clip_digest, robot, clip.start, clip.duration, meshes,
+                       __version__])
+    return hashlib.sha256(task.encode()).hexdigest()
+
+
+def settings_digest(config: RunConfig) -> str:
+    """A digest of everything in ``config`` but its path, output and motion."""
     settings = {**dataclasses.asdict(dataclasses.replace(config, path="", output="",
                                                          motion=MotionSource())),
                 "collision": str(config.collision)}
-    digest.update(json.dumps(settings, sort_keys=True, default=str).encode())
-    digest.update(Path(clip.path).read_bytes())
-    digest.update(json.dumps([robot, clip.start, clip.duration, meshes, __version__]).encode())
-    return digest.hexdigest()
+    return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()
+                          ).hexdigest()
+
+
+def file_digest(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def done_row(task: Task) -> dict | None:
@@ -257,11 +265,12 @@ class BatchSettings:
 
 def tasks_of(config: RunConfig, clips: Sequence[Clip], output: Path,
              settings: BatchSettings) -> list[Task]:
-    out = []
+    out, digest = [], settings_digest(config)
     for clip in clips:
+        clip_digest = file_digest(clip.path)  # (each clip read once, whatever the robots)
         for robot in settings.robots or (clip.robot or config.robot,):
             out.append(Task(clip, robot, str(output / robot / clip.name),
-                            fingerprint(config, clip, robot, settings.meshes)))
+                            fingerprint(digest, clip_digest, clip, robot, settings.meshes)))
     return out
 
 

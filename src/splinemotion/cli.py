@@ -404,13 +404,13 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--meshes", action="store_true",
                      help="also check self-collision on the URDF collision meshes")
     defaults = Tolerances()
-    sub.add_argument("--angle-tolerance", type=option(at_least(0.0, 0.1, "rad")),
+    sub.add_argument("--angle-tolerance", type=option(Tolerances.RANGES["angle"]),
                      default=defaults.angle,
                      help=f"rad beyond the limits (default {defaults.angle:g})")
-    sub.add_argument("--velocity-tolerance", type=option(Range(0.0, 1.5)),
+    sub.add_argument("--velocity-tolerance", type=option(Tolerances.RANGES["velocity"]),
                      default=defaults.velocity,
                      help=f"ratio to the limit (default {defaults.velocity:g})")
-    sub.add_argument("--torque-tolerance", type=option(Range(0.0, 1.5)),
+    sub.add_argument("--torque-tolerance", type=option(Tolerances.RANGES["torque"]),
                      default=defaults.torque,
                      help=f"ratio to the limit (default {defaults.torque:g})")
     sub.set_defaults(run=cmd_verify)

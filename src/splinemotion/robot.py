@@ -155,6 +155,9 @@ class Robot:
     velocity_limit: np.ndarray
     torque_limit: np.ndarray
     allow_looser: bool = False  # limits looser than the URDF's were asked for explicitly
+    #: the URDF's own limits of the controlled joints (``LIMIT_FIELDS``; no defaults,
+    #: overrides or scales; 0 where the URDF gives no velocity/effort limit)
+    urdf: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     data: pin.Data = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -290,8 +293,8 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
     model.armature[idx] = armature
     locked_values = np.array([rest[full.joints[i].idx_q] for i in locked_ids])
     robot = Robot(spec, model, full, joints, locked, locked_values, lower, upper,
-                  velocity * velocity_scale, effort * torque_scale, allow_looser)
-    looser = looser_than_urdf(robot, urdf)
+                  velocity * velocity_scale, effort * torque_scale, allow_looser, urdf)
+    looser = looser_than_urdf(robot)
     if looser and not allow_looser:
         raise UserError(f"{looser[0]} (allow_looser to run with limits looser than the "
                         "robot's own)")
@@ -307,19 +310,11 @@ def _urdf_limits(model: pin.Model, idx: np.ndarray) -> dict[str, np.ndarray]:
             "armature": np.array(model.armature)[idx]}
 
 
-def urdf_limits(robot: Robot) -> dict[str, np.ndarray]:
-    """The limits the robot's own URDF gives its controlled joints (no defaults, overrides or
-    scales), keyed by ``LIMIT_FIELDS``; a URDF without a velocity/effort limit gives 0."""
-    full, _ = _full_model(robot.spec)
-    idx = np.array([full.joints[full.getJointId(n)].idx_v for n in robot.joint_names])
-    return _urdf_limits(full, idx)
-
-
-def looser_than_urdf(robot: Robot, urdf: Mapping[str, np.ndarray] | None = None) -> list[str]:
+def looser_than_urdf(robot: Robot) -> list[str]:
     """One line per limit of ``robot`` looser than its URDF's: a wider angle range, a higher
     velocity or effort limit (where the URDF gives one), a smaller armature (it lowers the
     torque eq. (6) predicts). Empty when every limit is the URDF's or tighter."""
-    urdf = urdf_limits(robot) if urdf is None else urdf
+    urdf = robot.urdf
     mine = {"lower": robot.position_lower, "upper": robot.position_upper,
             "velocity": robot.velocity_limit, "effort": robot.torque_limit,
             "armature": robot.armature}

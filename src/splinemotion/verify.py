@@ -8,6 +8,7 @@ and the self-collision check runs on the URDF's own collision meshes through coa
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import pinocchio as pin
@@ -17,9 +18,9 @@ from splinemotion.collision import Evaluator
 from splinemotion.errors import UserError
 from splinemotion.result import Result
 from splinemotion.robot import Robot, load_robot, looser_than_urdf, robots_directory
+from splinemotion.validation import SAMPLE_RATE, Range, at_least, check_number
 
 MAX_SAMPLE_VALUES = 50_000_000  # samples x joints the dense re-check may hold (400 MB/array)
-MAX_RATE = 100_000.0  # Hz
 
 
 @dataclass(frozen=True)
@@ -32,16 +33,13 @@ class Tolerances:
     torque: float = 1.01  # ratio |tau| / limit, in (0, 1.5]
     distance: float = 0.0  # m: mesh pairs must stay farther apart than this, in [0, 0.1]
 
+    RANGES: ClassVar[dict[str, Range]] = {
+        "angle": at_least(0.0, 0.1, "rad"), "velocity": Range(0.0, 1.5),
+        "torque": Range(0.0, 1.5), "distance": at_least(0.0, 0.1, "m")}
+
     def __post_init__(self) -> None:
-        for name, low, high, open_low in (("angle", 0.0, 0.1, False),
-                                          ("velocity", 0.0, 1.5, True),
-                                          ("torque", 0.0, 1.5, True),
-                                          ("distance", 0.0, 0.1, False)):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and np.isfinite(value)
-                    and (value > low if open_low else value >= low) and value <= high):
-                raise UserError(f"{name} tolerance must be a finite number in "
-                                f"{'(' if open_low else '['}{low:g}, {high:g}], got {value!r}")
+        for name, allowed in self.RANGES.items():
+            check_number(f"{name} tolerance", getattr(self, name), allowed)
 
 
 @dataclass
@@ -239,8 +237,7 @@ def robot_of(result: Result) -> Robot:
 def sample_count(spline, rate: float) -> int:
     """How many samples ``rate`` per second over the spline's domain makes (both ends
     included), checked against ``MAX_SAMPLE_VALUES`` before anything is allocated."""
-    if not (isinstance(rate, (int, float)) and np.isfinite(rate) and 0 < rate <= MAX_RATE):
-        raise UserError(f"rate must be a finite number in (0, {MAX_RATE:g}] Hz, got {rate}")
+    check_number("rate", rate, SAMPLE_RATE)
     duration = spline.end_time - spline.start_time
     count = np.ceil(duration * rate) + 1
     joints = spline.control_points.shape[1]
