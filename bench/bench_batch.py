@@ -24,12 +24,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from splinemotion.batch import BatchSettings, batch
+from splinemotion.batch import BatchSettings, batch, summary_row
 from splinemotion.config import load_config
 from splinemotion.runs import run
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = 2500  # clips in the CMU database
+COMPARED = ("rms", "rms_ratio", "worst_angle_excess", "worst_velocity_ratio",
+            "worst_torque_ratio", "min_capsule_clearance")
 
 
 def config_file(folder: Path, approach: str) -> Path:
@@ -121,9 +123,13 @@ def main() -> None:
                 single.robot, single.output = row["robot"], str(folder / "single")
                 single.motion.bvh = str(Path(args.clips) / f"{row['clip']}.bvh")
                 code, report = run(single, echo=lambda line: None)
-                assert code == row["exit"] and abs(report["tracking_error"]["rms"]
-                                                   - row["rms"]) <= 1e-9, row
-            print("each row equals the single-clip `splinemotion run` (exit, RMS to 1e-9)")
+                alone = summary_row(report, {}, code)
+                assert (alone["status"], alone["exit"]) == (row["status"], row["exit"]), row
+                for key in COMPARED:
+                    assert (alone[key] is None) == (row[key] is None), (key, row)
+                    assert alone[key] is None or abs(alone[key] - row[key]) <= 1e-9, (key, row)
+            print("each row equals the single-clip `splinemotion run` (status, exit, RMS and "
+                  "every limit's ratio to 1e-9)")
         per_task = sum(r["compute_s"] for r in reference) / len(reference)
         cores = os.cpu_count() or 1
         print(f"\nmeasured compute per task {per_task:.1f} s (one core); the CMU library "
