@@ -16,6 +16,7 @@ from splinemotion.collision import (
     segment_clearance,
 )
 from splinemotion.errors import UserError
+from splinemotion.filtering import filter_motion
 from splinemotion.robot import ROBOTS
 from splinemotion.verify import arm_roots, collision_model, subtree
 
@@ -171,6 +172,96 @@ def test_arm_chains_stand_for_their_capsules():
                 near = (exact >= 0) & (exact < 0.05)
                 worst = max(worst, float((chain - exact)[near].max(initial=-np.inf)))
     assert worst <= CHAIN_WAIST + 1e-4, worst
+
+
+def _sweep_past(radius: float, offset: float):
+    """A check point fixed beside Talos (in ``base_link``, which no controlled joint moves)
+    at ``offset`` m from where the left forearm's axis passes at u = 1/4 of a segment in
+    which arm_left_1 turns 2.4 rad at constant speed; the point's ``radius`` m. Returns the
+    evaluator of that one pair, the segment's control points (1, 4, J) and its clearance at
+    4097 parameters (the oracle)."""
+    r = robot("talos")
+    forearm = next(c for c in default_model("talos").capsules if c.name == "left_forearm")
+    q0 = np.zeros(r.n_joints)  # the arm raised sideways, the elbow bent
+    q0[[r.joint_names.index(f"arm_left_{k}_joint") for k in (2, 4)]] = 0.5, -1.0
+    joint = r.joint_names.index("arm_left_1_joint")
+    step = np.zeros(r.n_joints)
+    step[joint] = 2.4
+    points = q0 + np.arange(-1.25, 2.0)[:, None] * step  # q(u) = q0 + (u - 1/4) step
+    probe = Evaluator(r, CollisionModel((CheckPoint("probe", "base_link", (0, 0, 0), 0.0),),
+                                        (forearm,), ((0, 0),)))
+    bodies = probe.bodies(q0[None])
+    axis = bodies.b[0, 0] - bodies.a[0, 0]
+    sideways = np.cross(axis, np.cross(axis, [0.0, 0.0, 1.0]))
+    where = 0.5 * (bodies.a[0, 0] + bodies.b[0, 0]) + offset * sideways / np.linalg.norm(
+        sideways)
+    base = r.data.oMf[r.model.getFrameId("base_link")]
+    pin.forwardKinematics(r.model, r.data, q0)
+    pin.updateFramePlacements(r.model, r.data)
+    local = tuple(base.actInv(where))
+    evaluator = Evaluator(r, CollisionModel((CheckPoint("probe", "base_link", local, radius),),
+                                            (forearm,), ((0, 0),)))
+    dense = evaluator.clearances(bspline.basis_weights(np.linspace(0, 1, 4097)) @ points)
+    return evaluator, points[None], dense[:, 0]
+
+
+def test_segment_floor_finds_a_dip_between_samples():
+    """The forearm sweeps through the point at u = 1/4 and is clear at u = 0, 1/2 and 1 (the
+    stream's old checks): the floor is negative, an actual clearance of the curve."""
+    evaluator, segment, dense = _sweep_past(0.01, 0.0)
+    coarse = evaluator.clearances(bspline.basis_weights(np.array([0.0, 0.5, 1.0]))
+                                  @ segment[0])
+    assert coarse.min() > 0.0 and dense.min() < -0.05
+    floor, certified = evaluator.segment_floor(segment, 0.05, np.array([0]))
+    assert certified and dense.min() <= floor < 0.0
+    assert np.abs(dense - floor).min() < 1e-12  # measured on the curve
+
+
+@pytest.mark.parametrize("margin", [0.002, 0.01, 0.1])
+def test_segment_floor_certifies_a_near_miss(margin):
+    """The same sweep (48 rad/s) passing ``margin`` m outside the point, the closest approach
+    between the samples at 0 and 1/2: certified clear for all t once the halvings reach the
+    resolution the margin needs (the floor then the least clearance sampled, on the curve);
+    before that an uncertified negative bound below the curve's least clearance."""
+    _, _, reach = _sweep_past(0.0, 0.15)
+    evaluator, segment, dense = _sweep_past(reach.min() - margin, 0.15)
+    np.testing.assert_allclose(dense.min(), margin, atol=1e-12)
+    for splits in (1, 3, 6, 8):
+        floor, certified = evaluator.segment_floor(segment, 0.05, np.array([0]), splits)
+        if certified:
+            assert dense.min() - 1e-12 <= floor < margin + 1e-3
+            assert np.abs(dense - floor).min() < 1e-12
+        else:
+            assert floor < 0.0 and floor <= dense.min()
+        assert certified == (splits >= {0.002: 8, 0.01: 6, 0.1: 3}[margin])
+
+
+def test_segment_floor_is_a_bound_on_real_curves():
+    """Every segment of the filtered curve of a real clip blended towards its raw IK curve
+    (near contact): certified and >= 0 only where the dense (513 per segment) check is clear,
+    uncertified floors below its least clearance, negative floors on the curve."""
+    name = "g1"
+    r, model = robot(name), default_model(name)
+    evaluator = Evaluator(r, model)
+    motion = excerpt_motion(name, 2.0)
+    raw = bspline.decompose_redundant(motion.times, motion.angles, 20.0)
+    filtered, _ = filter_motion(motion.times, motion.angles, r, model)
+    outcomes = set()
+    for blend in np.linspace(0.0, 0.04, 5):
+        p = filtered.control_points + blend * (raw.control_points - filtered.control_points)
+        for k in range(len(p) - 3):
+            floor, certified = evaluator.segment_floor(p[None, k : k + 4], raw.knot_period,
+                                                       np.arange(len(evaluator.critical)))
+            dense = evaluator.clearances(bspline.basis_weights(np.linspace(0, 1, 513))
+                                         @ p[k : k + 4]).min()
+            if certified and floor >= 0:
+                assert dense >= 0
+            elif certified:
+                assert dense <= floor
+            else:
+                assert floor <= dense
+            outcomes.add((certified, bool(floor >= 0)))
+    assert (True, True) in outcomes and len(outcomes) >= 2
 
 
 def test_round_trip_and_errors():

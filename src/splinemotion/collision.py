@@ -25,6 +25,7 @@ from functools import cache
 import numpy as np
 import pinocchio as pin
 
+from splinemotion.bspline import basis_weights
 from splinemotion.errors import UserError
 from splinemotion.robot import Robot
 
@@ -35,6 +36,9 @@ SHOULDER_SKIP = 0.25
 CHAIN_WAIST = 0.001
 #: Postures per block in ``Evaluator.clearances``.
 CHUNK = 64
+#: Halvings of a B-spline segment's sample intervals in ``Evaluator.segment_floor`` (the
+#: finest interval: 1/128 of a knot period)
+SEGMENT_SPLITS = 6
 
 
 @dataclass(frozen=True)
@@ -261,6 +265,66 @@ class Evaluator:
         q = np.atleast_2d(q)
         return np.concatenate([self.pair_clearances(self.bodies(q[n : n + CHUNK]), pairs)
                                for n in range(0, len(q), CHUNK)])
+
+    def segment_floor(self, segments: np.ndarray, knot_period: float, pairs: np.ndarray,
+                      splits: int = SEGMENT_SPLITS) -> tuple[float, bool]:
+        """The least clearance (m) of ``pairs`` over whole segments of a uniform cubic
+        B-spline, for all t in them, as (floor, certified).
+
+        ``segments`` (S, 4, J) holds each segment's control points (rad), ``knot_period`` s.
+        On a segment each joint's speed is at most its largest control-point difference over
+        T (the velocity's control points, eq. 1 differentiated, bound it: convex hull), so a
+        pair's clearance changes at most at the rate r = ``pair_lever`` @ those speeds and
+        between samples u_a < u_b with clearances c_a, c_b it stays >= (c_a + c_b - r T
+        (u_b - u_a)) / 2. Intervals where that bound is negative are halved, ``splits`` times
+        at most. Returns (least sampled clearance, True) once every interval's bound is >= 0;
+        (a negative sampled clearance, True) as soon as one is found; else (the least bound
+        left, < 0, False). With a prismatic joint the lever bound does not hold: the
+        segments are sampled as finely as the halvings reach (2^(splits + 1) intervals) and
+        the result is not certified."""
+        segments = np.asarray(segments, float)
+        if self.any_prismatic:
+            u = np.linspace(0.0, 1.0, 2 ** (splits + 1) + 1)
+            at = np.repeat(np.arange(len(segments)), len(u))
+            return float(self._segment_clearances(segments, at, np.tile(u, len(segments)),
+                                                  pairs).min()), False
+        speed = np.abs(np.diff(segments, axis=1)).max(axis=1) / knot_period  # (S, J) rad/s
+        drift = speed @ self.pair_lever[pairs].T * knot_period  # (S, P): m per unit of u
+        grid = np.array([0.0, 0.5, 1.0])
+        count = len(segments)
+        values = self._segment_clearances(segments, np.repeat(np.arange(count), 3),
+                                          np.tile(grid, count), pairs).reshape(count, 3, -1)
+        least = float(values.min())
+        segment = np.repeat(np.arange(count), 2)
+        begin, width = np.tile(grid[:2], count), np.full(2 * count, 0.5)
+        low, high = values[:, :2].reshape(-1, len(pairs)), values[:, 1:].reshape(-1, len(pairs))
+        for level in range(splits + 1):  # the last pass only measures
+            if least < 0.0:
+                return least, True
+            bound = 0.5 * (low + high - drift[segment] * width[:, None])  # (intervals, P)
+            open_ = bound.min(axis=1) < 0.0
+            if not open_.any():
+                return least, True
+            if level == splits:
+                break
+            # a pair certified on an interval stays so on its halves: only the others go on
+            keep = (bound[open_] < 0.0).any(axis=0)
+            pairs, drift = pairs[keep], drift[:, keep]
+            segment, begin, width = segment[open_], begin[open_], 0.5 * width[open_]
+            low, high = low[open_][:, keep], high[open_][:, keep]
+            middle = self._segment_clearances(segments, segment, begin + width, pairs)
+            least = min(least, float(middle.min()))
+            segment, width = np.repeat(segment, 2), np.repeat(width, 2)
+            begin = np.stack([begin, begin + width[::2]], axis=1).ravel()
+            low = np.stack([low, middle], axis=1).reshape(-1, len(pairs))
+            high = np.stack([middle, high], axis=1).reshape(-1, len(pairs))
+        return float(bound.min()), False
+
+    def _segment_clearances(self, segments: np.ndarray, segment: np.ndarray, u: np.ndarray,
+                            pairs: np.ndarray) -> np.ndarray:
+        """Clearances (N, P) of ``pairs`` at parameters ``u`` (N,) of segments ``segment``."""
+        q = np.einsum("nk,nkj->nj", basis_weights(u), segments[segment])
+        return self.clearances(q, pairs)
 
     def close_pairs(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sample_period: float,
                     below: float, stride: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

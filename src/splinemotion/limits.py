@@ -499,7 +499,7 @@ class CollisionLimit:
     angle: AngleLimit
     samples_per_period: int = 4
     margin: np.ndarray | None = None  # extra critical distance per segment (raised by runs)
-    online_samples: int = 2  # parameters per completed segment the online forms check
+    online_samples: int = 2  # parameters per completed segment of the online rows
     look_ahead: bool = True  # linearized rows also keep the stopping continuation clear
     activation: float = 0.05  # m: pairs closer than this get a linearized row
     online_clearance: float = 2e-3  # m: the rows ask this much (between-sample margin)
@@ -617,14 +617,23 @@ class CollisionLimit:
             window[3] = self.angle.clamp(window[3] + step)
 
     def online_excess(self, window: np.ndarray, inside: bool = True) -> float:
-        """Largest clearance deficit (m, <= 0: ok) at the completed segment's samples (and the
-        stopping continuation, with ``look_ahead``)."""
-        fixed, weight = self._postures(window, inside, self.look_ahead)
+        """Largest clearance deficit (m, <= 0: ok) over the whole completed segment (and the
+        stopping continuation, with ``look_ahead``), for all t: ``Evaluator.segment_floor``
+        (an uncertified floor counts as a deficit). Before the first segment: at its first
+        knot and over the continuation."""
         candidates = self._candidates(window)
         if not len(candidates):
             return -self.broad_phase
-        return float(-self.evaluator.clearances(fixed + weight[:, None] * window[3],
-                                                candidates).min())
+        rows = [(0, 1, 2, 3)] if inside else []
+        rows += [(1, 2, 3, 3), (2, 3, 3, 3)] if self.look_ahead else []
+        floor = np.inf
+        if rows:
+            floor, _ = self.evaluator.segment_floor(window[np.array(rows)], self.knot_period,
+                                                    candidates)
+        if not inside:
+            knot = bspline.basis_weights(np.array([1.0]))[0] @ window
+            floor = min(floor, float(self.evaluator.clearances(knot, candidates).min()))
+        return -float(floor)
 
     def linearized(self, window: np.ndarray, inside: bool = True,
                    secant: bool = False) -> Rows:

@@ -78,7 +78,7 @@ class StreamSettings:
     velocity_check: str = "hull"  # hull (for all t) | knots (eq. 3, at knots only)
     torque: bool = True  # the joint limiter's torque rows
     torque_points: int = 3  # parameters per segment where the joint limiter bounds torque
-    collision_samples: int = 2  # parameters per segment checked for collision
+    collision_samples: int = 2  # parameters per segment of the linearized collision rows
     look_ahead: bool = True  # joint limiter: keep the stopping continuation feasible too
     relinearizations: int = 1  # joint limiter: QP solves per point (later ones: secant rows)
     collision: bool = False  # runs: limit the run's collision model too (slow with the default)
@@ -480,8 +480,11 @@ class Stream:
             holds["torque"] = (f"at {self.settings.torque_points} points per period "
                                "(linearized, re-checked), unless the status reports it relaxed")
         if self.collision:
-            holds["collision"] = (f"at {self.settings.collision_samples} points per period "
-                                  "(unless relaxed)")
+            holds["collision"] = (
+                "at points 1/128 of a period apart (a prismatic joint: no lever bound), "
+                "unless relaxed" if self.collision.evaluator.any_prismatic else
+                "for all t (capsule model: each segment's re-check bounds the clearance "
+                "between its samples by the joints' lever and speed), unless relaxed")
         return holds
 
 
