@@ -56,10 +56,27 @@ def test_paths_are_relative_to_the_config(tmp_path):
     ("robot: g1\nmotion: {bvh: a.bvh, file: m.npz}\noutput: o\n", "exactly one of 'bvh'"),
     (GOOD + "colour: red\n", "unknown key 'colour'; allowed: robot, motion"),
     ("robot: [g1\n", r"run.yaml:2: not valid YAML \(expected .,. or .\]."),
+    ("robot: g1\nmotion: {bvh: bundled, skeleton_map: maps/studio.yaml}\noutput: o\n",
+     r"run.yaml: motion.skeleton_map: .*maps/studio.yaml: cannot read skeleton map"),
+    ("robot: g1\nmotion: {file: m.npz, skeleton_map: cmu}\noutput: o\n",
+     "motion.skeleton_map reads a BVH clip; motion.file was retargeted already"),
 ])
 def test_schema_errors_name_the_key(tmp_path, text, message):
     with pytest.raises(UserError, match=message):
         load_config(write(tmp_path, text))
+
+
+def test_skeleton_map_by_name_or_file(tmp_path):
+    """A built-in name stays a name; a file is relative to the config and checked on load."""
+    assert load_config(write(tmp_path, GOOD.replace("duration: 1.0", "duration: 1.0, "
+                                                    "skeleton_map: mixamo"))
+                       ).motion.skeleton_map == "mixamo"
+    (tmp_path / "maps").mkdir()
+    (tmp_path / "maps/studio.yaml").write_text("joints: {hips: Hips}\n")
+    with pytest.raises(UserError, match=r"motion.skeleton_map: .*studio.yaml: "
+                                        r"joints.left_hip is missing"):
+        load_config(write(tmp_path, GOOD.replace("duration: 1.0", "duration: 1.0, "
+                                                 "skeleton_map: maps/studio.yaml")))
 
 
 def test_shipped_configs_load():

@@ -68,6 +68,18 @@ class _Tokens:
         self.pos += 1
         return self.items[self.pos - 1]
 
+    def name(self, line: int) -> str:
+        """The words left on ``line`` up to a '{': a joint name, which may hold spaces (3ds
+        Max Biped's "Bip01 L UpperArm"), joined by single spaces."""
+        words = []
+        while (self.pos < len(self.items) and self.items[self.pos][1] == line
+               and self.items[self.pos][0] != "{"):
+            words.append(self.items[self.pos][0])
+            self.pos += 1
+        if not words:
+            raise self.error("expected a joint name", line)
+        return " ".join(words)
+
     def expect(self, word: str) -> int:
         tok, line = self.next(repr(word))
         if tok.lower() != word.lower():
@@ -111,7 +123,7 @@ def parse(path: str | Path, text: str | None = None) -> Motion:
     offsets: list[list[float]] = []
     channels: list[list[str]] = []
 
-    def joint(parent: int, is_end: bool, depth: int) -> None:
+    def joint(parent: int, is_end: bool, depth: int, line: int) -> None:
         index = len(names)
         if depth > MAX_DEPTH or index >= MAX_JOINTS:
             raise tokens.error(f"skeleton deeper than {MAX_DEPTH} joints or larger than "
@@ -119,7 +131,7 @@ def parse(path: str | Path, text: str | None = None) -> Motion:
         if is_end:
             names.append(f"{names[parent]}_end")
         else:
-            name, _ = tokens.next("a joint name")
+            name = tokens.name(line)
             if name in names:
                 raise tokens.error(f"joint name {name!r} appears twice")
             names.append(name)
@@ -150,15 +162,14 @@ def parse(path: str | Path, text: str | None = None) -> Motion:
             if is_end:
                 raise tokens.error(f"an End Site cannot have children, found {tok!r}", line)
             if tok.upper() == "JOINT":
-                joint(index, False, depth + 1)
+                joint(index, False, depth + 1, line)
             elif tok.lower() == "end":
                 tokens.expect("Site")
-                joint(index, True, depth + 1)
+                joint(index, True, depth + 1, line)
             else:
                 raise tokens.error(f"expected 'JOINT', 'End Site' or '}}', found {tok!r}", line)
 
-    tokens.expect("ROOT")
-    joint(-1, False, 0)
+    joint(-1, False, 0, tokens.expect("ROOT"))
     if tokens.pos != len(tokens.items):
         raise tokens.error(f"unexpected {tokens.items[tokens.pos][0]!r} after the skeleton")
 

@@ -28,6 +28,7 @@ from splinemotion.output import Transaction, atomic_write_json, atomic_write_tex
 from splinemotion.result import Result
 from splinemotion.retarget import MODES, RetargetedMotion, retarget
 from splinemotion.robot import ROBOTS, load_robot
+from splinemotion.skeleton import BUILT_IN, SkeletonMap
 from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, option
 from splinemotion.verify import Tolerances, fidelity_table, verify
 
@@ -53,11 +54,12 @@ def cmd_retarget(args: argparse.Namespace) -> int:
         motion = load_clip(args.bvh, args.start, args.duration, args.keep_first_frame)
         robot = load_robot(args.robot, joints=args.joints)
         started = time.perf_counter()
-        result = retarget(motion, robot, mode=args.mode)
+        result = retarget(motion, robot, mode=args.mode, skeleton=skeleton_of(args))
         elapsed = time.perf_counter() - started
         result.save(staged)
     stats = result.stats
-    print(f"retargeted {motion.n_frames} frames of {motion.path} to {robot.spec.name} "
+    print(f"retargeted {motion.n_frames} frames of {motion.path} (skeleton map "
+          f"{stats['skeleton_map']}) to {robot.spec.name} "
           f"({robot.n_joints} joints, {args.mode} reference) in {elapsed:.2f} s "
           f"({stats['frame_ms_median']:.2f} ms per frame, median) -> {args.output}")
     print(f"continuity: largest joint step {stats['max_joint_step']:.3f} rad/frame, "
@@ -139,6 +141,9 @@ def _stream(args: argparse.Namespace, commands: Path | None, result_path: Path,
     from splinemotion.realtime import Stream, StreamSettings, uniform_frame_period
 
     if args.input and args.input.endswith(".npz"):
+        if args.skeleton_map is not None:
+            raise UserError(f"--skeleton-map reads a BVH clip; {args.input} was retargeted "
+                            "already")
         motion = RetargetedMotion.load(args.input)
         with about(args.input):
             robot = load_robot(motion.robot, joints=motion.joint_names,
@@ -148,7 +153,8 @@ def _stream(args: argparse.Namespace, commands: Path | None, result_path: Path,
         robot = load_robot(args.robot, velocity_scale=args.velocity_scale,
                            torque_scale=args.torque_scale, allow_looser=args.allow_looser)
         motion = retarget(load_clip(args.input, args.start, args.duration,
-                                    args.keep_first_frame), robot, mode=args.mode)
+                                    args.keep_first_frame), robot, mode=args.mode,
+                          skeleton=skeleton_of(args))
     settings = StreamSettings(rate=args.rate, drive_rate=args.drive_rate, limiter=args.limiter,
                               decomposition=args.decomposition,
                               velocity_check=args.velocity_check)
@@ -289,7 +295,7 @@ def parser() -> argparse.ArgumentParser:
                      help="excerpt length (s; default: to the end)")
     sub.add_argument("--keep-first-frame", action="store_true",
                      help="keep a leading reference pose (CMU clips start with one)")
-    add_mode_argument(sub)
+    add_reference_arguments(sub)
     sub.add_argument("-o", "--output", default="out/motion.npz")
     sub.set_defaults(run=cmd_retarget)
 
@@ -323,7 +329,7 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--start", type=START, default=0.0, help="BVH excerpt start (s)")
     sub.add_argument("--duration", type=DURATION, help="BVH excerpt length (s)")
     sub.add_argument("--keep-first-frame", action="store_true")
-    add_mode_argument(sub)
+    add_reference_arguments(sub)
     stream_defaults = _stream_defaults()
     sub.add_argument("--limiter", default=stream_defaults.limiter,
                      choices=["paper", "eq19", "joint"],
@@ -426,11 +432,19 @@ def add_scale_arguments(sub: argparse.ArgumentParser) -> None:
                      help="allow limits looser than the URDF's (recorded in the result)")
 
 
-def add_mode_argument(sub: argparse.ArgumentParser) -> None:
+def add_reference_arguments(sub: argparse.ArgumentParser) -> None:
+    """How a BVH clip becomes the reference: --mode and --skeleton-map."""
     sub.add_argument("--mode", default="feasible", choices=MODES,
                      help="feasible: per frame the posture nearest the performer's within the "
                      "angle limits and the capsule model (default); raw: the paper's Theta(n), "
                      "outside the robot's range where the performer is")
+    sub.add_argument("--skeleton-map", help="which BVH joints are the hips, chest, arms...: "
+                     f"one of {', '.join(BUILT_IN)} or a YAML file (default: the built-in map "
+                     "that fits the joint names)")
+
+
+def skeleton_of(args: argparse.Namespace) -> SkeletonMap | None:
+    return None if args.skeleton_map is None else SkeletonMap.load(args.skeleton_map)
 
 
 def _stream_defaults():

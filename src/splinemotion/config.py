@@ -9,6 +9,8 @@ the config file's folder. The layout::
       start: 0.0                      # excerpt (s)
       duration: null
       keep_first_frame: false
+      skeleton_map: null              # cmu | lafan1 | mixamo | biped | poser | a YAML file
+                                      # (null: the built-in map that fits the joint names)
     retarget:                         # how the reference is made from a BVH clip
       mode: feasible                  # feasible (within the limits) | raw (the paper's Theta)
       hand_position: 10.0             # ... and the other FeasibleSettings fields
@@ -41,8 +43,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import ClassVar
 
-import yaml
-
 from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
 from splinemotion.feasible import FeasibleSettings
@@ -52,7 +52,9 @@ from splinemotion.optimization import OptimizationSettings
 from splinemotion.realtime import StreamSettings
 from splinemotion.retarget import MODES
 from splinemotion.robot import ROBOTS
+from splinemotion.skeleton import BUILT_IN, SkeletonMap
 from splinemotion.validation import Range, at_least, check_ranges
+from splinemotion.yaml_file import read_yaml
 
 APPROACHES = ("filter", "optimization", "stream")
 
@@ -64,6 +66,7 @@ class MotionSource:
     start: float = 0.0
     duration: float | None = None
     keep_first_frame: bool = False
+    skeleton_map: str | None = None  # a built-in map's name or a YAML file (None: picked)
 
     RANGES: ClassVar[dict[str, Range]] = {"start": at_least(0.0, 1e6, "s"),
                                           "duration": Range(0.0, 1e6, unit="s")}
@@ -175,44 +178,9 @@ def _fields(cls) -> list[str]:
     return [f.name for f in dataclasses.fields(cls) if f.name != "path"]
 
 
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """YAML's safe loader, refusing a mapping that repeats a key (YAML says keys are unique;
-    PyYAML would keep the last one silently)."""
-
-    def construct_mapping(self, node, deep=False):
-        seen: set = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=True)
-            if isinstance(key, typing.Hashable) and key in seen:
-                raise yaml.constructor.ConstructorError(
-                    None, None, f"duplicate key {key!r}", key_node.start_mark)
-            seen.add(key)
-        return super().construct_mapping(node, deep)
-
-
 def load_config(path: str | Path) -> RunConfig:
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read config ({exc.strerror})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        number = raw[:exc.start].count(b"\n") + 1
-        raise UserError(f"{path}:{number}: not UTF-8 text (byte {exc.start}); save the config "
-                        "as UTF-8") from None
-    if "\0" in text:
-        raise UserError(f"{path}: holds a NUL character; not a YAML text file")
-    try:
-        content = yaml.load(text, Loader=_UniqueKeyLoader)
-    except RecursionError:
-        raise UserError(f"{path}: nested too deeply to be a run config") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark is not None else ""
-        raise UserError(f"{path}{line}: not valid YAML ({getattr(exc, 'problem', exc)})") \
-            from None
+    content = read_yaml(path, "config")
     where = str(path)
     if not isinstance(content, dict):
         raise UserError(f"{where}: expected a mapping with robot, motion, approach, output")
@@ -236,6 +204,16 @@ def load_config(path: str | Path) -> RunConfig:
         motion.bvh = os.path.normpath(base / motion.bvh)
     if motion.file is not None:
         motion.file = os.path.normpath(base / motion.file)
+    if motion.skeleton_map is not None:
+        if motion.file is not None:
+            raise UserError(f"{where}: motion.skeleton_map reads a BVH clip; motion.file was "
+                            "retargeted already")
+        if motion.skeleton_map not in BUILT_IN:
+            motion.skeleton_map = os.path.normpath(base / motion.skeleton_map)
+        try:
+            SkeletonMap.load(motion.skeleton_map)
+        except UserError as exc:
+            raise UserError(f"{where}: motion.skeleton_map: {exc}") from None
     collision = content.get("collision", "default")
     if isinstance(collision, dict):
         collision = CollisionModel.from_dict(collision, f"{where}: collision")

@@ -37,66 +37,10 @@ from splinemotion.feasible import FeasibleIk, FeasibleSettings, feasible_setting
 from splinemotion.output import atomic_savez
 from splinemotion.result import check_names, check_numeric, load_npz
 from splinemotion.robot import ROBOTS, Robot
-
-#: BVH joint names tried, in order, for each body point (CMU, Motionbuilder, Poser/DAZ).
-CANDIDATES: dict[str, tuple[str, ...]] = {
-    "hips": ("Hips", "hip", "pelvis", "Pelvis"),
-    "left_hip": ("LeftUpLeg", "lThigh", "LeftHip", "LeftUpperLeg"),
-    "right_hip": ("RightUpLeg", "rThigh", "RightHip", "RightUpperLeg"),
-    "chest": ("Spine1", "Spine2", "chest", "Chest", "Spine"),
-    "head": ("Head", "head"),
-    "left_shoulder": ("LeftArm", "lShldr", "LeftUpperArm", "LeftShoulder"),
-    "left_elbow": ("LeftForeArm", "lForeArm", "LeftLowerArm", "LeftElbow"),
-    "left_wrist": ("LeftHand", "lHand", "LeftWrist"),
-    "left_hand": ("LeftHandIndex1", "LeftHandIndex1_end", "LeftHand_end", "lHand_end",
-                  "LeftHandMiddle1"),
-    "right_shoulder": ("RightArm", "rShldr", "RightUpperArm", "RightShoulder"),
-    "right_elbow": ("RightForeArm", "rForeArm", "RightLowerArm", "RightElbow"),
-    "right_wrist": ("RightHand", "rHand", "RightWrist"),
-    "right_hand": ("RightHandIndex1", "RightHandIndex1_end", "RightHand_end", "rHand_end",
-                   "RightHandMiddle1"),
-}
-
+from splinemotion.skeleton import SkeletonMap, pick
 
 #: Weight of the upper-arm hinge axis in the elbow axis: it takes over below ~10 deg of bend.
 HINGE_BLEND = np.sin(np.radians(10.0))
-
-
-def skeleton_map(motion: bvh.Motion) -> dict[str, int]:
-    """Index of the BVH joint used for each body point (the first candidate present).
-
-    Each arm must be a chain: the shoulder joint the elbow's parent, the elbow the wrist's,
-    the hand below the wrist. A name that matched another bone (``LeftShoulder``, a clavicle
-    in skeletons whose upper arm is named otherwise) is an error naming the joint that is
-    there instead, never a silent fallback."""
-    found = {}
-    for point, names in CANDIDATES.items():
-        index = next((motion.joint_names.index(n) for n in names if n in motion.joint_names),
-                     None)
-        if index is None:
-            raise UserError(f"{motion.path}: skeleton has no joint for the {point} "
-                            f"(looked for {', '.join(names)})")
-        found[point] = index
-    name = motion.joint_names
-    for side in ("left", "right"):
-        chain = [found[f"{side}_{p}"] for p in ("shoulder", "elbow", "wrist")]
-        for (upper, point), lower in zip(((chain[0], "shoulder"), (chain[1], "elbow")),
-                                         chain[1:]):
-            parent = int(motion.parents[lower])
-            if parent != upper:
-                raise UserError(
-                    f"{motion.path}: the {side} {point} matched joint {name[upper]!r}, but "
-                    f"{name[lower]!r}'s parent is {name[parent] if parent >= 0 else None!r}: "
-                    f"the skeleton names its {side} arm's bones differently from those known "
-                    f"({', '.join(CANDIDATES[f'{side}_{point}'])})")
-        hand = found[f"{side}_hand"]
-        while hand >= 0 and hand != chain[2]:
-            hand = int(motion.parents[hand])
-        if hand != chain[2]:
-            raise UserError(f"{motion.path}: the {side} hand joint "
-                            f"{name[found[f'{side}_hand']]!r} is not below the wrist "
-                            f"{name[chain[2]]!r}")
-    return found
 
 
 @dataclass(frozen=True)
@@ -109,7 +53,8 @@ class HumanFeatures:
     directions: dict[str, np.ndarray]  # "<side>_<segment>" -> (N, 3) unit vectors
     elbow_axes: dict[str, np.ndarray]  # side -> (N, 3) unit flexion axis (upper x forearm)
     shoulder_to_wrist: dict[str, np.ndarray]  # side -> (N, 3), performer's length unit
-    arm_length: dict[str, float]  # side -> upper arm + forearm at rest
+    arm_length: dict[str, float]  # side -> upper arm + forearm at rest, same unit
+    skeleton: SkeletonMap  # the map that read the BVH (its unit: metres_per_unit)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -119,9 +64,11 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / norm
 
 
-def human_features(motion: bvh.Motion) -> HumanFeatures:
-    """Torso/head orientations and arm directions of every frame (vectorized over frames)."""
-    points = skeleton_map(motion)
+def human_features(motion: bvh.Motion, skeleton: SkeletonMap | None = None) -> HumanFeatures:
+    """Torso/head orientations and arm directions of every frame (vectorized over frames),
+    the BVH read through ``skeleton`` (default: the built-in map that fits, ``pick``)."""
+    skeleton = skeleton or pick(motion)
+    points = skeleton.resolve(motion)
     rest = bvh.rest_positions(motion)
     up = _unit(rest[points["chest"]] - rest[points["hips"]])
     left = rest[points["left_hip"]] - rest[points["right_hip"]]
@@ -152,7 +99,7 @@ def human_features(motion: bvh.Motion) -> HumanFeatures:
         arm_length[side] = float(np.linalg.norm(rest[chain[1]] - rest[chain[0]])
                                  + np.linalg.norm(rest[chain[2]] - rest[chain[1]]))
     return HumanFeatures(motion.times, relative("chest"), relative("head"), directions,
-                         elbow_axes, shoulder_to_wrist, arm_length)
+                         elbow_axes, shoulder_to_wrist, arm_length, skeleton)
 
 
 @dataclass
@@ -405,8 +352,10 @@ MODES = ("feasible", "raw")
 
 def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = None,
              mode: str = "feasible", collision: CollisionModel | None = None,
-             feasible: FeasibleSettings | None = None) -> RetargetedMotion:
-    """One posture per BVH frame for the robot's controlled joints, and Pos(n).
+             feasible: FeasibleSettings | None = None, skeleton: SkeletonMap | None = None
+             ) -> RetargetedMotion:
+    """One posture per BVH frame for the robot's controlled joints, and Pos(n); the BVH read
+    through ``skeleton`` (default: the built-in map that fits its joint names).
 
     ``mode="raw"``: the paper's Theta(n), the IK with no regard for the limits.
     ``mode="feasible"``: within the angle limits and the capsule model ``collision`` (default:
@@ -414,7 +363,7 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
     if mode not in MODES:
         raise UserError(f"retarget mode {mode!r} unknown; allowed: {', '.join(MODES)}")
     settings = settings or IkSettings()
-    human = human_features(motion)
+    human = human_features(motion, skeleton)
     if mode == "feasible":
         feasible = feasible or FeasibleSettings()
         settings = feasible_settings(settings, feasible)
@@ -444,6 +393,9 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
     hand_frames, hand_positions = _hand_positions(ik, human, points)
     errors = direction_errors(human, points)
     stats = continuity(angles, human, settings)
+    stats.update(skeleton_map=human.skeleton.name, performer_arm_length_m={
+        side: length * human.skeleton.metres_per_unit
+        for side, length in human.arm_length.items()})
     stats.update(arm_direction_error_rms_deg=float(np.degrees(np.sqrt((errors**2).mean()))),
                  arm_direction_error_max_deg=float(np.degrees(errors.max())),
                  frame_ms_median=float(1e3 * np.median(frame_seconds[1:]))

@@ -23,6 +23,7 @@ from splinemotion.realtime import stream_motion
 from splinemotion.result import Result
 from splinemotion.retarget import RetargetedMotion, retarget
 from splinemotion.robot import Robot, load_robot
+from splinemotion.skeleton import SkeletonMap
 from splinemotion.verify import against_clip_only, arm_direction_errors, hand_errors, verify
 
 
@@ -41,8 +42,9 @@ def load_motion(config: RunConfig, robot: Robot, collision: CollisionModel | Non
         return motion
     clip = load_clip(None if source.bvh == "bundled" else source.bvh, source.start,
                      source.duration, source.keep_first_frame)
+    skeleton = None if source.skeleton_map is None else SkeletonMap.load(source.skeleton_map)
     return retarget(clip, robot, mode=config.retarget.mode, collision=collision,
-                    feasible=config.retarget)
+                    feasible=config.retarget, skeleton=skeleton)
 
 
 def run(config: RunConfig, echo=print) -> tuple[int, dict]:
