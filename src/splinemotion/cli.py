@@ -234,6 +234,28 @@ def cmd_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from splinemotion.export import DEFAULT_NAMES, sample, write
+
+    if args.output == "-":
+        result = Result.load(args.result)
+        with about(args.result):
+            write(sample(result, args.rate), args.format, sys.stdout)
+        return 0
+    output = Path(args.output) if args.output else Path(args.result).with_name(
+        DEFAULT_NAMES[args.format])
+    with Transaction() as out:
+        staged = out.file(output)
+        result = Result.load(args.result)
+        with about(args.result):
+            samples = sample(result, args.rate)
+        with open(staged, "w") as handle:
+            write(samples, args.format, handle)
+    print(f"{output}: {len(samples.time)} samples at {args.rate:g} Hz of "
+          f"{len(samples.joint_names)} joints ({args.format})")
+    return 0
+
+
 def cmd_animate(args: argparse.Namespace) -> int:
     from splinemotion.animate import animate
 
@@ -373,6 +395,17 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--force", action="store_true", help="redo tasks already done")
     sub.add_argument("--no-progress", action="store_true", help="no progress bar")
     sub.set_defaults(run=cmd_batch)
+
+    sub = commands.add_parser("export", help="a trajectory.npz sampled for a controller: "
+                              "time, position, velocity, acceleration, torque (pinocchio.rnea) "
+                              "per joint as CSV, JSON or a ROS 2 JointTrajectory (YAML)")
+    sub.add_argument("result", help="trajectory.npz")
+    sub.add_argument("--format", default="csv", choices=["csv", "json", "ros2"])
+    sub.add_argument("--rate", type=option(SAMPLE_RATE), default=500.0,
+                     help="samples per second (both ends of the curve included)")
+    sub.add_argument("-o", "--output", help="file, - for stdout (default beside the result: "
+                     "trajectory.csv, trajectory.json, joint_trajectory.yaml)")
+    sub.set_defaults(run=cmd_export)
 
     sub = commands.add_parser("plot", help="figures of a trajectory.npz: angle, velocity, "
                               "torque per joint (original red, generated blue, limits "
