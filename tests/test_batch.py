@@ -43,7 +43,7 @@ def test_clips_from_files_folders_globs_and_manifests(tmp_path):
                                               "romeo")]
     for lines, message in ((["nothing.bvh"], "m.txt:1: nothing.bvh: no such file"),
                            ([f"{clip} x"], "m.txt:1: start and duration must be numbers"),
-                           ([f"{clip} 0 1 atlas"], "m.txt:1: robot 'atlas' unknown"),
+                           ([f"{clip} 0 1 atlas"], "m.txt:1: unknown robot 'atlas'; allowed: g1"),
                            ([f"{clip} 0 -1"], "m.txt:1: start must be in"),
                            ([f"{clip}", f"{tmp_path / 'lib' / 'a.bvh'}", "", f"{clip}"],
                             "two clips named 'cmu_05_01'")):

@@ -128,7 +128,7 @@ def truncated_bvh(tmp_path):
     (lambda d: ("retarget", truncated_bvh(d), "-o", d / "m.npz"),
      "short.bvh: truncated: header says 599 frames, file has 299"),
     (lambda d: ("retarget", "--robot", "atlas", "-o", d / "m.npz"),
-     "unknown robot 'atlas'; valid robots: g1, romeo, talos"),
+     "unknown robot 'atlas'; allowed: g1, romeo, talos or a robot spec .yaml file"),
     (lambda d: ("retarget", "--joints", "arm_left_1_joint", "elbow", "-o", d / "m.npz"),
      "unknown joint 'elbow' for robot 'talos'; valid:"),
     (lambda d: ("verify", d / "nothing.npz"), "nothing.npz: no such file"),

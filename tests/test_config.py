@@ -38,7 +38,7 @@ def test_paths_are_relative_to_the_config(tmp_path):
 @pytest.mark.parametrize("text, message", [
     ("robot: g1\nmotion: {bvh: bundled}\n", "missing key 'output'"),
     ("robot: atlas\nmotion: {bvh: bundled}\noutput: o\n",
-     "robot 'atlas' unknown; allowed: g1, romeo, talos"),
+     "robot: unknown robot 'atlas'; allowed: g1, romeo, talos or a robot spec"),
     (GOOD + "filter: {fractoin: 0.5}\n", r"filter: unknown key 'fractoin'; allowed: mode"),
     (GOOD + "filter: {passes: many}\n", r"filter.passes: expected int, got 'many'"),
     (GOOD + "filter: {velocity_check: exact}\n", "filter.velocity_check must be one of peak, mid"),

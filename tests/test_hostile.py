@@ -224,7 +224,7 @@ CONFIG_FILES = {  # id -> (content, substrings)
     "missing-output": (GOOD_CONFIG, ("missing key 'output'",)),
     "missing-motion": ("robot: talos\noutput: o\n", ("missing key 'motion'",)),
     "robot-unknown": (GOOD_CONFIG.replace("talos", "atlas") + "output: earlier/run\n",
-                      ("robot 'atlas' unknown",)),
+                      ("unknown robot 'atlas'",)),
     "robot-number": (GOOD_CONFIG.replace("talos", "3") + "output: earlier/run\n", ("robot",)),
     "approach-unknown": (GOOD_CONFIG.replace("approach: filter", "approach: magic")
                          + "output: earlier/run\n", ("approach 'magic' unknown",)),

@@ -133,7 +133,7 @@ def test_custom_joint_subset_any_order():
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    (dict(name="atlas"), "unknown robot 'atlas'; valid robots: g1, romeo, talos"),
+    (dict(name="atlas"), "unknown robot 'atlas'; allowed: g1, romeo, talos or a robot spec"),
     (dict(name="talos", joints=["arm_left_9_joint"]), "unknown joint 'arm_left_9_joint'"),
     (dict(name="talos", overrides={"nope": {"velocity": 1}}), "unknown joint in limit overrides"),
     (dict(name="talos", overrides={"head_1_joint": {"speed": 1}}), "unknown limit field"),
@@ -144,3 +144,61 @@ def test_bad_input_names_what_is_allowed(kwargs, message):
     name = kwargs.pop("name")
     with pytest.raises(UserError, match=message.replace("(", r"\(")):
         load_robot(name, **kwargs)
+
+
+def spec_file(folder, name="my_talos", **changes):
+    """Talos' bundled spec as the user's own file: its URDF and SRDF copied beside it (the
+    meshes found through package_dirs), the name changed."""
+    import shutil
+
+    import yaml
+
+    from splinemotion.robot import robot_spec_path
+
+    content = yaml.safe_load(robot_spec_path("talos").read_text())
+    content.pop("files")
+    for key, target in (("urdf", "urdf/talos.urdf"), ("srdf", "srdf/talos.srdf")):
+        (folder / target).parent.mkdir(exist_ok=True)
+        shutil.copy(robots_directory() / content[key], folder / target)
+        content[key] = target
+    content.update(name=name, package_dirs=[str(robots_directory().parent.parent)], **changes)
+    path = folder / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(content))
+    return path
+
+
+def test_a_spec_file_is_the_same_robot_as_the_bundled_spec(tmp_path):
+    """One code path: Talos from a spec file of the user's has the bundled one's model,
+    limits (its limit defaults too), posture and meshes."""
+    mine, bundled = load_robot(str(spec_file(tmp_path))), load_robot("talos")
+    assert mine.spec.name == "my_talos" and mine.spec.source == str(tmp_path / "my_talos.yaml")
+    assert mine.joint_names == bundled.joint_names
+    for key in ("position_lower", "position_upper", "velocity_limit", "torque_limit",
+                "armature", "locked_joint_values"):
+        np.testing.assert_array_equal(getattr(mine, key), getattr(bundled, key))
+    q = np.random.default_rng(1).uniform(mine.position_lower, mine.position_upper)
+    np.testing.assert_allclose(pin.rnea(mine.model, mine.data, q, q, q),
+                               pin.rnea(bundled.model, bundled.data, q, q, q), atol=1e-12)
+    assert len(mine.geometry(pin.GeometryType.COLLISION).geometryObjects) == len(
+        bundled.geometry(pin.GeometryType.COLLISION).geometryObjects)
+
+
+@pytest.mark.parametrize("changes, message", [
+    (dict(urdf="nowhere.urdf"), r"my_talos.yaml: urdf: .*nowhere.urdf: no such file"),
+    (dict(arms={"left": {}}), "my_talos.yaml: arms must map left and right"),
+    (dict(upper_body="torso_1_joint"), "upper_body must be a list of joint names"),
+    (dict(colour="red"), "unknown key 'colour'; allowed: name, files, urdf"),
+    (dict(name="talos"), "name 'talos' is a bundled robot's"),
+    (dict(upper_body=["torso_1_joint", "no_joint"]), "unknown joint 'no_joint' for robot"),
+    (dict(torso_frame="no_frame"), "robot 'my_talos' has no frame 'no_frame'"),
+])
+def test_spec_errors_name_the_key(tmp_path, changes, message):
+    from splinemotion.bvh import load_clip
+    from splinemotion.retarget import retarget
+
+    name = changes.pop("name", "my_talos")
+    path = spec_file(tmp_path, "my_talos", **changes)
+    if name != "my_talos":
+        path.write_text(path.read_text().replace("name: my_talos", f"name: {name}"))
+    with pytest.raises(UserError, match=message):
+        retarget(load_clip(None, 0.0, 0.1), load_robot(str(path)), mode="raw")

@@ -90,3 +90,26 @@ def test_an_infeasible_start_is_left_and_the_motion_followed(motions, approach):
     assert np.all(np.abs(gravity) <= TORQUE_SCALE * r.torque_limit * 1.01)
     assert errors["in_body"] <= 1.2 * errors["clip"], errors
     assert bspline.rms_error(result.spline, motion.times, motion.angles) < 1.0
+
+
+def test_a_robot_spec_file_runs_like_the_bundled_robot(tmp_path):
+    """`robot: my_talos.yaml` (Talos' spec as a user's file, relative to the config): the
+    same trajectory as `robot: talos`, recorded with the spec's path, re-checked from the
+    result file alone (the verifier loads the spec again) and PASSing."""
+    from test_robot import spec_file
+
+    (tmp_path / "robots").mkdir()
+    spec_file(tmp_path / "robots")
+    results = {}
+    for name, robot_key in (("bundled", "talos"), ("file", "robots/my_talos.yaml")):
+        (tmp_path / f"{name}.yaml").write_text(
+            f"robot: {robot_key}\nmotion: {{bvh: bundled, duration: 1.0}}\napproach: filter\n"
+            f"plots: false\nanimation: false\noutput: {name}\n")
+        code, report = run(load_config(tmp_path / f"{name}.yaml"), echo=lambda line: None)
+        assert code == 0, report["limits_at_1kHz"]["failures"]
+        results[name] = Result.load(tmp_path / name / "trajectory.npz")
+    assert results["file"].robot == str(tmp_path / "robots/my_talos.yaml")
+    np.testing.assert_allclose(results["file"].spline.control_points,
+                               results["bundled"].spline.control_points, rtol=0, atol=1e-12)
+    check = verify(results["file"])
+    assert check.passed and check.complete

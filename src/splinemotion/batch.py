@@ -29,7 +29,7 @@ from splinemotion import __version__
 from splinemotion.config import MotionSource, RunConfig, load_config
 from splinemotion.errors import UserError
 from splinemotion.output import atomic_file, atomic_write_json, check_target, remove_stale
-from splinemotion.robot import ROBOTS
+from splinemotion.robot import load_spec
 
 #: Columns of summary.csv, in order.
 COLUMNS = ("clip", "robot", "status", "exit", "motion_s", "compute_s", "worst_angle_excess",
@@ -119,9 +119,13 @@ def _manifest(path: Path) -> list[Clip]:
         if not (0.0 <= start < 1e6) or (duration is not None and not 0.0 < duration < 1e6):
             raise UserError(f"{where}: start must be in [0, 1e6) s and duration in (0, 1e6) s")
         robot = fields[3] if len(fields) > 3 else None
-        if robot is not None and robot not in ROBOTS:
-            raise UserError(f"{where}: robot {robot!r} unknown; allowed: "
-                            f"{', '.join(sorted(ROBOTS))}")
+        if robot is not None:
+            if robot.endswith((".yaml", ".yml")):
+                robot = str((path.parent / robot).resolve())
+            try:
+                load_spec(robot)
+            except UserError as exc:
+                raise UserError(f"{where}: {exc}") from None
         out.append(Clip(str(clip), start, duration, robot))
     return out
 
@@ -269,7 +273,7 @@ def tasks_of(config: RunConfig, clips: Sequence[Clip], output: Path,
     for clip in clips:
         clip_digest = file_digest(clip.path)  # (each clip read once, whatever the robots)
         for robot in settings.robots or (clip.robot or config.robot,):
-            out.append(Task(clip, robot, str(output / robot / clip.name),
+            out.append(Task(clip, robot, str(output / load_spec(robot).name / clip.name),
                             fingerprint(digest, clip_digest, clip, robot, settings.meshes)))
     return out
 
@@ -285,8 +289,10 @@ def batch(config_path: str | Path, sources: Sequence[str], output: str | Path,
     settings = settings or BatchSettings()
     config = load_config(config_path)
     for robot in settings.robots or ():
-        if robot not in ROBOTS:
-            raise UserError(f"--robots: {robot!r} unknown; allowed: {', '.join(sorted(ROBOTS))}")
+        try:
+            load_spec(robot)
+        except UserError as exc:
+            raise UserError(f"--robots: {exc}") from None
     output = check_target(output, folder=True).absolute()
     tasks = tasks_of(config, discover(sources), output, settings)
     for robot_folder in {Path(task.output).parent for task in tasks}:

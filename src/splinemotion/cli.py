@@ -27,7 +27,7 @@ from splinemotion.errors import UserError
 from splinemotion.output import Transaction, atomic_write_json, atomic_write_text, check_target
 from splinemotion.result import Result
 from splinemotion.retarget import MODES, RetargetedMotion, retarget
-from splinemotion.robot import ROBOTS, load_robot
+from splinemotion.robot import BUILT_IN_ROBOTS, load_robot
 from splinemotion.skeleton import BUILT_IN, SkeletonMap
 from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, option
 from splinemotion.verify import Tolerances, fidelity_table, verify
@@ -158,7 +158,7 @@ def _stream(args: argparse.Namespace, commands: Path | None, result_path: Path,
     settings = StreamSettings(rate=args.rate, drive_rate=args.drive_rate, limiter=args.limiter,
                               decomposition=args.decomposition,
                               velocity_check=args.velocity_check)
-    collision = default_model(robot.spec.name) if args.collision == "default" else None
+    collision = default_model(robot.spec.source) if args.collision == "default" else None
     stream = Stream(robot, settings, collision, uniform_frame_period(motion.times))
     names = robot.joint_names
     header = ",".join(["time", "final_at"] + [f"{kind}:{n}" for kind in ("q", "v", "a")
@@ -310,7 +310,7 @@ def parser() -> argparse.ArgumentParser:
     sub = commands.add_parser("retarget", help="BVH clip -> reference joint angles "
                               "(motion.npz): feasible (within the limits) or raw Theta(n)")
     sub.add_argument("bvh", nargs="?", help=f"BVH file (default: the bundled {DEFAULT_CLIP})")
-    sub.add_argument("--robot", default="talos", help="one of " + ", ".join(sorted(ROBOTS)))
+    sub.add_argument("--robot", default="talos", help=ROBOT_HELP)
     sub.add_argument("--joints", nargs="+", help="controlled joints (default: upper body)")
     sub.add_argument("--start", type=START, default=0.0, help="excerpt start (s)")
     sub.add_argument("--duration", type=DURATION,
@@ -346,8 +346,7 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("input", nargs="?", help="BVH clip (retargeted first, then streamed frame "
                      "by frame) or a motion.npz from 'retarget' (default: the bundled "
                      f"{DEFAULT_CLIP})")
-    sub.add_argument("--robot", default="talos", help="for a BVH input: one of "
-                     + ", ".join(sorted(ROBOTS)))
+    sub.add_argument("--robot", default="talos", help="for a BVH input: " + ROBOT_HELP)
     sub.add_argument("--start", type=START, default=0.0, help="BVH excerpt start (s)")
     sub.add_argument("--duration", type=DURATION, help="BVH excerpt length (s)")
     sub.add_argument("--keep-first-frame", action="store_true")
@@ -383,8 +382,8 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("clips", nargs="+", help="BVH files, folders, glob patterns or manifests "
                      "(one clip a line: path [start [duration [robot]]])")
     sub.add_argument("-o", "--output", required=True, help="folder for the tasks and summary")
-    sub.add_argument("--robots", nargs="+", choices=sorted(ROBOTS),
-                     help="run every clip on each (default: the config's robot)")
+    sub.add_argument("--robots", nargs="+", help="run every clip on each (default: the "
+                     "config's robot): " + ROBOT_HELP)
     sub.add_argument("--workers", type=option(at_least(1, 4096), int),
                      help="local worker processes (default: one per core)")
     sub.add_argument("--scheduler", help="address of a running Dask scheduler "
@@ -463,6 +462,10 @@ def add_scale_arguments(sub: argparse.ArgumentParser) -> None:
                      help="multiplies the torque limits (> 1 needs --allow-looser)")
     sub.add_argument("--allow-looser", action="store_true",
                      help="allow limits looser than the URDF's (recorded in the result)")
+
+
+ROBOT_HELP = (f"{', '.join(BUILT_IN_ROBOTS)} or a robot spec YAML file (see README, "
+              "Your robot)")
 
 
 def add_reference_arguments(sub: argparse.ArgumentParser) -> None:

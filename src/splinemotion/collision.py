@@ -451,7 +451,8 @@ def _frame_name(model: pin.Model, joint: int) -> str:
 
 @cache
 def default_model(robot_name: str) -> CollisionModel:
-    """Check points and capsules fitted to a bundled robot's collision meshes (see module).
+    """Check points and capsules fitted to a robot's collision meshes (see module); the
+    robot a bundled name or a spec file (``robot.load_spec``).
 
     A (point, capsule) pair is kept when the mesh check of the verifier checks at least one
     pair of their meshes (so the SRDF's disabled pairs and adjacent links stay out) and

@@ -3,7 +3,7 @@
 Every mistake names the file, the key and what is allowed. Relative paths are relative to
 the config file's folder. The layout::
 
-    robot: talos                      # talos | romeo | g1
+    robot: talos                      # talos | romeo | g1 | a robot spec YAML file
     motion:                           # exactly one of bvh / file
       bvh: bundled                    # a BVH path, or "bundled" for the embedded CMU clip
       start: 0.0                      # excerpt (s)
@@ -51,7 +51,7 @@ from splinemotion.hierarchy import HierarchySettings
 from splinemotion.optimization import OptimizationSettings
 from splinemotion.realtime import StreamSettings
 from splinemotion.retarget import MODES
-from splinemotion.robot import ROBOTS
+from splinemotion.robot import load_spec
 from splinemotion.skeleton import BUILT_IN, SkeletonMap
 from splinemotion.validation import Range, at_least, check_ranges
 from splinemotion.yaml_file import read_yaml
@@ -189,8 +189,12 @@ def load_config(path: str | Path) -> RunConfig:
         if key not in content:
             raise UserError(f"{where}: missing key {key!r}")
     robot = _check_type(f"{where}: robot", content["robot"], str)
-    if robot not in ROBOTS:
-        raise UserError(f"{where}: robot {robot!r} unknown; allowed: {', '.join(sorted(ROBOTS))}")
+    if robot.endswith((".yaml", ".yml")):
+        robot = os.path.normpath(path.parent / robot)
+    try:
+        load_spec(robot)
+    except UserError as exc:
+        raise UserError(f"{where}: robot: {exc}") from None
     approach = _check_type(f"{where}: approach", content.get("approach", "filter"), str)
     if approach not in APPROACHES:
         raise UserError(f"{where}: approach {approach!r} unknown; allowed: "

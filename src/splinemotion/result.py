@@ -145,7 +145,7 @@ class Result:
                    collision_model: CollisionModel | None = None,
                    reference_mode: str = "raw",
                    reference_arm_directions: np.ndarray | None = None) -> Result:
-        return cls(robot.spec.name, list(robot.joint_names), list(robot.locked_joint_names),
+        return cls(robot.spec.source, list(robot.joint_names), list(robot.locked_joint_names),
                    robot.locked_joint_values, spline, robot.position_lower,
                    robot.position_upper, robot.velocity_limit, robot.torque_limit,
                    robot.armature, reference_time, reference_angles,

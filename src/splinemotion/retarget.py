@@ -36,7 +36,7 @@ from splinemotion.errors import UserError
 from splinemotion.feasible import FeasibleIk, FeasibleSettings, feasible_settings
 from splinemotion.output import atomic_savez
 from splinemotion.result import check_names, check_numeric, load_npz
-from splinemotion.robot import ROBOTS, Robot
+from splinemotion.robot import Robot, load_spec
 from splinemotion.skeleton import SkeletonMap, pick
 
 #: Weight of the upper-arm hinge axis in the elbow axis: it takes over below ~10 deg of bend.
@@ -164,9 +164,12 @@ class RetargetedMotion:
         if mode not in MODES:
             raise UserError(f"{path}: mode {mode!r} unknown; allowed: {', '.join(MODES)}")
         robot = str(data["robot"])
-        if data["robot"].ndim != 0 or robot not in ROBOTS:
-            raise UserError(f"{path}: robot {robot!r} unknown; allowed: "
-                            f"{', '.join(sorted(ROBOTS))}")
+        if data["robot"].ndim != 0:
+            raise UserError(f"{path}: robot must be a text")
+        try:
+            load_spec(robot)  # a bundled robot or a spec file that still loads
+        except UserError as exc:
+            raise UserError(f"{path}: {exc}") from None
         check_names(path, data, ("joint_names", "hand_frames"))
         check_numeric(path, data, ("time", "angles", "hand_positions", "arm_directions"))
         n, joints, hands = len(data["time"]), len(data["joint_names"]), len(data["hand_frames"])
@@ -370,7 +373,7 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
     ik = _Ik(robot, settings)
     solver = None
     if mode == "feasible":
-        solver = FeasibleIk(ik, collision or default_model(robot.spec.name), feasible)
+        solver = FeasibleIk(ik, collision or default_model(robot.spec.source), feasible)
     n = len(human.times)
     angles = np.zeros((n, robot.n_joints))
     bounds = step_bounds(human, settings)
@@ -405,7 +408,7 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
     if solver is not None:
         stats.update(rejected_steps=solver.rejected,
                      relaxed_rows=len(solver.relaxed))
-    return RetargetedMotion(robot.spec.name, list(robot.joint_names), human.times, angles,
+    return RetargetedMotion(robot.spec.source, list(robot.joint_names), human.times, angles,
                             hand_frames, hand_positions, motion.path, stats, mode,
                             _arm_directions(human))
 

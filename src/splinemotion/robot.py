@@ -12,6 +12,7 @@ import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -34,11 +35,14 @@ class ArmSpec:
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """Where a bundled robot's files are and which joints drive its upper body."""
+    """A robot for this toolkit: its files, the joints that drive its upper body, the frames
+    the retargeting reads and limits tighter than the URDF's (a robot spec YAML, see
+    ``load_spec``; the bundled robots are specs in ``data/robots``)."""
 
     name: str
-    urdf: str  # relative to the example-robot-data robots folder
-    srdf: str | None
+    urdf: Path
+    srdf: Path | None  # reference posture, rotor parameters, collision pairs to skip
+    package_dirs: tuple[str, ...]  # where the URDF's package:// meshes are found
     upper_body: tuple[str, ...]  # default controlled joints: torso, arms, head
     torso_frame: str
     head_frame: str | None
@@ -46,6 +50,121 @@ class RobotSpec:
     #: limits tighter than the URDF's (same layout as ``load_robot``'s ``overrides``, which
     #: still win): where the URDF range lets a collision mesh into a neighbour's
     limit_defaults: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    source: str = ""  # a bundled robot's name, or the spec file's absolute path
+    reference_posture: str = "half_sitting"  # the SRDF posture of the locked joints
+
+    @property
+    def built_in(self) -> bool:
+        return self.source in BUILT_IN_ROBOTS
+
+
+SPEC_KEYS = ("name", "files", "urdf", "srdf", "package_dirs", "reference_posture",
+             "upper_body", "torso_frame", "head_frame", "arms", "limits")
+ARM_KEYS = ("shoulder", "elbow", "wrist", "hand", "elbow_joint")
+
+
+def spec_from_dict(content: object, where: str, folder: Path, source: str) -> RobotSpec:
+    """A :class:`RobotSpec` from a spec YAML's content; errors name ``where`` and the key.
+    Relative paths start at ``folder`` (the spec's), or at example-robot-data's robots
+    folder with ``files: example-robot-data``."""
+    if not isinstance(content, dict):
+        raise UserError(f"{where}: expected a mapping with name, urdf, upper_body, torso_frame, "
+                        "arms")
+    unknown = sorted(set(content) - set(SPEC_KEYS))
+    if unknown:
+        raise UserError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(SPEC_KEYS)}")
+    for key in ("name", "urdf", "upper_body", "torso_frame", "arms"):
+        if key not in content:
+            raise UserError(f"{where}: missing key {key!r}")
+
+    def text(key: str, optional: bool = False) -> str | None:
+        value = content.get(key)
+        if value is None and optional:
+            return None
+        if not isinstance(value, str) or not value.strip():
+            raise UserError(f"{where}: {key} must be a name, got {value!r}")
+        return value
+
+    files = content.get("files")
+    if files not in (None, "example-robot-data"):
+        raise UserError(f"{where}: files must be example-robot-data or left out (paths "
+                        f"relative to the spec), got {files!r}")
+    root = robots_directory() if files else folder
+
+    def path(key: str) -> Path | None:
+        value = text(key, optional=key == "srdf")
+        if value is None:
+            return None
+        resolved = (root / value).resolve()
+        if not resolved.is_file():
+            raise UserError(f"{where}: {key}: {resolved}: no such file")
+        return resolved
+
+    upper_body = content["upper_body"]
+    if not isinstance(upper_body, list) or not upper_body or not all(
+            isinstance(j, str) for j in upper_body):
+        raise UserError(f"{where}: upper_body must be a list of joint names")
+    arms = content["arms"]
+    if not isinstance(arms, dict) or sorted(arms) != ["left", "right"]:
+        raise UserError(f"{where}: arms must map left and right to their frames")
+    arm_specs = []
+    for side in ("left", "right"):
+        arm = arms[side]
+        if not isinstance(arm, dict) or sorted(arm) != sorted(ARM_KEYS) or not all(
+                isinstance(v, str) for v in arm.values()):
+            raise UserError(f"{where}: arms.{side} must give {', '.join(ARM_KEYS)} (frame "
+                            "and joint names)")
+        arm_specs.append(ArmSpec(side, *(arm[k] for k in ARM_KEYS)))
+    limits = content.get("limits") or {}
+    if not isinstance(limits, dict) or not all(isinstance(v, dict) for v in limits.values()):
+        raise UserError(f"{where}: limits must map joints to {{{', '.join(LIMIT_FIELDS)}}}")
+    package_dirs = content.get("package_dirs") or []
+    if not isinstance(package_dirs, list) or not all(isinstance(d, str) for d in package_dirs):
+        raise UserError(f"{where}: package_dirs must be a list of folders")
+    urdf = path("urdf")
+    assert urdf is not None
+    searched = [str((folder / d).resolve()) for d in package_dirs]
+    searched.append(str(robots_directory().parent.parent) if files else str(urdf.parent))
+    return RobotSpec(str(text("name")), urdf, path("srdf"), tuple(searched),
+                     tuple(upper_body), str(text("torso_frame")), text("head_frame", True),
+                     (arm_specs[0], arm_specs[1]), limits, source,
+                     str(content.get("reference_posture", "half_sitting")))
+
+
+def load_spec(source: str | Path) -> RobotSpec:
+    """A bundled robot by name (``BUILT_IN_ROBOTS``) or a robot spec YAML file::
+
+        name: my_arm_robot
+        urdf: urdf/robot.urdf          # relative to this file
+        srdf: srdf/robot.srdf          # optional: half_sitting posture, rotors, pairs to skip
+        package_dirs: [..]             # optional: where package:// meshes resolve
+        reference_posture: half_sitting
+        upper_body: [torso_joint, l_shoulder_pitch, ...]
+        torso_frame: torso_link
+        head_frame: head_link          # or null
+        arms:
+          left: {shoulder: l_upper_arm, elbow: l_forearm, wrist: l_wrist, hand: l_hand,
+                 elbow_joint: l_elbow}
+          right: {...}
+        limits: {l_shoulder_pitch: {lower: -1.5, armature: 0.01}}
+    """
+    if str(source) in BUILT_IN_ROBOTS:
+        return ROBOTS[str(source)]
+    path = Path(source)
+    if path.suffix not in (".yaml", ".yml"):
+        raise UserError(f"unknown robot {str(source)!r}; allowed: "
+                        f"{', '.join(BUILT_IN_ROBOTS)} or a robot spec .yaml file")
+    return _spec_file(str(path.resolve()))
+
+
+@cache
+def _spec_file(path: str) -> RobotSpec:
+    from splinemotion.yaml_file import read_yaml
+
+    spec = spec_from_dict(read_yaml(path, "robot spec"), path, Path(path).parent, path)
+    if spec.name in BUILT_IN_ROBOTS:
+        raise UserError(f"{path}: name {spec.name!r} is a bundled robot's; give yours another")
+    return spec
 
 
 def mirror_upper_triangle(matrices: np.ndarray) -> np.ndarray:
@@ -65,60 +184,6 @@ def _arm_joints(prefix: str, count: int, suffix: str = "_joint") -> tuple[str, .
     return tuple(f"{prefix}{i}{suffix}" for i in range(1, count + 1))
 
 
-ROBOTS: dict[str, RobotSpec] = {
-    "talos": RobotSpec(
-        name="talos",
-        urdf="talos_data/robots/talos_reduced.urdf",
-        srdf="talos_data/srdf/talos.srdf",
-        upper_body=("torso_1_joint", "torso_2_joint", *_arm_joints("arm_left_", 7),
-                    *_arm_joints("arm_right_", 7), "head_1_joint", "head_2_joint"),
-        torso_frame="torso_2_link",
-        head_frame="head_2_link",
-        arms=(ArmSpec("left", "arm_left_2_link", "arm_left_4_link", "arm_left_7_link",
-                      "gripper_left_base_link", "arm_left_4_joint"),
-              ArmSpec("right", "arm_right_2_link", "arm_right_4_link", "arm_right_7_link",
-                      "gripper_right_base_link", "arm_right_4_joint")),
-        # at both ends of the URDF's arm_*_1_joint range the shoulder's mesh (arm_*_2_link)
-        # reaches 0.4-1.2 mm into torso_2_link's, whatever arm_*_2_joint: stop 2 mm short
-        limit_defaults={"arm_left_1_joint": {"lower": -1.53, "upper": 0.49},
-                        "arm_right_1_joint": {"lower": -0.49, "upper": 1.53}},
-    ),
-    "romeo": RobotSpec(
-        name="romeo",
-        urdf="romeo_description/urdf/romeo.urdf",
-        srdf="romeo_description/srdf/romeo.srdf",
-        upper_body=("TrunkYaw",
-                    *(f"L{j}" for j in ("ShoulderPitch", "ShoulderYaw", "ElbowRoll", "ElbowYaw",
-                                        "WristRoll", "WristYaw", "WristPitch")),
-                    *(f"R{j}" for j in ("ShoulderPitch", "ShoulderYaw", "ElbowRoll", "ElbowYaw",
-                                        "WristRoll", "WristYaw", "WristPitch")),
-                    "NeckYaw", "NeckPitch", "HeadPitch", "HeadRoll"),
-        torso_frame="torso",
-        head_frame="HeadRoll",
-        arms=(ArmSpec("left", "LShoulderPitch", "LElbowRoll", "l_wrist", "l_gripper", "LElbowYaw"),
-              ArmSpec("right", "RShoulderPitch", "RElbowRoll", "r_wrist", "r_gripper",
-                      "RElbowYaw")),
-    ),
-    "g1": RobotSpec(
-        name="g1",
-        urdf="g1_description/urdf/g1_29dof_rev_1_0.urdf",
-        srdf=None,
-        upper_body=("waist_yaw_joint", "waist_roll_joint", "waist_pitch_joint",
-                    *(f"left_{j}_joint" for j in ("shoulder_pitch", "shoulder_roll",
-                                                  "shoulder_yaw", "elbow", "wrist_roll",
-                                                  "wrist_pitch", "wrist_yaw")),
-                    *(f"right_{j}_joint" for j in ("shoulder_pitch", "shoulder_roll",
-                                                   "shoulder_yaw", "elbow", "wrist_roll",
-                                                   "wrist_pitch", "wrist_yaw"))),
-        torso_frame="torso_link",
-        head_frame=None,  # the G1 head is rigidly fixed to the torso
-        arms=(ArmSpec("left", "left_shoulder_roll_joint", "left_elbow_joint",
-                      "left_wrist_pitch_joint", "left_rubber_hand", "left_elbow_joint"),
-              ArmSpec("right", "right_shoulder_roll_joint", "right_elbow_joint",
-                      "right_wrist_pitch_joint", "right_rubber_hand", "right_elbow_joint")),
-    ),
-}
-
 LIMIT_FIELDS = ("lower", "upper", "velocity", "effort", "armature")
 
 
@@ -132,12 +197,23 @@ def robots_directory() -> Path:
     raise UserError("example-robot-data is not installed: pip install example-robot-data")
 
 
-def robot_spec(name: str) -> RobotSpec:
-    try:
-        return ROBOTS[name]
-    except KeyError:
-        raise UserError(f"unknown robot {name!r}; valid robots: {', '.join(sorted(ROBOTS))}") \
-            from None
+BUILT_IN_ROBOTS = ("g1", "romeo", "talos")
+
+
+def robot_spec_path(name: str) -> Path:
+    """The spec file of a bundled robot (``data/robots/<name>.yaml``): a template for yours."""
+    return Path(str(resources.files("splinemotion") / "data" / "robots" / f"{name}.yaml"))
+
+
+def _bundled(name: str) -> RobotSpec:
+    from splinemotion.yaml_file import read_yaml
+
+    path = robot_spec_path(name)
+    return spec_from_dict(read_yaml(path, "robot spec"), str(path), path.parent, name)
+
+
+#: The bundled robots' specs (``data/robots/<name>.yaml``).
+ROBOTS: dict[str, RobotSpec] = {name: _bundled(name) for name in BUILT_IN_ROBOTS}
 
 
 @dataclass
@@ -186,9 +262,8 @@ class Robot:
     def geometry(self, kind: pin.GeometryType, prepare=None) -> pin.GeometryModel:
         """The URDF's visual or collision meshes on the reduced model (locked joints merged);
         ``prepare(full_model, geometry)`` runs first on the full tree (e.g. SRDF pairs)."""
-        root = robots_directory()
-        geometry = pin.buildGeomFromUrdf(self.full_model, str(root / self.spec.urdf), kind,
-                                         package_dirs=[str(root.parent.parent)])
+        geometry = pin.buildGeomFromUrdf(self.full_model, str(self.spec.urdf), kind,
+                                         package_dirs=list(self.spec.package_dirs))
         if prepare is not None:
             prepare(self.full_model, geometry)
         locked = [self.full_model.getJointId(n) for n in self.locked_joint_names]
@@ -213,17 +288,16 @@ def _check_names(kind: str, names: Sequence[str], valid: Sequence[str], robot: s
 
 def _full_model(spec: RobotSpec) -> tuple[pin.Model, np.ndarray]:
     """Fixed-base model with rotor armature from the SRDF, and the rest posture."""
-    root = robots_directory()
-    model = pin.buildModelFromUrdf(str(root / spec.urdf))
+    model = pin.buildModelFromUrdf(str(spec.urdf))
     rest = pin.neutral(model)
     if spec.srdf is not None:
-        srdf = str(root / spec.srdf)
+        srdf = str(spec.srdf)
         if "<rotor_params>" in Path(srdf).read_text():
             pin.loadRotorParameters(model, srdf, False)
             model.armature = model.rotorInertia * model.rotorGearRatio**2
         pin.loadReferenceConfigurations(model, srdf, False)
-        if "half_sitting" in model.referenceConfigurations:
-            rest = np.array(model.referenceConfigurations["half_sitting"])
+        if spec.reference_posture in model.referenceConfigurations:
+            rest = np.array(model.referenceConfigurations[spec.reference_posture])
     return model, rest
 
 
@@ -232,7 +306,8 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
                velocity_scale: float = 1.0, torque_scale: float = 1.0,
                locked_values: Mapping[str, float] | None = None,
                allow_looser: bool = False) -> Robot:
-    """Load a bundled robot, controlling ``joints`` (default: its upper body).
+    """Load a robot (a bundled name or a spec file, ``load_spec``), controlling ``joints``
+    (default: its upper body).
 
     ``overrides`` maps a joint to any of ``lower``, ``upper``, ``velocity``, ``effort`` (URDF
     units) and ``armature`` (kg m^2); the scale factors then multiply the velocity and torque
@@ -241,7 +316,8 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
     than the URDF's (a scale > 1, a widening override, a smaller armature) raise
     :class:`UserError` unless ``allow_looser`` (then recorded in ``Robot.allow_looser``).
     """
-    spec = robot_spec(name)
+    spec = load_spec(name)
+    name = spec.name
     full, rest = _full_model(spec)
     movable = [full.names[i] for i in range(1, full.njoints) if full.joints[i].nv > 0]
     joints = list(spec.upper_body if joints is None else joints)

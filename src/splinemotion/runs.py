@@ -35,7 +35,7 @@ def load_motion(config: RunConfig, robot: Robot, collision: CollisionModel | Non
     source = config.motion
     if source.file is not None:
         motion = RetargetedMotion.load(source.file)
-        if motion.robot != robot.spec.name or motion.joint_names != robot.joint_names:
+        if motion.robot != robot.spec.source or motion.joint_names != robot.joint_names:
             raise UserError(f"{source.file}: retargeted for {motion.robot} "
                             f"({len(motion.joint_names)} joints), the config asks for "
                             f"{robot.spec.name} ({robot.n_joints} joints): retarget again")
@@ -62,7 +62,7 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
         robot = load_robot(config.robot, config.joints, config.limits.overrides,
                            config.limits.velocity_scale, config.limits.torque_scale,
                            allow_looser=config.limits.allow_looser)
-        collision = {"default": lambda: default_model(robot.spec.name),
+        collision = {"default": lambda: default_model(robot.spec.source),
                      "none": lambda: None}.get(config.collision, lambda: config.collision)()
         if collision is not None:
             collision.check_frames(robot)

@@ -17,7 +17,7 @@ from splinemotion import bspline
 from splinemotion.collision import Evaluator
 from splinemotion.errors import UserError
 from splinemotion.result import Result
-from splinemotion.robot import Robot, load_robot, looser_than_urdf, robots_directory
+from splinemotion.robot import Robot, load_robot, looser_than_urdf
 from splinemotion.validation import SAMPLE_RATE, Range, at_least, check_number
 
 MAX_SAMPLE_VALUES = 50_000_000  # samples x joints the dense re-check may hold (400 MB/array)
@@ -421,7 +421,7 @@ def collision_model(robot: Robot) -> tuple[pin.GeometryModel, list[tuple[str, st
     def pairs_of_the_srdf(full: pin.Model, geometry: pin.GeometryModel) -> None:
         geometry.addAllCollisionPairs()
         if robot.spec.srdf is not None:
-            pin.removeCollisionPairs(full, geometry, str(robots_directory() / robot.spec.srdf),
+            pin.removeCollisionPairs(full, geometry, str(robot.spec.srdf),
                                      False)
 
     geom = robot.geometry(pin.GeometryType.COLLISION, pairs_of_the_srdf)
