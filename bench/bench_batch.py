@@ -44,9 +44,10 @@ def config_file(folder: Path, approach: str) -> Path:
 def external_cluster(folder: Path) -> tuple[str, list[subprocess.Popen]]:
     """`dask scheduler` and two single-threaded `dask worker` processes, as on machines."""
     address_file = folder / "scheduler.json"
+    queued = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0"}
     processes = [subprocess.Popen(["dask", "scheduler", "--port", "0", "--no-dashboard",
                                    "--scheduler-file", str(address_file)],
-                                  stderr=subprocess.DEVNULL)]
+                                  stderr=subprocess.DEVNULL, env=queued)]
     deadline = time.monotonic() + 60
     while not address_file.exists():
         assert time.monotonic() < deadline, "the scheduler did not start"

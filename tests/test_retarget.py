@@ -1,6 +1,8 @@
 """Retargeting, raw mode (the paper's Theta(n)): fidelity to the performer, continuity, no
 clipping, hand positions. The feasible mode: test_feasible.py."""
 
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -117,3 +119,24 @@ def test_every_clip_is_continuous(clip, name):
     assert np.all(steps <= step_bounds(human, settings) + 1e-12)
     assert result.stats["arm_direction_error_rms_deg"] < 10.0
     assert np.all(np.isfinite(result.angles))
+
+
+def test_features_in_a_base_facing_minus_x():
+    """A base whose forward is -x (up z): every direction has x and y negated, the chest
+    rotation is conjugated (closed form: a half turn about z), lengths kept."""
+
+    human = human_features(load_clip(None, 0.0, 0.5))
+    spec = replace(ROBOTS["talos"], base_axes=("-x", "z"))
+    turn = np.diag([-1.0, -1.0, 1.0])
+    np.testing.assert_array_equal(spec.base_rotation, turn)
+    assert human.in_base(ROBOTS["talos"].base_rotation) is human
+    based = human.in_base(spec.base_rotation)
+    for key, value in human.directions.items():
+        np.testing.assert_allclose(based.directions[key], value * [-1, -1, 1], atol=1e-15)
+    np.testing.assert_allclose(based.torso, turn @ human.torso @ turn, atol=1e-15)
+    np.testing.assert_allclose(based.shoulder_to_wrist["left"],
+                               human.shoulder_to_wrist["left"] * [-1, -1, 1], atol=1e-15)
+    up_forward = replace(spec, base_axes=("y", "x")).base_rotation  # forward y, up x
+    np.testing.assert_allclose(up_forward @ [1, 0, 0], [0, 1, 0])
+    np.testing.assert_allclose(up_forward @ [0, 0, 1], [1, 0, 0])
+    assert np.linalg.det(up_forward) == pytest.approx(1.0)

@@ -202,3 +202,11 @@ def test_spec_errors_name_the_key(tmp_path, changes, message):
         path.write_text(path.read_text().replace("name: my_talos", f"name: {name}"))
     with pytest.raises(UserError, match=message):
         retarget(load_clip(None, 0.0, 0.1), load_robot(str(path)), mode="raw")
+
+
+def test_base_axes_are_checked(tmp_path):
+    path = spec_file(tmp_path, base_axes={"forward": "x", "up": "x"})
+    with pytest.raises(UserError, match="base_axes must give forward and up, two different"):
+        load_robot(str(path))
+    assert load_robot(str(spec_file(tmp_path, "other", base_axes={"forward": "-x", "up": "z"}))
+                      ).spec.base_axes == ("-x", "z")

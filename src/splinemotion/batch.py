@@ -284,6 +284,7 @@ def batch(config_path: str | Path, sources: Sequence[str], output: str | Path,
           ) -> tuple[int, list[dict]]:
     """Run the batch; returns (exit code, rows). ``progress(done, failed, running, total)``
     is called as tasks end. Writes ``OUT/summary.csv``, ``summary.json``, ``summary.png``."""
+    import dask
     from distributed import Client, LocalCluster, as_completed
 
     settings = settings or BatchSettings()
@@ -312,17 +313,21 @@ def batch(config_path: str | Path, sources: Sequence[str], output: str | Path,
     if todo:
         for key in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(key, "1")  # one thread per worker: the workers are the cores
-        cluster = None if settings.scheduler else LocalCluster(
-            n_workers=settings.workers or os.cpu_count() or 1, threads_per_worker=1,
-            processes=True, dashboard_address=None)
+        # a task goes to a worker only when it is free (queued on the scheduler, not behind
+        # another task on a busy worker while another idles: measured, 76 -> 95 % busy)
+        with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+            cluster = None if settings.scheduler else LocalCluster(
+                n_workers=settings.workers or os.cpu_count() or 1, threads_per_worker=1,
+                processes=True, dashboard_address=None)
         try:
             with Client(settings.scheduler or cluster) as client:
                 # the longest first (their length in frames as the estimate), so that no
-                # long task starts last while the other workers idle
+                # long task starts last while the other workers idle; keys of one task
+                # group ("run_task"), which the scheduler queues as such
                 futures = {client.submit(run_task, config, tasks[n], batch_id,
                                          settings.timeout, settings.meshes, pure=False,
                                          priority=cost(tasks[n].clip),
-                                         key=f"{tasks[n].robot}/{tasks[n].clip.name}-"
+                                         key=f"run_task-{tasks[n].robot}/{tasks[n].clip.name}-"
                                          f"{batch_id[:8]}"): n for n in todo}
                 for future in as_completed(futures):
                     n = futures[future]

@@ -22,7 +22,7 @@ shoulder-to-wrist vector scaled by the ratio of arm lengths.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +45,8 @@ HINGE_BLEND = np.sin(np.radians(10.0))
 
 @dataclass(frozen=True)
 class HumanFeatures:
-    """What the IK matches, per frame, in the performer's hips frame."""
+    """What the IK matches, per frame, in the performer's hips frame (x forward, y left, z
+    up), or the robot's base frame after ``in_base``."""
 
     times: np.ndarray  # (N,)
     torso: np.ndarray  # (N, 3, 3) chest frame relative to the hips frame
@@ -55,6 +56,18 @@ class HumanFeatures:
     shoulder_to_wrist: dict[str, np.ndarray]  # side -> (N, 3), performer's length unit
     arm_length: dict[str, float]  # side -> upper arm + forearm at rest, same unit
     skeleton: SkeletonMap  # the map that read the BVH (its unit: metres_per_unit)
+
+    def in_base(self, rotation: np.ndarray) -> HumanFeatures:
+        """The same features in a robot base frame whose axes are ``rotation`` (3, 3) @ the
+        hips frame's (columns: the base's forward, left and up in its own coordinates)."""
+        if np.array_equal(rotation, np.eye(3)):
+            return self
+        return replace(self, torso=rotation @ self.torso @ rotation.T,
+                       head=rotation @ self.head @ rotation.T,
+                       directions={k: v @ rotation.T for k, v in self.directions.items()},
+                       elbow_axes={k: v @ rotation.T for k, v in self.elbow_axes.items()},
+                       shoulder_to_wrist={k: v @ rotation.T
+                                          for k, v in self.shoulder_to_wrist.items()})
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -366,7 +379,7 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
     if mode not in MODES:
         raise UserError(f"retarget mode {mode!r} unknown; allowed: {', '.join(MODES)}")
     settings = settings or IkSettings()
-    human = human_features(motion, skeleton)
+    human = human_features(motion, skeleton).in_base(robot.spec.base_rotation)
     if mode == "feasible":
         feasible = feasible or FeasibleSettings()
         settings = feasible_settings(settings, feasible)

@@ -52,14 +52,25 @@ class RobotSpec:
     limit_defaults: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
     source: str = ""  # a bundled robot's name, or the spec file's absolute path
     reference_posture: str = "half_sitting"  # the SRDF posture of the locked joints
+    base_axes: tuple[str, str] = ("x", "z")  # the base frame's forward and up axes
 
     @property
-    def built_in(self) -> bool:
-        return self.source in BUILT_IN_ROBOTS
+    def base_rotation(self) -> np.ndarray:
+        """(3, 3): columns the base's forward, left and up directions in base coordinates
+        (the performer's hips frame, x forward, y left, z up, maps onto them)."""
+        forward, up = (_axis(name) for name in self.base_axes)
+        return np.column_stack([forward, np.cross(up, forward), up])
+
+
+def _axis(name: str) -> np.ndarray:
+    vector = np.zeros(3)
+    vector["xyz".index(name[-1])] = -1.0 if name.startswith("-") else 1.0
+    return vector
 
 
 SPEC_KEYS = ("name", "files", "urdf", "srdf", "package_dirs", "reference_posture",
-             "upper_body", "torso_frame", "head_frame", "arms", "limits")
+             "upper_body", "torso_frame", "head_frame", "arms", "limits", "base_axes")
+AXES = ("x", "y", "z", "-x", "-y", "-z", "+x", "+y", "+z")
 ARM_KEYS = ("shoulder", "elbow", "wrist", "hand", "elbow_joint")
 
 
@@ -121,6 +132,12 @@ def spec_from_dict(content: object, where: str, folder: Path, source: str) -> Ro
     package_dirs = content.get("package_dirs") or []
     if not isinstance(package_dirs, list) or not all(isinstance(d, str) for d in package_dirs):
         raise UserError(f"{where}: package_dirs must be a list of folders")
+    axes = content.get("base_axes", {"forward": "x", "up": "z"})
+    if not (isinstance(axes, dict) and sorted(axes) == ["forward", "up"]
+            and all(a in AXES for a in axes.values())
+            and axes["forward"][-1] != axes["up"][-1]):
+        raise UserError(f"{where}: base_axes must give forward and up, two different axes of "
+                        f"{', '.join(AXES[:6])}, got {axes!r}")
     urdf = path("urdf")
     assert urdf is not None
     searched = [str((folder / d).resolve()) for d in package_dirs]
@@ -128,7 +145,8 @@ def spec_from_dict(content: object, where: str, folder: Path, source: str) -> Ro
     return RobotSpec(str(text("name")), urdf, path("srdf"), tuple(searched),
                      tuple(upper_body), str(text("torso_frame")), text("head_frame", True),
                      (arm_specs[0], arm_specs[1]), limits, source,
-                     str(content.get("reference_posture", "half_sitting")))
+                     str(content.get("reference_posture", "half_sitting")),
+                     (axes["forward"], axes["up"]))
 
 
 def load_spec(source: str | Path) -> RobotSpec:
@@ -147,6 +165,7 @@ def load_spec(source: str | Path) -> RobotSpec:
                  elbow_joint: l_elbow}
           right: {...}
         limits: {l_shoulder_pitch: {lower: -1.5, armature: 0.01}}
+        base_axes: {forward: -x, up: z}   # default x, z
     """
     if str(source) in BUILT_IN_ROBOTS:
         return ROBOTS[str(source)]
