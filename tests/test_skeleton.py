@@ -30,24 +30,33 @@ MIXAMO = {**CMU, "LowerBack": "Spine", "Spine": "Spine1", "Spine1": "Spine2",
           "LeftFingerBase": "LeftHandPalm", "RightFingerBase": "RightHandPalm",
           "LeftHandIndex1": "LeftHandMiddle1", "RightHandIndex1": "RightHandMiddle1",
           "LThumb": "LeftHandThumb1", "RThumb": "RightHandThumb1"}
+
+
+def sided(template: dict[str, str], letters: tuple[str, str]) -> dict[str, str]:
+    """CMU's bones of both sides -> a convention's, from one ``template`` per bone (CMU's
+    name without its side -> the convention's with ``{s}`` for the side's ``letters``)."""
+    out = {}
+    for side, letter in zip(("Left", "Right"), letters):
+        for bone, name in template.items():
+            cmu = f"{side[0]}{bone}" if bone in ("HipJoint", "Thumb") else f"{side}{bone}"
+            out[cmu] = name.format(s=letter)
+    return out
+
+
 BIPED_PARTS = {"Hips": "Pelvis", "LowerBack": "Spine", "Spine": "Spine1", "Spine1": "Spine2",
-               "Neck": "Neck", "Neck1": "Neck1", "Head": "Head"}
-for side, s in (("Left", "L"), ("Right", "R")):
-    BIPED_PARTS.update({f"{side[0]}HipJoint": f"{s} HipJoint", f"{side}UpLeg": f"{s} Thigh",
-                        f"{side}Leg": f"{s} Calf", f"{side}Foot": f"{s} Foot",
-                        f"{side}ToeBase": f"{s} Toe0", f"{side}Shoulder": f"{s} Clavicle",
-                        f"{side}Arm": f"{s} UpperArm", f"{side}ForeArm": f"{s} Forearm",
-                        f"{side}Hand": f"{s} Hand", f"{side}FingerBase": f"{s} Palm",
-                        f"{side}HandIndex1": f"{s} Finger2", f"{side[0]}Thumb": f"{s} Finger0"})
+               "Neck": "Neck", "Neck1": "Neck1", "Head": "Head",
+               **sided({"HipJoint": "{s} HipJoint", "UpLeg": "{s} Thigh", "Leg": "{s} Calf",
+                        "Foot": "{s} Foot", "ToeBase": "{s} Toe0", "Shoulder": "{s} Clavicle",
+                        "Arm": "{s} UpperArm", "ForeArm": "{s} Forearm", "Hand": "{s} Hand",
+                        "FingerBase": "{s} Palm", "HandIndex1": "{s} Finger2",
+                        "Thumb": "{s} Finger0"}, ("L", "R"))}
 POSER = {"Hips": "hip", "LowerBack": "abdomen", "Spine": "abdomen2", "Spine1": "chest",
-         "Neck": "neck", "Neck1": "neck2", "Head": "head"}
-for side, s in (("Left", "l"), ("Right", "r")):
-    POSER.update({f"{side[0]}HipJoint": f"{s}Buttock", f"{side}UpLeg": f"{s}Thigh",
-                  f"{side}Leg": f"{s}Shin", f"{side}Foot": f"{s}Foot",
-                  f"{side}ToeBase": f"{s}Toe", f"{side}Shoulder": f"{s}Collar",
-                  f"{side}Arm": f"{s}Shldr", f"{side}ForeArm": f"{s}ForeArm",
-                  f"{side}Hand": f"{s}Hand", f"{side}FingerBase": f"{s}Carpal1",
-                  f"{side}HandIndex1": f"{s}Mid1", f"{side[0]}Thumb": f"{s}Thumb1"})
+         "Neck": "neck", "Neck1": "neck2", "Head": "head",
+         **sided({"HipJoint": "{s}Buttock", "UpLeg": "{s}Thigh", "Leg": "{s}Shin",
+                  "Foot": "{s}Foot", "ToeBase": "{s}Toe", "Shoulder": "{s}Collar",
+                  "Arm": "{s}Shldr", "ForeArm": "{s}ForeArm", "Hand": "{s}Hand",
+                  "FingerBase": "{s}Carpal1", "HandIndex1": "{s}Mid1", "Thumb": "{s}Thumb1"},
+                 ("l", "r"))}
 #: convention -> (map that must be picked, names, metres per unit of the written file)
 CONVENTIONS = {
     "cmu": ("cmu", CMU, 0.056444),
