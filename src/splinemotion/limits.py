@@ -575,10 +575,15 @@ class CollisionLimit:
 
     def _candidates(self, window: np.ndarray) -> np.ndarray:
         """The broad phase of a step: pairs within ``broad_phase`` at the previous point."""
+        return self._broad_phase(window)[0]
+
+    def _broad_phase(self, window: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The candidate pairs and their clearances at the previous point, ``window[2]``."""
         key = window[:3].tobytes()
         if self._broad[0] != key:
             clear = self.evaluator.clearances(window[2])[0]
-            self._broad = (key, np.flatnonzero(clear < self.broad_phase))
+            near = np.flatnonzero(clear < self.broad_phase)
+            self._broad = (key, (near, clear[near]))
         return self._broad[1]
 
     def _rows(self, window, inside, look_ahead, activation) -> Rows:
@@ -621,15 +626,27 @@ class CollisionLimit:
         stopping continuation, with ``look_ahead``), for all t: ``Evaluator.segment_floor``
         (an uncertified floor counts as a deficit). Before the first segment: at its first
         knot and over the continuation."""
-        candidates = self._candidates(window)
+        candidates, clear = self._broad_phase(window)
         if not len(candidates):
             return -self.broad_phase
         rows = [(0, 1, 2, 3)] if inside else []
         rows += [(1, 2, 3, 3), (2, 3, 3, 3)] if self.look_ahead else []
         floor = np.inf
         if rows:
-            floor, _ = self.evaluator.segment_floor(window[np.array(rows)], self.knot_period,
-                                                    candidates)
+            segments = window[np.array(rows)]
+            # the curve stays in its control points' hull, so no joint gets farther from
+            # window[2] than they do: with the lever bound, pairs that cannot close that gap
+            # are clear for all t without a measurement (revolute chains)
+            if not self.evaluator.any_prismatic:
+                reach = np.abs(segments - window[2]).max(axis=(0, 1))
+                bound = clear - self.evaluator.pair_lever[candidates] @ reach
+                certified = bound >= 0.0
+                floor = float(bound[certified].min()) if certified.any() else np.inf
+                candidates = candidates[~certified]
+            if len(candidates):
+                measured, _ = self.evaluator.segment_floor(segments, self.knot_period,
+                                                           candidates)
+                floor = min(floor, measured)
         if not inside:
             knot = bspline.basis_weights(np.array([1.0]))[0] @ window
             floor = min(floor, float(self.evaluator.clearances(knot, candidates).min()))
