@@ -647,7 +647,7 @@ class CollisionLimit:
                 measured, _ = self.evaluator.segment_floor(segments, self.knot_period,
                                                            candidates)
                 floor = min(floor, measured)
-        if not inside:
+        if not inside and len(candidates):  # (the knot lies in the hull of rows 1-3 too)
             knot = bspline.basis_weights(np.array([1.0]))[0] @ window
             floor = min(floor, float(self.evaluator.clearances(knot, candidates).min()))
         return -float(floor)
