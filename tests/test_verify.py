@@ -249,3 +249,29 @@ def test_the_verifier_never_passes_a_non_finite_file(edits):
         assert finite and np.all(result.velocity_limit <= robot("talos").velocity_limit)
         assert np.all(result.torque_limit <= robot("talos").torque_limit)
         json.dumps(check.summary(), allow_nan=False)
+
+
+def test_a_mesh_whose_hull_coal_cannot_build_stays_a_mesh():
+    """Centauro's collision meshes include one whose convex hull coal refuses ("Too many
+    neighbors"): it is kept as a mesh (exact surface distances), the others become hulls,
+    and nothing raises."""
+    from pathlib import Path
+
+    import coal
+
+    from splinemotion.robot import load_robot
+    from splinemotion.verify import _convex_hulls
+
+    spec = Path(__file__).resolve().parents[1] / "robots" / "centauro.yaml"
+    geometry, _ = collision_model(load_robot(str(spec)))
+    refused = []
+    for obj in geometry.copy().geometryObjects:
+        if hasattr(obj.geometry, "buildConvexHull"):
+            try:
+                obj.geometry.buildConvexHull(True, "Qt")
+            except RuntimeError:
+                refused.append(obj.name)
+    assert refused
+    kinds = {o.name: type(o.geometry) for o in _convex_hulls(geometry).geometryObjects}
+    assert all(not issubclass(kinds[name], coal.ConvexBase) for name in refused)
+    assert sum(issubclass(kind, coal.ConvexBase) for kind in kinds.values()) > len(refused)

@@ -462,11 +462,17 @@ def _always_touching(robot: Robot, geom: pin.GeometryModel, samples: int = 100,
 
 
 def _convex_hulls(geom: pin.GeometryModel) -> pin.GeometryModel:
-    """The same model with every mesh replaced by its convex hull (primitives kept)."""
+    """The same model with every mesh replaced by its convex hull (primitives kept). A mesh
+    whose hull coal cannot build (a hull vertex with over 255 neighbours: "Too many
+    neighbors", e.g. Centauro's) stays a mesh: its distances are then the exact ones between
+    surfaces, and contacts with it are found by the exact mesh test all the same."""
     hulls = geom.copy()
     for obj in hulls.geometryObjects:
         if hasattr(obj.geometry, "buildConvexHull"):
-            obj.geometry.buildConvexHull(True, "Qt")
+            try:
+                obj.geometry.buildConvexHull(True, "Qt")
+            except RuntimeError:
+                continue
             obj.geometry = obj.geometry.convex
     return hulls
 
