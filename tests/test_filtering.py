@@ -24,13 +24,15 @@ def run_filter(name="talos", **settings):
 def test_sweep_holds_every_limit_at_1khz_at_half_torque_with_collision():
     """The default mode on the bundled clip with half Talos' torque and the capsule model:
     angle, velocity, torque (<= 1.01 x) and capsule clearance all hold at 1 kHz, while the
-    paper's filter leaves torque and contacts (the numbers the sweep is there for)."""
+    paper's filter leaves torque and contacts (the numbers the sweep is there for; the paper's
+    filter with one collision pass and no critical-distance raises, 26 s here against 69 s
+    with its default 4, which leave the same: torque 1.58 x, capsules -0.14 m)."""
     r = load_robot("talos", torque_scale=0.5)
     motion, model = excerpt_motion("talos"), default_model("talos")
     checks = {}
     for mode in ("sweep", "paper"):
         spline, report = filter_motion(motion.times, motion.angles, r, model,
-                                       FilterSettings(mode=mode))
+                                       FilterSettings(mode=mode, collision_rounds=0))
         result = Result.from_robot(r, spline, motion.times, motion.angles,
                                    collision_model=model)
         checks[mode] = (verify(result, 1000.0).summary(), report)
