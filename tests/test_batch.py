@@ -175,3 +175,16 @@ def test_the_schedule_estimate_is_the_motion_a_task_covers():
     assert cost(Clip(str(path), 2.0, 3.0)) == 3.0
     assert cost(Clip(str(path), 9.0, 3.0)) == pytest.approx(clip.n_frames * clip.frame_time
                                                            - 9.0)
+
+
+def test_editing_a_robot_spec_changes_its_fingerprint(tmp_path):
+    """Resuming skips a task only when its robot is the same: a bundled robot is its name,
+    a spec file the digest of the spec and its URDF, so editing the spec redoes its tasks."""
+    from splinemotion.batch import robot_digest
+    from test_robot import spec_file
+
+    assert robot_digest("talos") == "talos"
+    path = spec_file(tmp_path)
+    before = robot_digest(str(path))
+    path.write_text(path.read_text() + "\n# a comment\n")
+    assert robot_digest(str(path)) != before

@@ -17,7 +17,7 @@ from splinemotion.collision import (
 )
 from splinemotion.errors import UserError
 from splinemotion.filtering import filter_motion
-from splinemotion.robot import ROBOTS
+from splinemotion.robot import BUILT_IN_ROBOTS
 from splinemotion.verify import arm_roots, collision_model, subtree
 
 
@@ -74,7 +74,7 @@ def test_default_model_clearances_match_forward_kinematics():
             assert clear[n, k] == pytest.approx(expected, abs=1e-12)
 
 
-@pytest.mark.parametrize("name", sorted(ROBOTS))
+@pytest.mark.parametrize("name", BUILT_IN_ROBOTS)
 def test_close_pairs_find_every_sample_below(name):
     """The pruned search returns exactly the (sample, pair) entries the full 1 kHz
     evaluation finds below each threshold, on the unclipped B-spline of a real clip (faster
@@ -103,7 +103,7 @@ def test_close_pairs_find_every_sample_below(name):
         np.testing.assert_allclose(values, clear[rows, cols], atol=1e-15)
 
 
-@pytest.mark.parametrize("name", sorted(ROBOTS))
+@pytest.mark.parametrize("name", BUILT_IN_ROBOTS)
 def test_default_capsules_cover_the_arm_meshes(name):
     """At rest, most mesh vertices of each arm (all but the shoulder housing) lie inside one
     of that arm's capsules."""

@@ -5,15 +5,15 @@ import pinocchio as pin
 import pytest
 
 from splinemotion.dynamics import frame_placements, inverse_dynamics
-from splinemotion.robot import ROBOTS, _full_model, load_robot
+from splinemotion.robot import BUILT_IN_ROBOTS, _full_model, load_robot, load_spec
 
 
 def _models():
-    for name in sorted(ROBOTS):
+    for name in BUILT_IN_ROBOTS:
         yield pytest.param(lambda n=name: load_robot(n).model, id=f"{name}-upper-body")
         # the full fixed-base trees: every joint type the bundled robots use
         # (romeo's fingers are RevoluteUnaligned)
-        yield pytest.param(lambda n=name: _full_model(ROBOTS[n])[0], id=f"{name}-full")
+        yield pytest.param(lambda n=name: _full_model(load_spec(n))[0], id=f"{name}-full")
 
 
 MODELS = list(_models())

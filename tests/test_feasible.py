@@ -21,10 +21,10 @@ from splinemotion.retarget import (
     human_features,
     retarget,
 )
-from splinemotion.robot import ROBOTS
+from splinemotion.robot import BUILT_IN_ROBOTS
 from splinemotion.verify import arm_direction_errors, verify
 
-ROBOT_NAMES = sorted(ROBOTS)
+ROBOT_NAMES = BUILT_IN_ROBOTS
 
 
 def shoulder_to_wrist(r, q, arm):

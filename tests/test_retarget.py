@@ -17,9 +17,9 @@ from splinemotion.retarget import (
     retarget,
     step_bounds,
 )
-from splinemotion.robot import ROBOTS
+from splinemotion.robot import BUILT_IN_ROBOTS, load_spec
 
-ROBOT_NAMES = sorted(ROBOTS)
+ROBOT_NAMES = BUILT_IN_ROBOTS
 
 
 def robot_directions(r, angles):
@@ -126,10 +126,10 @@ def test_features_in_a_base_facing_minus_x():
     rotation is conjugated (closed form: a half turn about z), lengths kept."""
 
     human = human_features(load_clip(None, 0.0, 0.5))
-    spec = replace(ROBOTS["talos"], base_axes=("-x", "z"))
+    spec = replace(load_spec("talos"), base_axes=("-x", "z"))
     turn = np.diag([-1.0, -1.0, 1.0])
     np.testing.assert_array_equal(spec.base_rotation, turn)
-    assert human.in_base(ROBOTS["talos"].base_rotation) is human
+    assert human.in_base(load_spec("talos").base_rotation) is human
     based = human.in_base(spec.base_rotation)
     for key, value in human.directions.items():
         np.testing.assert_allclose(based.directions[key], value * [-1, -1, 1], atol=1e-15)

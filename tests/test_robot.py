@@ -5,13 +5,19 @@ import pinocchio as pin
 import pytest
 
 from splinemotion.errors import UserError
-from splinemotion.robot import ROBOTS, load_robot, looser_than_urdf, robots_directory
+from splinemotion.robot import (
+    BUILT_IN_ROBOTS,
+    load_robot,
+    load_spec,
+    looser_than_urdf,
+    robots_directory,
+)
 
 
-@pytest.mark.parametrize("name", sorted(ROBOTS))
+@pytest.mark.parametrize("name", BUILT_IN_ROBOTS)
 def test_default_upper_body(name):
     robot = load_robot(name)
-    spec = ROBOTS[name]
+    spec = load_spec(name)
     assert sorted(robot.joint_names) == sorted(spec.upper_body)
     assert robot.model.nv == robot.n_joints == len(spec.upper_body)
     # reduced model dofs are in joint_names order
@@ -74,7 +80,7 @@ def test_talos_shoulder_limits_keep_its_meshes_apart():
 def test_locked_joints_hold_the_half_sitting_posture():
     robot = load_robot("talos")
     model = robot.full_model
-    pin.loadReferenceConfigurations(model, str(robots_directory() / ROBOTS["talos"].srdf))
+    pin.loadReferenceConfigurations(model, str(robots_directory() / load_spec("talos").srdf))
     half = model.referenceConfigurations["half_sitting"]
     knee = robot.locked_joint_names.index("leg_left_4_joint")
     assert robot.locked_joint_values[knee] == pytest.approx(half[model.joints[

@@ -29,7 +29,7 @@ from splinemotion import __version__
 from splinemotion.config import MotionSource, RunConfig, load_config
 from splinemotion.errors import UserError
 from splinemotion.output import atomic_file, atomic_write_json, check_target, remove_stale
-from splinemotion.robot import load_spec
+from splinemotion.robot import BUILT_IN_ROBOTS, load_spec
 
 #: Columns of summary.csv, in order.
 COLUMNS = ("clip", "robot", "status", "exit", "motion_s", "compute_s", "worst_angle_excess",
@@ -151,7 +151,8 @@ def cost(clip: Clip) -> float:
 
 def fingerprint(settings: str, clip_digest: str, clip: Clip, robot: str, meshes: bool) -> str:
     """What makes a task's output what it is: the config's settings (``settings_digest`` of
-    it), the clip's bytes (``file_digest``), robot, excerpt, the mesh check, the version."""
+    it), the clip's bytes (``file_digest``), the robot (``robot_digest``), excerpt, the mesh
+    check, the version."""
     task = json.dumps([settings, clip_digest, robot, clip.start, clip.duration, meshes,
                        __version__])
     return hashlib.sha256(task.encode()).hexdigest()
@@ -164,6 +165,16 @@ def settings_digest(config: RunConfig) -> str:
                 "collision": str(config.collision)}
     return hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()
                           ).hexdigest()
+
+
+def robot_digest(robot: str) -> str:
+    """A bundled robot's name (its files come with the package version), or for a spec file
+    a digest of the spec, its URDF and SRDF: editing any of them redoes its tasks."""
+    if robot in BUILT_IN_ROBOTS:
+        return robot
+    spec = load_spec(robot)
+    files = (robot, spec.urdf, *(() if spec.srdf is None else (spec.srdf,)))
+    return hashlib.sha256("".join(file_digest(str(f)) for f in files).encode()).hexdigest()
 
 
 def file_digest(path: str) -> str:
@@ -269,12 +280,15 @@ class BatchSettings:
 
 def tasks_of(config: RunConfig, clips: Sequence[Clip], output: Path,
              settings: BatchSettings) -> list[Task]:
-    out, digest = [], settings_digest(config)
+    out, digest, robots = [], settings_digest(config), {}
     for clip in clips:
         clip_digest = file_digest(clip.path)  # (each clip read once, whatever the robots)
         for robot in settings.robots or (clip.robot or config.robot,):
-            out.append(Task(clip, robot, str(output / load_spec(robot).name / clip.name),
-                            fingerprint(digest, clip_digest, clip, robot, settings.meshes)))
+            if robot not in robots:  # (each robot's files read once)
+                robots[robot] = (load_spec(robot).name, robot_digest(robot))
+            name, robot_id = robots[robot]
+            out.append(Task(clip, robot, str(output / name / clip.name),
+                            fingerprint(digest, clip_digest, clip, robot_id, settings.meshes)))
     return out
 
 

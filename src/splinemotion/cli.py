@@ -237,18 +237,16 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from splinemotion.export import DEFAULT_NAMES, sample, write
 
-    if args.output == "-":
-        result = Result.load(args.result)
-        with about(args.result):
-            write(sample(result, args.rate), args.format, sys.stdout)
-        return 0
-    output = Path(args.output) if args.output else Path(args.result).with_name(
-        DEFAULT_NAMES[args.format])
+    output = None if args.output == "-" else Path(args.output or Path(args.result).with_name(
+        DEFAULT_NAMES[args.format]))
     with Transaction() as out:
-        staged = out.file(output)
+        staged = None if output is None else out.file(output)  # (checked before any work)
         result = Result.load(args.result)
         with about(args.result):
             samples = sample(result, args.rate)
+        if staged is None:
+            write(samples, args.format, sys.stdout)
+            return 0
         with open(staged, "w") as handle:
             write(samples, args.format, handle)
     print(f"{output}: {len(samples.time)} samples at {args.rate:g} Hz of "

@@ -623,9 +623,10 @@ class CollisionLimit:
 
     def online_excess(self, window: np.ndarray, inside: bool = True) -> float:
         """Largest clearance deficit (m, <= 0: ok) over the whole completed segment (and the
-        stopping continuation, with ``look_ahead``), for all t: ``Evaluator.segment_floor``
-        (an uncertified floor counts as a deficit). Before the first segment: at its first
-        knot and over the continuation."""
+        stopping continuation, with ``look_ahead``), for all t on revolute chains:
+        ``Evaluator.segment_floor`` (an uncertified floor is negative, a deficit); with a
+        prismatic joint at points 1/128 of a period apart. Before the first segment: at its
+        first knot and over the continuation."""
         candidates, clear = self._broad_phase(window)
         if not len(candidates):
             return -self.broad_phase

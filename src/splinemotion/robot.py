@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from splinemotion.errors import UserError
+from splinemotion.yaml_file import read_yaml
 
 
 @dataclass(frozen=True)
@@ -168,7 +169,7 @@ def load_spec(source: str | Path) -> RobotSpec:
         base_axes: {forward: -x, up: z}   # default x, z
     """
     if str(source) in BUILT_IN_ROBOTS:
-        return ROBOTS[str(source)]
+        return _bundled(str(source))
     path = Path(source)
     if path.suffix not in (".yaml", ".yml"):
         raise UserError(f"unknown robot {str(source)!r}; allowed: "
@@ -178,8 +179,6 @@ def load_spec(source: str | Path) -> RobotSpec:
 
 @cache
 def _spec_file(path: str) -> RobotSpec:
-    from splinemotion.yaml_file import read_yaml
-
     spec = spec_from_dict(read_yaml(path, "robot spec"), path, Path(path).parent, path)
     if spec.name in BUILT_IN_ROBOTS:
         raise UserError(f"{path}: name {spec.name!r} is a bundled robot's; give yours another")
@@ -197,10 +196,6 @@ def mirror_upper_triangle(matrices: np.ndarray) -> np.ndarray:
 @cache
 def _lower_indices(size: int) -> tuple[np.ndarray, np.ndarray]:
     return np.tril_indices(size, -1)
-
-
-def _arm_joints(prefix: str, count: int, suffix: str = "_joint") -> tuple[str, ...]:
-    return tuple(f"{prefix}{i}{suffix}" for i in range(1, count + 1))
 
 
 LIMIT_FIELDS = ("lower", "upper", "velocity", "effort", "armature")
@@ -224,15 +219,10 @@ def robot_spec_path(name: str) -> Path:
     return Path(str(resources.files("splinemotion") / "data" / "robots" / f"{name}.yaml"))
 
 
+@cache
 def _bundled(name: str) -> RobotSpec:
-    from splinemotion.yaml_file import read_yaml
-
     path = robot_spec_path(name)
     return spec_from_dict(read_yaml(path, "robot spec"), str(path), path.parent, name)
-
-
-#: The bundled robots' specs (``data/robots/<name>.yaml``).
-ROBOTS: dict[str, RobotSpec] = {name: _bundled(name) for name in BUILT_IN_ROBOTS}
 
 
 @dataclass

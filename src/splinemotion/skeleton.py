@@ -151,13 +151,19 @@ def pick(motion: bvh.Motion) -> SkeletonMap:
     fits, failures = [], []
     for order, name in enumerate(BUILT_IN):
         skeleton = built_in(name)
-        found, missing, first = skeleton.find(motion)
+        try:  # (a pattern matching several joints rules this map out, not the others)
+            found, missing, first = skeleton.find(motion)
+        except UserError as exc:
+            failures.append(((len(POINTS), 0, order), str(exc)))
+            continue
+        if missing:
+            failures.append(((len(missing), -first, order),
+                             skeleton.missing_message(motion, found, missing)))
+            continue
         try:
-            if missing:
-                raise UserError(skeleton.missing_message(motion, found, missing))
             _check_chains(motion, found, skeleton)
         except UserError as exc:
-            failures.append(((len(missing), -first, order), str(exc)))
+            failures.append(((0, -first, order), str(exc)))
             continue
         fits.append(((-first, order), skeleton))
     if fits:
