@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from splinemotion.animate import default_name
 from splinemotion.bvh import bundled_clip
 from splinemotion.result import Result
 from splinemotion.robot import load_robot
@@ -164,7 +165,7 @@ def test_nan_frame_is_reported_with_its_line(tmp_path):
     assert f"nan.bvh:{motion_line + 11}: frame 7 has nan in channel 5 (Hips)" in out.stderr
 
 
-def test_readme_demo_writes_figures_and_gif_and_passes_the_mesh_check(tmp_path):
+def test_readme_demo_writes_figures_and_animation_and_passes_the_mesh_check(tmp_path):
     """The README's demo command, with its output folder moved to a temporary one."""
     root = Path(__file__).resolve().parents[1]
     readme = (root / "README.md").read_text()
@@ -179,7 +180,7 @@ def test_readme_demo_writes_figures_and_gif_and_passes_the_mesh_check(tmp_path):
     out = run("run", moved)
     assert out.returncode == 0, out.stdout + out.stderr
     folder = tmp_path / "out"
-    for name in ("trajectory.npz", "report.json", "animation.gif", "figures/angle.png",
+    for name in ("trajectory.npz", "report.json", default_name(), "figures/angle.png",
                  "figures/velocity.png", "figures/torque.png", "figures/summary.png"):
         assert (folder / name).stat().st_size > 0, name
     check = run("verify", folder / "trajectory.npz", "--meshes")

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from splinemotion.animate import default_name
 from splinemotion.config import load_config
 from splinemotion.errors import UserError
 from splinemotion.result import Result
@@ -96,7 +97,7 @@ def test_run_writes_result_and_report(tmp_path):
     assert limits["checked"] == ["angle", "velocity", "torque"]
     assert list(limits["not_checked"]) == ["collision"]
     assert (tmp_path / "out" / "figures" / "summary.png").exists()
-    assert (tmp_path / "out" / "animation.gif").exists()
+    assert (tmp_path / "out" / default_name()).exists()
     result = Result.load(tmp_path / "out" / "trajectory.npz")
     assert set(report["hand_error_m"]) == set(result.hand_frames) and result.hand_frames
     assert all(0 < e["rms"] <= e["max"] < 0.5 for e in report["hand_error_m"].values())

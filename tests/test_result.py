@@ -74,3 +74,26 @@ def test_bad_files_are_user_errors(tmp_path):
     good.save(tmp_path / "shape.npz")
     with pytest.raises(UserError, match=r"torque_limit has shape \(3,\), expected \(18,\)"):
         Result.load(tmp_path / "shape.npz")
+
+
+def test_the_performer_skeleton_round_trips_and_must_form_a_tree(tmp_path):
+    original = make_result()
+    rng = np.random.default_rng(1)
+    original.performer_points = rng.normal(size=(40, 4, 3))
+    original.performer_parents = np.array([-1, 0, 1, 1])
+    original.save(tmp_path / "t.npz")
+    back = Result.load(tmp_path / "t.npz")
+    assert np.array_equal(back.performer_points, original.performer_points)
+    assert np.array_equal(back.performer_parents, original.performer_parents)
+    arrays = dict(np.load(tmp_path / "t.npz"))
+    for change, message in (
+            (dict(performer_parents=np.array([-1, 0, 2, 1])), "index of another joint"),
+            (dict(performer_parents=np.array([-1, 0, 1, 4])), "index of another joint"),
+            (dict(performer_parents=np.array([-1.0, 0, 1, 1])), "list of joint indices"),
+            (dict(performer_points=np.zeros((39, 4, 3))), r"expected \(40, 4, 3\)"),
+            (dict(performer_points=np.full((40, 4, 3), np.nan)), "non-finite"),
+            (dict(performer_parents=None), "come together")):
+        broken = {k: v for k, v in (arrays | change).items() if v is not None}
+        np.savez(tmp_path / "bad.npz", **broken)
+        with pytest.raises(UserError, match=message):
+            Result.load(tmp_path / "bad.npz")

@@ -140,3 +140,39 @@ def test_features_in_a_base_facing_minus_x():
     np.testing.assert_allclose(up_forward @ [1, 0, 0], [0, 1, 0])
     np.testing.assert_allclose(up_forward @ [0, 0, 1], [1, 0, 0])
     assert np.linalg.det(up_forward) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("name", ROBOT_NAMES)
+def test_the_performer_skeleton_is_the_bvh_scaled_to_the_robot_arms(name):
+    """Bones keep the BVH's rest lengths times one scale (the robot's arms, by Pinocchio's
+    frames, over the performer's, by the BVH offsets); the first shoulder midpoint sits on
+    the robot's; the performer stands up and faces the robot's forward."""
+    r, motion = robot(name), excerpt_motion(name)
+    clip = load_clip(None, 0.0, 2.0)
+    points, parents = motion.performer_points, motion.performer_parents
+    assert points.shape == (len(motion.times), len(clip.joint_names), 3)
+    np.testing.assert_array_equal(parents, clip.parents)
+    pin.framesForwardKinematics(r.model, r.data, np.zeros(r.n_joints))
+    robot_arm, human_arm = [], []
+    for arm in r.spec.arms:
+        s, e, w = (r.data.oMf[r.frame_id(f)].translation for f in (arm.shoulder, arm.elbow,
+                                                                    arm.wrist))
+        robot_arm.append(np.linalg.norm(e - s) + np.linalg.norm(w - e))
+        side = "Left" if arm.side == "left" else "Right"
+        human_arm.append(sum(np.linalg.norm(clip.offsets[clip.index(f"{side}{b}")])
+                             for b in ("ForeArm", "Hand")))
+    scale = np.mean(np.array(robot_arm) / np.array(human_arm))
+    child = np.flatnonzero(parents >= 0)
+    bones = np.linalg.norm(points[:, child] - points[:, parents[child]], axis=2)
+    np.testing.assert_allclose(bones, np.broadcast_to(
+        scale * np.linalg.norm(clip.offsets[child], axis=1), bones.shape), rtol=1e-9,
+        atol=1e-12)
+    pin.framesForwardKinematics(r.model, r.data, motion.angles[0])
+    robot_mid = np.mean([r.data.oMf[r.frame_id(a.shoulder)].translation
+                         for a in r.spec.arms], axis=0)
+    performer_mid = 0.5 * (points[0, clip.index("LeftArm")] + points[0, clip.index("RightArm")])
+    np.testing.assert_allclose(performer_mid, robot_mid, atol=1e-9)
+    up = points[0, clip.index("Head")] - points[0, clip.index("Hips")]
+    left = points[0, clip.index("LeftArm")] - points[0, clip.index("RightArm")]
+    assert np.degrees(np.arccos(up[2] / np.linalg.norm(up))) < 25.0
+    assert np.degrees(np.arccos(left[1] / np.linalg.norm(left))) < 30.0

@@ -13,7 +13,7 @@ def short_result():
     motion = excerpt_motion("talos")
     stream, _ = stream_motion(robot("talos"), motion.times, motion.angles,
                               StreamSettings(limiter="paper"))
-    return Result.from_robot(robot("talos"), stream.spline, motion.times, motion.angles)
+    return Result.of_motion(robot("talos"), stream.spline, motion)  # (with the performer)
 
 
 def test_visual_meshes_follow_the_forward_kinematics():

@@ -1,13 +1,18 @@
-"""A headless 3D view for reports and CI artefacts: the robot executing a result (blue) beside
-the same robot posed with the retargeted human motion it tracks (red), as an animated GIF.
+"""A headless 3D view for reports and CI artefacts: the performer's own BVH skeleton (scaled
+to the robot's arms, as the retargeting saw it) beside the robot executing the result, drawn
+with its URDF's visual meshes (shaded, ``splinemotion.meshes``), the links of joints at a limit
+in orange, and a caption with the time and the largest angle, velocity and torque ratios.
 
-The robot is drawn as its kinematic skeleton (joint origins, parent to child, out to the hand
-frames) from Pinocchio's forward kinematics; the GIF is written by matplotlib's Pillow writer
-through a temporary file and a rename.
+Frames are drawn by matplotlib (Poly3DCollection) at ``WIDTH`` x ``HEIGHT`` pixels and written
+as MP4 when an ffmpeg is found (on the PATH, or the ``imageio-ffmpeg`` package of the
+``video`` extra), else as GIF; the format follows the output's suffix. The file is written
+under a temporary name and renamed.
 """
 
 from __future__ import annotations
 
+import shutil
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -15,77 +20,202 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
-from matplotlib.animation import FuncAnimation, PillowWriter  # noqa: E402
+from matplotlib.animation import FFMpegWriter  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
+from PIL import Image  # noqa: E402
 
-from splinemotion import bspline  # noqa: E402
+from splinemotion.errors import UserError  # noqa: E402
+from splinemotion.meshes import BodyMesh, body_mesh  # noqa: E402
 from splinemotion.output import atomic_file  # noqa: E402
-from splinemotion.result import Result  # noqa: E402
+from splinemotion.result import Result, performer_bones  # noqa: E402
 from splinemotion.robot import Robot  # noqa: E402
-from splinemotion.verify import robot_of  # noqa: E402
+from splinemotion.verify import robot_of, torques  # noqa: E402
+
+WIDTH, HEIGHT, DPI = 1080, 540, 90  # pixels of a frame
+FORMATS = ("mp4", "gif")
+AT_LIMIT = 0.98  # a joint's ratio (below) from which its link is drawn in orange
+ROBOT_COLOUR = np.array([0.62, 0.68, 0.78])
+LIMIT_COLOUR = np.array([0.95, 0.45, 0.1])
+PERFORMER_COLOUR = "#b03a2e"
+LIGHT = np.array([0.5, 0.35, 0.8]) / np.linalg.norm([0.5, 0.35, 0.8])  # base frame
+VIEW = dict(elev=12.0, azim=30.0)  # degrees: in front of the robot, from its left
 
 
-def skeleton(robot: Robot, q: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]]]:
-    """Points (P, 3) in the base frame -- the base, every joint origin, then each arm's hand
-    frame -- and the (parent, child) segments between them."""
-    model, data = robot.model, robot.data
-    pin.framesForwardKinematics(model, data, q)
-    points = [np.zeros(3)] + [data.oMi[i].translation.copy() for i in range(1, model.njoints)]
-    segments = [(model.parents[i], i) for i in range(1, model.njoints)]
-    for arm in robot.spec.arms:
-        frame = model.frames[model.getFrameId(arm.hand)]
-        points.append(data.oMf[model.getFrameId(arm.hand)].translation.copy())
-        segments.append((frame.parentJoint, len(points) - 1))
-    return np.array(points), segments
+def ffmpeg() -> str | None:
+    """An ffmpeg executable: the PATH's, else the one of ``imageio-ffmpeg``; None if none."""
+    found = shutil.which("ffmpeg")
+    if found:
+        return found
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return None
+    return imageio_ffmpeg.get_ffmpeg_exe()
+
+
+def default_name() -> str:
+    """``animation.mp4`` when ffmpeg is found, else ``animation.gif``."""
+    return "animation.mp4" if ffmpeg() else "animation.gif"
+
+
+def animation_format(path: Path) -> str:
+    """``mp4`` or ``gif`` from the suffix of ``path``; a :class:`UserError` for another
+    suffix, or for MP4 without an ffmpeg."""
+    form = path.suffix.lower().lstrip(".")
+    if form not in FORMATS:
+        raise UserError(f"{path}: an animation is .mp4 or .gif, not {path.suffix or 'nothing'}")
+    if form == "mp4" and ffmpeg() is None:
+        raise UserError(f"{path}: MP4 needs ffmpeg (on the PATH, or pip install "
+                        "'splinemotion[video]'); write a .gif instead")
+    return form
+
+
+@dataclass(frozen=True)
+class LimitRatios:
+    """Per sample (N,) and joint (J): how close the curve is to each limit, 1 = at it."""
+
+    angle: np.ndarray  # (N, J) |q - middle| / half the range
+    velocity: np.ndarray  # (N, J) |dq/dt| / velocity limit
+    torque: np.ndarray  # (N, J) |tau| / torque limit (eq. 6, pinocchio.rnea)
+
+    @classmethod
+    def of(cls, result: Result, robot: Robot, times: np.ndarray) -> LimitRatios:
+        q, v, a = (result.spline.evaluate(times, d) for d in range(3))
+        middle = 0.5 * (result.position_upper + result.position_lower)
+        half = np.maximum(0.5 * (result.position_upper - result.position_lower), 1e-12)
+        return cls(np.abs(q - middle) / half, np.abs(v) / result.velocity_limit,
+                   np.abs(torques(robot.model, q, v, a)) / result.torque_limit)
+
+    def caption(self, n: int, names: list[str]) -> str:
+        parts = []
+        for label, ratio in (("angle", self.angle), ("velocity", self.velocity),
+                             ("torque", self.torque)):
+            j = int(ratio[n].argmax())
+            parts.append(f"{label} {ratio[n, j]:.2f} ({names[j]})")
+        return "largest ratio to its limit: " + ",  ".join(parts)
+
+    def at_limit(self, n: int) -> np.ndarray:
+        """(J,) True where any ratio reaches ``AT_LIMIT``."""
+        return np.maximum.reduce([self.angle[n], self.velocity[n], self.torque[n]]) >= AT_LIMIT
+
+
+def _eye() -> np.ndarray:
+    """Unit vector (3,) from the scene towards the (orthographic) camera of ``VIEW``."""
+    elev, azim = np.radians(VIEW["elev"]), np.radians(VIEW["azim"])
+    return np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
+
+
+def _shading(triangles: np.ndarray) -> np.ndarray:
+    """Lambert factor (F,) of each triangle (F, 3, 3) under ``LIGHT``, the normal turned to
+    the camera (mesh files do not all wind their triangles the same way)."""
+    normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True) + 1e-15
+    normal *= np.sign(normal @ _eye())[:, None]
+    return 0.35 + 0.65 * np.clip(normal @ LIGHT, 0.0, 1.0)
+
+
+def _frame_box(mesh: BodyMesh, robot: Robot, q: np.ndarray, performer: np.ndarray | None
+               ) -> tuple[np.ndarray, float]:
+    """Centre (3,) and half-width of one cube holding the robot at ``q`` (K, J) and the
+    performer's points (N, B, 3)."""
+    corners = [mesh.posed(robot, qk).reshape(-1, 3) for qk in q]
+    if performer is not None:
+        corners.append(performer.reshape(-1, 3))
+    everything = np.concatenate(corners)
+    low, high = everything.min(axis=0), everything.max(axis=0)
+    return 0.5 * (low + high), 0.5 * float((high - low).max()) + 0.02
+
+
+def _panel(figure, column: int, title: str, centre: np.ndarray, reach: float):
+    ax = figure.add_subplot(1, 2, column, projection="3d")
+    ax.set_title(title, fontsize=11)
+    for set_limits, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+        set_limits(c - reach, c + reach)
+    ax.set_box_aspect((1, 1, 1), zoom=1.6)
+    ax.view_init(**VIEW)
+    ax.set_proj_type("ortho")
+    ax.set_axis_off()
+    return ax
 
 
 def animate(result: Result, path: str | Path, fps: float = 15.0, max_seconds: float | None = 20.0
             ) -> Path:
-    """Write the GIF of ``result`` (at most ``max_seconds`` of motion) and return its path."""
+    """Write the animation of ``result`` (at most ``max_seconds`` of motion) to ``path``
+    (``.mp4`` or ``.gif``) and return the path."""
+    path = Path(path)
+    encoder = ffmpeg() if animation_format(path) == "mp4" else None
     robot = robot_of(result)
     spline = result.spline
     end = spline.end_time if max_seconds is None else min(spline.end_time,
                                                           spline.start_time + max_seconds)
     times = np.arange(spline.start_time, end + 1e-9, 1.0 / fps)
     generated = spline.evaluate(times)
-    reference = bspline.resample(result.reference_time, result.reference_angles, times)
-    poses = [[skeleton(robot, q)[0] for q in curve] for curve in (reference, generated)]
-    segments = skeleton(robot, generated[0])[1]
-    everything = np.concatenate([np.concatenate(p) for p in poses])
-    centre = 0.5 * (everything.min(axis=0) + everything.max(axis=0))
-    reach = 0.5 * (everything.max(axis=0) - everything.min(axis=0)).max() + 0.05
+    ratios = LimitRatios.of(result, robot, times)
+    mesh = body_mesh(robot)
+    column_of_joint = np.array([-1] + [joint.idx_v for joint in robot.model.joints[1:]])
+    face_columns = column_of_joint[mesh.face_joints]
+    performer = None
+    if result.performer_points is not None:
+        frames = np.searchsorted(result.reference_time, times).clip(
+            0, len(result.reference_time) - 1)
+        performer = result.performer_points[frames]
+    centre, reach = _frame_box(mesh, robot, generated[:: max(1, len(times) // 8)], performer)
 
-    figure = plt.figure(figsize=(8, 4.4))
-    lines = []
-    for column, (title, color) in enumerate((("retargeted human motion", "red"),
-                                             ("robot executing the result", "blue"))):
-        ax = figure.add_subplot(1, 2, column + 1, projection="3d")
-        ax.set_title(title, fontsize=10)
-        for set_limits, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
-            set_limits(c - reach, c + reach)
-        ax.set_box_aspect((1, 1, 1))
-        ax.view_init(elev=12, azim=35)
-        ax.set_xticklabels([])
-        ax.set_yticklabels([])
-        ax.set_zticklabels([])
-        lines.append([ax.plot([], [], [], color=color, lw=3, marker="o", ms=3)[0]
-                      for _ in segments])
-    caption = figure.suptitle("")
+    figure = plt.figure(figsize=(WIDTH / DPI, HEIGHT / DPI), dpi=DPI)
+    figure.subplots_adjust(0.0, 0.07, 1.0, 0.93, 0.0, 0.0)
+    left = _panel(figure, 1, "performer (scaled to the robot's arms)", centre, reach)
+    right = _panel(figure, 2, f"{Path(result.robot).stem} executing the result", centre, reach)
+    bones = Line3DCollection(np.zeros((0, 2, 3)), colors=PERFORMER_COLOUR, linewidths=3.0)
+    left.add_collection3d(bones, autolim=False)
+    if performer is None:
+        left.text2D(0.5, 0.5, "no performer skeleton in this file\n(written before it was "
+                    "recorded:\nre-run the retargeting)", ha="center", transform=left.transAxes)
+    body = Poly3DCollection(np.zeros((0, 3, 3)), edgecolors="none", linewidths=0.0,
+                            antialiased=False)  # (no light seams between triangles)
+    right.add_collection3d(body, autolim=False)
+    time_label = figure.text(0.01, 0.96, "", fontsize=11, family="monospace")
+    caption = figure.text(0.5, 0.02, "", ha="center", fontsize=10)
 
     def draw(n: int):
-        for pose, column in zip(poses, lines):
-            for (a, b), line in zip(segments, column):
-                ends = pose[n][[a, b]]
-                line.set_data(ends[:, 0], ends[:, 1])
-                line.set_3d_properties(ends[:, 2])
-        caption.set_text(f"{result.robot}  t = {times[n]:.2f} s")
-        return [line for column in lines for line in column]
+        triangles = mesh.posed(robot, generated[n])
+        at_limit = np.append(ratios.at_limit(n), False)[face_columns]
+        colour = np.where(at_limit[:, None], LIMIT_COLOUR, ROBOT_COLOUR)
+        body.set_verts(triangles)
+        body.set_facecolor(np.clip(colour * _shading(triangles)[:, None], 0.0, 1.0))
+        if performer is not None:
+            bones.set_segments(performer_bones(performer[n], result.performer_parents))
+        time_label.set_text(f"t = {times[n]:6.2f} s")
+        caption.set_text(ratios.caption(n, result.joint_names))
 
-    movie = FuncAnimation(figure, draw, frames=len(times), blit=False)
-    path = Path(path)
     try:
         with atomic_file(path) as tmp:
-            movie.save(tmp, writer=PillowWriter(fps=fps), dpi=80)
+            if encoder is None:
+                _write_gif(figure, draw, len(times), fps, tmp)
+            else:
+                _write_mp4(figure, draw, len(times), fps, tmp, encoder)
     finally:
         plt.close(figure)
     return path
+
+
+def _write_mp4(figure, draw, frames: int, fps: float, path: Path, encoder: str) -> None:
+    """H.264 through ffmpeg's pipe, one rendering per frame."""
+    with matplotlib.rc_context({"animation.ffmpeg_path": encoder}):
+        writer = FFMpegWriter(fps=fps, codec="h264", extra_args=["-pix_fmt", "yuv420p"])
+        with writer.saving(figure, str(path), DPI):
+            for n in range(frames):
+                draw(n)
+                writer.grab_frame()
+
+
+def _write_gif(figure, draw, frames: int, fps: float, path: Path) -> None:
+    """Each frame rendered once and reduced to a 256-colour palette at once (a byte per
+    pixel kept, not four), then written by Pillow, looping."""
+    images = []
+    for n in range(frames):
+        draw(n)
+        figure.canvas.draw()
+        rgb = Image.fromarray(np.asarray(figure.canvas.buffer_rgba())[..., :3])
+        images.append(rgb.quantize(256, method=Image.Quantize.FASTOCTREE))
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:],
+                   duration=round(1000.0 / fps), loop=0)

@@ -255,9 +255,10 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_animate(args: argparse.Namespace) -> int:
-    from splinemotion.animate import animate
+    from splinemotion.animate import animate, animation_format, default_name
 
-    output = Path(args.output) if args.output else Path(args.result).with_name("animation.gif")
+    output = Path(args.output) if args.output else Path(args.result).with_name(default_name())
+    animation_format(output)  # (before anything is written)
     with Transaction() as out:
         staged = out.file(output)
         result = Result.load(args.result)
@@ -412,10 +413,12 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--format", nargs="+", default=["png"], choices=["png", "pdf", "svg"])
     sub.set_defaults(run=cmd_plot)
 
-    sub = commands.add_parser("animate", help="animated GIF of a trajectory.npz: the robot "
-                              "executing it beside the retargeted motion it tracks")
+    sub = commands.add_parser("animate", help="MP4 (when ffmpeg is found) or GIF of a "
+                              "trajectory.npz: the performer's skeleton beside the robot's "
+                              "meshes executing it, joints at a limit in orange")
     sub.add_argument("result", help="trajectory.npz")
-    sub.add_argument("-o", "--output", help="GIF file (default: animation.gif beside it)")
+    sub.add_argument("-o", "--output", help=".mp4 or .gif file (default: animation.mp4 beside "
+                     "it, animation.gif when no ffmpeg is found)")
     sub.add_argument("--fps", type=option(Range(0.0, 120.0, unit="frames/s")), default=15.0)
     sub.add_argument("--max-seconds", type=option(Range(0.0, 3600.0, unit="s")), default=20.0,
                      help="at most this much of the motion (default 20 s)")

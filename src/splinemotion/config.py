@@ -29,7 +29,7 @@ the config file's folder. The layout::
     hierarchy: {levels: 0, ...}       # HierarchySettings: refinement of the optimization
     output: out/run                   # folder for trajectory.npz, report.json, figures/
     plots: true
-    animation: true                   # animation.gif (robot beside the retargeted motion)
+    animation: true                   # animation.mp4 (.gif without ffmpeg): performer, robot
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ class RunConfig:
     hierarchy: HierarchySettings = field(default_factory=HierarchySettings)
     stream: StreamSettings = field(default_factory=StreamSettings)
     plots: bool = True  # figures/ beside the result (angle, velocity, torque, summary)
-    animation: bool = True  # animation.gif: the robot beside the retargeted motion
+    animation: bool = True  # animation.mp4 (.gif without ffmpeg): performer beside robot
 
 
 def _check_type(where: str, value, annotation):

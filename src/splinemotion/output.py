@@ -35,7 +35,7 @@ from splinemotion.errors import UserError
 TEMP_NAME_EXTRA = 24
 #: What a run folder may hold for :class:`Transaction` to replace it as a whole.
 RUN_ENTRIES = frozenset({"trajectory.npz", "report.json", "figures", "animation.gif",
-                         "stream_report.json"})
+                         "animation.mp4", "stream_report.json"})
 
 
 def _umask() -> int:

@@ -25,6 +25,10 @@ reference_arm_directions  (N, 6, 3) the performer's arm-segment unit vectors in 
                                     frame (``retarget.ARM_SEGMENTS`` order), when known
 reference_hand_positions  (N, H, 3) Pos(n) in the base frame (m), when used
 hand_frames               (H,)      robot frames those positions are for, when used
+performer_points          (N, B, 3) every joint of the performer's BVH skeleton in the base
+                                    frame (m), scaled to the robot's arms, its first
+                                    shoulder midpoint on the robot's: for the 3D views
+performer_parents         (B,)      parent of each of those joints (-1: the root)
 collision_model           ()        JSON of the check points, capsules and pairs the run
                                     enforced (see ``collision.CollisionModel``), when used
 limits_allow_looser       ()        True when the run was told to use limits looser than the
@@ -110,6 +114,31 @@ def check_names(path: str | Path, data: dict[str, np.ndarray], keys: Iterable[st
                             f"{value.shape}")
 
 
+def check_performer(path: str | Path, points: np.ndarray | None, parents: np.ndarray | None,
+                    frames: int) -> None:
+    """``points`` (frames, B, 3) and ``parents`` (B,) come together and form a tree: each
+    parent is -1 or another joint's index."""
+    if points is None and parents is None:
+        return
+    if points is None or parents is None:
+        raise UserError(f"{path}: performer_points and performer_parents come together")
+    if parents.ndim != 1 or parents.dtype.kind not in "iu":
+        raise UserError(f"{path}: performer_parents must be a list of joint indices")
+    if points.shape != (frames, len(parents), 3):
+        raise UserError(f"{path}: performer_points has shape {points.shape}, expected "
+                        f"({frames}, {len(parents)}, 3)")
+    own = np.arange(len(parents))
+    if np.any((parents < -1) | (parents >= len(parents)) | (parents == own)):
+        raise UserError(f"{path}: performer_parents must hold -1 or the index of another "
+                        "joint")
+
+
+def performer_bones(points: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """The bones (B', 2, 3) from each joint's parent to it, at one frame's points (B, 3)."""
+    child = np.flatnonzero(parents >= 0)
+    return np.stack([points[parents[child]], points[child]], axis=1)
+
+
 REQUIRED = ("robot", "joint_names", "locked_joint_names", "locked_joint_values", "knot_period",
             "start_time", "control_points", "position_lower", "position_upper",
             "velocity_limit", "torque_limit", "armature", "reference_time", "reference_angles")
@@ -137,6 +166,8 @@ class Result:
     reference_mode: str = "raw"
     reference_arm_directions: np.ndarray | None = None
     allow_looser: bool = False
+    performer_points: np.ndarray | None = None
+    performer_parents: np.ndarray | None = None
 
     @classmethod
     def from_robot(cls, robot: Robot, spline: Spline, reference_time: np.ndarray,
@@ -144,13 +175,16 @@ class Result:
                    reference_hand_positions: np.ndarray | None = None,
                    collision_model: CollisionModel | None = None,
                    reference_mode: str = "raw",
-                   reference_arm_directions: np.ndarray | None = None) -> Result:
+                   reference_arm_directions: np.ndarray | None = None,
+                   performer_points: np.ndarray | None = None,
+                   performer_parents: np.ndarray | None = None) -> Result:
         return cls(robot.spec.source, list(robot.joint_names), list(robot.locked_joint_names),
                    robot.locked_joint_values, spline, robot.position_lower,
                    robot.position_upper, robot.velocity_limit, robot.torque_limit,
                    robot.armature, reference_time, reference_angles,
                    reference_hand_positions, hand_frames, collision_model, reference_mode,
-                   reference_arm_directions, robot.allow_looser)
+                   reference_arm_directions, robot.allow_looser, performer_points,
+                   performer_parents)
 
     @classmethod
     def of_motion(cls, robot: Robot, spline: Spline, motion,
@@ -158,7 +192,8 @@ class Result:
         """The result of ``spline`` tracking a ``retarget.RetargetedMotion``."""
         return cls.from_robot(robot, spline, motion.times, motion.angles, motion.hand_frames,
                               motion.hand_positions, collision_model, motion.mode,
-                              motion.arm_directions)
+                              motion.arm_directions, motion.performer_points,
+                              motion.performer_parents)
 
     def save(self, path: str | Path) -> None:
         arrays = dict(robot=self.robot, joint_names=np.array(self.joint_names),
@@ -179,6 +214,9 @@ class Result:
             arrays["hand_frames"] = np.array(self.hand_frames)
         if self.collision_model is not None:
             arrays["collision_model"] = json.dumps(self.collision_model.to_dict())
+        if self.performer_points is not None:
+            arrays["performer_points"] = self.performer_points
+            arrays["performer_parents"] = self.performer_parents
         atomic_savez(path, **arrays)
 
     def problems(self) -> list[str]:
@@ -198,6 +236,8 @@ class Result:
             shapes["reference_arm_directions"] = (max(n, 0), 6, 3)
         if self.reference_hand_positions is not None:
             shapes["reference_hand_positions"] = (max(n, 0), len(self.hand_frames or ()), 3)
+        if self.performer_points is not None:
+            shapes["performer_points"] = (max(n, 0), len(self.performer_parents), 3)
         arrays = {"control_points": cp, "knot_period": np.asarray(self.spline.knot_period),
                   "start_time": np.asarray(self.spline.start_time)}
         for key, shape in shapes.items():
@@ -237,7 +277,10 @@ class Result:
         check_numeric(path, d, ("control_points", "knot_period", "start_time", "position_lower",
                                 "position_upper", "velocity_limit", "torque_limit", "armature",
                                 "locked_joint_values", "reference_time", "reference_angles",
-                                "reference_hand_positions", "reference_arm_directions"))
+                                "reference_hand_positions", "reference_arm_directions",
+                                "performer_points", "performer_parents"))
+        check_performer(path, d.get("performer_points"), d.get("performer_parents"),
+                        len(d["reference_time"]))
         for key in ("knot_period", "start_time", "limits_allow_looser"):
             if key in d and d[key].ndim != 0:
                 raise UserError(f"{path}: {key} must be a single value, got shape "
@@ -268,7 +311,8 @@ class Result:
                          d["reference_angles"], hands,
                          None if hands is None else [str(n) for n in d["hand_frames"]],
                          collision, mode, d.get("reference_arm_directions"),
-                         bool(d.get("limits_allow_looser", False)))
+                         bool(d.get("limits_allow_looser", False)),
+                         d.get("performer_points"), d.get("performer_parents"))
         except (TypeError, ValueError) as exc:
             raise UserError(f"{path}: malformed field ({exc})") from None
         problems = result.problems()

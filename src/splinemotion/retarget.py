@@ -35,7 +35,7 @@ from splinemotion.dynamics import joint_axis
 from splinemotion.errors import UserError
 from splinemotion.feasible import FeasibleIk, FeasibleSettings, feasible_settings
 from splinemotion.output import atomic_savez
-from splinemotion.result import check_names, check_numeric, load_npz
+from splinemotion.result import check_names, check_numeric, check_performer, load_npz
 from splinemotion.robot import Robot, load_spec
 from splinemotion.skeleton import SkeletonMap, pick
 
@@ -56,6 +56,8 @@ class HumanFeatures:
     shoulder_to_wrist: dict[str, np.ndarray]  # side -> (N, 3), performer's length unit
     arm_length: dict[str, float]  # side -> upper arm + forearm at rest, same unit
     skeleton: SkeletonMap  # the map that read the BVH (its unit: metres_per_unit)
+    body: np.ndarray  # (N, B, 3) every BVH joint, from the first frame's shoulder midpoint
+    body_parents: np.ndarray  # (B,) parent joint of each, -1 for the root
 
     def in_base(self, rotation: np.ndarray) -> HumanFeatures:
         """The same features in a robot base frame whose axes are ``rotation`` (3, 3) @ the
@@ -67,7 +69,8 @@ class HumanFeatures:
                        directions={k: v @ rotation.T for k, v in self.directions.items()},
                        elbow_axes={k: v @ rotation.T for k, v in self.elbow_axes.items()},
                        shoulder_to_wrist={k: v @ rotation.T
-                                          for k, v in self.shoulder_to_wrist.items()})
+                                          for k, v in self.shoulder_to_wrist.items()},
+                       body=self.body @ rotation.T)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -111,8 +114,11 @@ def human_features(motion: bvh.Motion, skeleton: SkeletonMap | None = None) -> H
         shoulder_to_wrist[side] = in_hips(positions[:, chain[2]] - positions[:, chain[0]])
         arm_length[side] = float(np.linalg.norm(rest[chain[1]] - rest[chain[0]])
                                  + np.linalg.norm(rest[chain[2]] - rest[chain[1]]))
+    body = np.einsum("nji,nbj->nbi", hips, positions - positions[:, points["hips"], None])
+    body -= 0.5 * (body[0, points["left_shoulder"]] + body[0, points["right_shoulder"]])
     return HumanFeatures(motion.times, relative("chest"), relative("head"), directions,
-                         elbow_axes, shoulder_to_wrist, arm_length, skeleton)
+                         elbow_axes, shoulder_to_wrist, arm_length, skeleton, body,
+                         np.asarray(motion.parents, int))
 
 
 @dataclass
@@ -158,9 +164,14 @@ class RetargetedMotion:
     stats: dict = field(default_factory=dict)
     mode: str = "raw"  # "feasible" (within the limits) or "raw" (the paper's Theta(n))
     arm_directions: np.ndarray | None = None  # (N, 6, 3) performer's, ARM_SEGMENTS order
+    performer_points: np.ndarray | None = None  # (N, B, 3) m, base frame, see result.py
+    performer_parents: np.ndarray | None = None  # (B,)
 
     def save(self, path: str | Path) -> None:
         extra = {} if self.arm_directions is None else {"arm_directions": self.arm_directions}
+        if self.performer_points is not None:
+            extra.update(performer_points=self.performer_points,
+                         performer_parents=self.performer_parents)
         atomic_savez(path, robot=self.robot, joint_names=np.array(self.joint_names),
                      time=self.times, angles=self.angles,
                      hand_frames=np.array(self.hand_frames),
@@ -184,7 +195,8 @@ class RetargetedMotion:
         except UserError as exc:
             raise UserError(f"{path}: {exc}") from None
         check_names(path, data, ("joint_names", "hand_frames"))
-        check_numeric(path, data, ("time", "angles", "hand_positions", "arm_directions"))
+        check_numeric(path, data, ("time", "angles", "hand_positions", "arm_directions",
+                                   "performer_points", "performer_parents"))
         n, joints, hands = len(data["time"]), len(data["joint_names"]), len(data["hand_frames"])
         shapes = {"time": (n,), "angles": (n, joints), "hand_positions": (n, hands, 3)}
         if "arm_directions" in data:
@@ -196,10 +208,15 @@ class RetargetedMotion:
                 raise UserError(f"{path}: {key} holds a non-finite value")
         if n < 2 or np.any(np.diff(data["time"]) <= 0):
             raise UserError(f"{path}: time must hold at least 2 samples, increasing")
+        check_performer(path, data.get("performer_points"), data.get("performer_parents"), n)
+        if "performer_points" in data and not np.all(np.isfinite(data["performer_points"])):
+            raise UserError(f"{path}: performer_points holds a non-finite value")
         return cls(str(data["robot"]), [str(n) for n in data["joint_names"]], data["time"],
                    data["angles"], [str(n) for n in data["hand_frames"]],
                    data["hand_positions"], str(data["source"]), mode=mode,
-                   arm_directions=data.get("arm_directions"))
+                   arm_directions=data.get("arm_directions"),
+                   performer_points=data.get("performer_points"),
+                   performer_parents=data.get("performer_parents"))
 
 
 class _Ik:
@@ -423,7 +440,8 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
                      relaxed_rows=len(solver.relaxed))
     return RetargetedMotion(robot.spec.source, list(robot.joint_names), human.times, angles,
                             hand_frames, hand_positions, motion.path, stats, mode,
-                            _arm_directions(human))
+                            _arm_directions(human), _performer_points(ik, human, points),
+                            human.body_parents)
 
 
 def _frame_targets(ik: _Ik, human: HumanFeatures, i: int, previous: np.ndarray) -> dict:
@@ -443,6 +461,15 @@ def _frame_targets(ik: _Ik, human: HumanFeatures, i: int, previous: np.ndarray) 
 def _arm_directions(human: HumanFeatures) -> np.ndarray:
     """The performer's arm-segment unit vectors (N, 6, 3), in ``ARM_SEGMENTS`` order."""
     return np.stack([human.directions[name] for name in ARM_SEGMENTS], axis=1)
+
+
+def _performer_points(ik: _Ik, human: HumanFeatures, points: dict[str, np.ndarray]
+                      ) -> np.ndarray:
+    """The performer's whole skeleton (N, B, 3) in metres in the base frame: scaled by the
+    mean of the arms' scales, its first shoulder midpoint on the robot's first one."""
+    scale = np.mean([ik.arm_scale(side, human) for side in ik.arms])
+    shoulders = np.mean([p[0, 0] for p in points.values()], axis=0)
+    return scale * human.body + shoulders
 
 
 def _robot_points(robot: Robot, ik: _Ik, angles: np.ndarray) -> dict[str, np.ndarray]:

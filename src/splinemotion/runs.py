@@ -154,17 +154,18 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
         from splinemotion.plot import plot_result
 
         plot_result(result, output / "figures")
+    animation = None
     if config.animation:
-        from splinemotion.animate import animate
+        from splinemotion.animate import animate, default_name
 
-        animate(result, output / "animation.gif")
+        animation = animate(result, output / default_name()).name
     failures = check.failures()
     if config.approach == "optimization" and not approach_report.success:
         failures.insert(0, f"IPOPT did not solve the problem: {approach_report.status} (the "
                            "limits may be infeasible; see the worst limits below)")
     echo(f"[4/4] wrote {Path(config.output) / 'trajectory.npz'}, report.json"
          f"{', figures/' if config.plots else ''}"
-         f"{', animation.gif' if config.animation else ''}")
+         f"{f', {animation}' if animation else ''}")
     tracking = report["tracking_error"]
     echo(f"      tracking error {tracking['rms']:.4f} rad RMS, "
          + (f"{tracking['ratio']:.2f} x " if "ratio" in tracking else "")

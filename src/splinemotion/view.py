@@ -1,6 +1,7 @@
 """The interactive 3D view: Pinocchio's MeshcatVisualizer in a browser, with the URDF's visual
 meshes, plays the robot executing a result beside the same robot posed with the retargeted
-motion it tracks (1.2 m to its left). Needs the ``view`` extra (``meshcat``)."""
+motion it tracks (1.2 m to its left) and the performer's own skeleton, scaled to the robot's
+arms (1.2 m to its right), when the file records it. Needs the ``view`` extra (``meshcat``)."""
 
 from __future__ import annotations
 
@@ -11,11 +12,13 @@ import pinocchio as pin
 
 from splinemotion import bspline
 from splinemotion.errors import UserError
-from splinemotion.result import Result
+from splinemotion.result import Result, performer_bones
 from splinemotion.robot import Robot
 from splinemotion.verify import robot_of, sample_count
 
 REFERENCE_OFFSET = np.array([0.0, 1.2, 0.0])  # m: where the reference robot stands
+PERFORMER_OFFSET = np.array([0.0, -1.2, 0.0])  # m: where the performer stands
+PERFORMER_COLOUR = 0xB03A2E
 
 
 def visual_model(robot: Robot) -> pin.GeometryModel:
@@ -46,10 +49,20 @@ def open_view(result: Result, open_browser: bool = True):
         viz.initViewer(viewer=viewer)
         viz.loadViewerModel(rootNodeName=name)
         visualizers.append(viz)
-    placement = np.eye(4)
-    placement[:3, 3] = REFERENCE_OFFSET
-    viewer["reference"].set_transform(placement)
+    for name, offset in (("reference", REFERENCE_OFFSET), ("performer", PERFORMER_OFFSET)):
+        placement = np.eye(4)
+        placement[:3, 3] = offset
+        viewer[name].set_transform(placement)
     return viewer, visualizers[0], visualizers[1]
+
+
+def show_performer(viewer, points: np.ndarray, parents: np.ndarray) -> None:
+    """The performer's bones at one frame's points (B, 3) as line segments."""
+    import meshcat.geometry as g
+
+    ends = performer_bones(points, parents).reshape(-1, 3).T.astype(np.float32)
+    viewer["performer"].set_object(g.LineSegments(
+        g.PointsGeometry(ends), g.LineBasicMaterial(color=PERFORMER_COLOUR, linewidth=4)))
 
 
 def play(result: Result, fps: float = 30.0, loops: int = 1, open_browser: bool = True,
@@ -61,6 +74,7 @@ def play(result: Result, fps: float = 30.0, loops: int = 1, open_browser: bool =
     times = np.arange(spline.start_time, spline.end_time + 1e-9, 1.0 / fps)
     curve = spline.evaluate(times)
     target = bspline.resample(result.reference_time, result.reference_angles, times)
+    frames = np.searchsorted(result.reference_time, times).clip(0, len(result.reference_time) - 1)
     shown = 0
     for _ in range(loops):
         began = time.monotonic()
@@ -69,5 +83,8 @@ def play(result: Result, fps: float = 30.0, loops: int = 1, open_browser: bool =
                 time.sleep(max(0.0, began + (t - times[0]) - time.monotonic()))
             generated.display(curve[n])
             reference.display(target[n])
+            if result.performer_points is not None:
+                show_performer(viewer, result.performer_points[frames[n]],
+                               result.performer_parents)
             shown += 1
     return shown
