@@ -131,7 +131,7 @@ def _panel(figure, column: int, title: str, centre: np.ndarray, reach: float):
     ax.set_title(title, fontsize=11)
     for set_limits, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
         set_limits(c - reach, c + reach)
-    ax.set_box_aspect((1, 1, 1), zoom=1.6)
+    ax.set_box_aspect((1, 1, 1), zoom=1.25)  # (the whole cube stays in view)
     ax.view_init(**VIEW)
     ax.set_proj_type("ortho")
     ax.set_axis_off()
