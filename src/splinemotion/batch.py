@@ -27,7 +27,7 @@ from pathlib import Path
 
 from splinemotion import __version__
 from splinemotion.config import MotionSource, RunConfig, load_config
-from splinemotion.errors import UserError
+from splinemotion.errors import InfeasibleError, SolverError, UserError
 from splinemotion.output import atomic_file, atomic_write_json, check_target, remove_stale
 from splinemotion.robot import BUILT_IN_ROBOTS, load_spec
 
@@ -36,7 +36,7 @@ COLUMNS = ("clip", "robot", "status", "exit", "motion_s", "compute_s", "worst_an
            "worst_velocity_ratio", "worst_torque_ratio", "min_capsule_clearance",
            "min_mesh_distance", "rms", "rms_ratio", "relaxed", "message")
 #: A task's status: ``passed`` (every limit checked holds) is the only success.
-FAILURES = ("limits", "unchecked", "error", "crash", "timeout", "lost")
+FAILURES = ("limits", "unchecked", "error", "infeasible", "solver", "crash", "timeout", "lost")
 
 
 @dataclass(frozen=True)
@@ -233,6 +233,10 @@ def run_task(config: RunConfig, task: Task, batch_id: str, timeout: float | None
             **report, "batch": {"fingerprint": task.fingerprint, "row": row}})
     except UserError as exc:
         row = {**base, "status": "error", "exit": 2, "message": str(exc)}
+    except InfeasibleError as exc:
+        row = {**base, "status": "infeasible", "exit": 1, "message": str(exc)}
+    except SolverError as exc:
+        row = {**base, "status": "solver", "exit": 1, "message": str(exc)}
     except Exception as exc:  # a bug or a solver's failure: a row, not the batch's end
         row = {**base, "status": "crash", "exit": 1, "message": f"{type(exc).__name__}: {exc}"}
     finally:

@@ -23,7 +23,7 @@ import numpy as np
 
 from splinemotion import bspline
 from splinemotion.bvh import DEFAULT_CLIP, load_clip
-from splinemotion.errors import UserError
+from splinemotion.errors import SplinemotionError, UserError, exit_code
 from splinemotion.output import Transaction, atomic_write_json, atomic_write_text, check_target
 from splinemotion.result import Result
 from splinemotion.retarget import MODES, RetargetedMotion, retarget
@@ -502,9 +502,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser().parse_args(argv)
         return args.run(args)
-    except UserError as exc:
+    except SplinemotionError as exc:
         print(f"splinemotion: error: {exc}", file=sys.stderr)
-        return 2
+        return exit_code(exc)
     except KeyboardInterrupt:
         print("splinemotion: interrupted; nothing written (earlier outputs are intact)",
               file=sys.stderr)

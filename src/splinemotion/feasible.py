@@ -34,7 +34,7 @@ import pinocchio as pin
 
 from splinemotion import qp
 from splinemotion.collision import CollisionModel, Evaluator
-from splinemotion.errors import UserError
+from splinemotion.errors import InfeasibleError, UserError
 from splinemotion.limits import Rows
 from splinemotion.robot import Robot
 from splinemotion.validation import Range, at_least, check_ranges
@@ -236,7 +236,7 @@ class FeasibleIk:
             if r @ r < best_cost:
                 best, best_cost = q, r @ r
         if best is None:
-            raise UserError(f"{robot.spec.name}: no posture within the angle limits found "
+            raise InfeasibleError(f"{robot.spec.name}: no posture within the angle limits found "
                             f"that clears the capsule model at the first frame (nearest "
                             f"attempt {worst * 1e3:.1f} mm inside)")
         return best

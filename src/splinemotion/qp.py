@@ -15,15 +15,20 @@ import functools
 import daqp
 import numpy as np
 
+from splinemotion.errors import SolverError
 from splinemotion.limits import Rows
 
 #: A soft row counts as relaxed past this excess (DAQP's quadratic penalty lets a row give
 #: ~1e-6 even when the rows leave room).
 RELAXED = 1e-4
 SOFT, ACTIVE, LOWER = 8, 1, 2  # DAQP's constraint sense bits
+#: Active-set iterations before DAQP gives up (a QpError): the limiter's and the feasible
+#: IK's QPs take tens; thousands of rows that cannot all hold (a capsule model the body
+#: always violates) would otherwise take DAQP's default 10,000, minutes per QP
+ITERATION_LIMIT = 1000
 
 
-class QpError(RuntimeError):
+class QpError(SolverError):
     """DAQP found no solution (its exit flag says why: -1 infeasible, -2 cycling, ...)."""
 
 
@@ -53,7 +58,8 @@ def solve(hessian: np.ndarray, linear: np.ndarray, box: Rows,
     problem = (hessian, linear, A, np.minimum(upper, 1e30), np.maximum(lower, -1e30), sense)
     weights = {weight for _, _, weight in soft}
     if len(weights) <= 1:  # one weight: DAQP's setting (1 / rho_soft weighs a soft row)
-        x, _, flag, info = daqp.solve(*problem, rho_soft=1.0 / (weights.pop() if weights
+        x, _, flag, info = daqp.solve(*problem, iter_limit=ITERATION_LIMIT,
+                                      rho_soft=1.0 / (weights.pop() if weights
                                                                  else 1.0))
     else:  # per-row weights need a workspace
         model = daqp.Model()
