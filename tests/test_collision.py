@@ -17,8 +17,8 @@ from splinemotion.collision import (
 )
 from splinemotion.errors import UserError
 from splinemotion.filtering import filter_motion
+from splinemotion.mesh_check import arm_roots, collision_model, subtree
 from splinemotion.robot import BUILT_IN_ROBOTS
-from splinemotion.verify import arm_roots, collision_model, subtree
 
 
 def test_segment_distance_matches_brute_force():

@@ -45,7 +45,7 @@ def test_talos_shoulder_limits_keep_its_meshes_apart():
     """At the ends of the URDF's arm_*_1_joint range the shoulder mesh (arm_*_2_link)
     intersects torso_2_link's (coal, exact mesh test); at the default limits, over
     arm_*_2_joint's whole range, the convex hulls stay >= 1.5 mm apart."""
-    from splinemotion.verify import _convex_hulls, collision_model
+    from splinemotion.mesh_check import _convex_hulls, collision_model
 
     robot = load_robot("talos")
     geom, _ = collision_model(robot)

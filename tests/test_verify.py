@@ -13,8 +13,9 @@ from splinemotion import bspline
 from splinemotion.bspline import Spline
 from splinemotion.dynamics import frame_placements
 from splinemotion.errors import UserError
+from splinemotion.mesh_check import collision_model
 from splinemotion.result import Result
-from splinemotion.verify import Tolerances, collision_model, hand_errors, verify
+from splinemotion.verify import Tolerances, hand_errors, verify
 
 
 def constant_result(name, posture, duration=1.0, knot_period=0.1):
@@ -259,8 +260,8 @@ def test_a_mesh_whose_hull_coal_cannot_build_stays_a_mesh():
 
     import coal
 
+    from splinemotion.mesh_check import _convex_hulls
     from splinemotion.robot import load_robot
-    from splinemotion.verify import _convex_hulls
 
     spec = Path(__file__).resolve().parents[1] / "robots" / "centauro.yaml"
     geometry, _ = collision_model(load_robot(str(spec)))

@@ -458,8 +458,8 @@ def default_model(robot_name: str) -> CollisionModel:
     pair of their meshes (so the SRDF's disabled pairs and adjacent links stay out) and
     the two do not overlap in almost every posture.
     """
+    from splinemotion.mesh_check import arm_roots, collision_model, subtree
     from splinemotion.robot import load_robot
-    from splinemotion.verify import arm_roots, collision_model, subtree
 
     robot = load_robot(robot_name)
     geom, _ = collision_model(robot)

@@ -1,0 +1,71 @@
+"""The package's import graph: no circle (lazy imports inside functions count; imports for
+type checkers only do not), and every module imports on its own."""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "src" / "splinemotion"
+MODULES = sorted(p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__")
+
+
+def _type_checking_only(node: ast.AST) -> bool:
+    return isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+
+
+def imports_of(module: str) -> set[str]:
+    """The package modules ``module`` imports at run time (anywhere in its code)."""
+    found: set[str] = set()
+
+    def visit(node: ast.AST) -> None:
+        if _type_checking_only(node):
+            return
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            parts = node.module.split(".")
+            if parts[0] == "splinemotion":
+                found.update([parts[1]] if len(parts) > 1 else [a.name for a in node.names])
+        elif isinstance(node, ast.Import):
+            found.update(a.name.split(".")[1] for a in node.names
+                         if a.name.startswith("splinemotion."))
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(ast.parse((PACKAGE / f"{module}.py").read_text()))
+    return found & set(MODULES)
+
+
+def test_the_import_graph_has_no_circle():
+    graph = {m: imports_of(m) for m in MODULES}
+    assert graph["verify"] >= {"result", "robot"}  # (the walk finds imports at all)
+    order: list[str] = []
+    state: dict[str, str] = {}
+
+    def walk(module: str, path: list[str]) -> None:
+        state[module] = "open"
+        for dependency in sorted(graph[module]):
+            assert state.get(dependency) != "open", " -> ".join(path + [dependency])
+            if dependency not in state:
+                walk(dependency, path + [dependency])
+        state[module] = "done"
+        order.append(module)
+
+    for module in MODULES:
+        if module not in state:
+            walk(module, [module])
+    assert len(order) == len(MODULES)
+    assert "verify" not in set().union(*(graph[m] for m in ("result", "collision", "robot")))
+
+
+def test_every_module_imports_alone():
+    """Each module imported first, in one interpreter with the package forgotten between
+    them (third-party modules stay loaded: only the package's own order matters)."""
+    script = (
+        "import importlib, sys\n"
+        f"for name in {MODULES!r}:\n"
+        "    for loaded in [m for m in sys.modules if m.startswith('splinemotion')]:\n"
+        "        del sys.modules[loaded]\n"
+        "    importlib.import_module('splinemotion.' + name)\n"
+        "print('ok')\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
