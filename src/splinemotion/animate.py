@@ -63,7 +63,8 @@ def animation_format(path: Path) -> str:
     suffix, or for MP4 without an ffmpeg."""
     form = path.suffix.lower().lstrip(".")
     if form not in FORMATS:
-        raise UserError(f"{path}: an animation is .mp4 or .gif, not {path.suffix or 'nothing'}")
+        raise UserError(f"{path}: an animation is .mp4 or .gif, not "
+                        f"{path.suffix or 'a name without a suffix'}")
     if form == "mp4" and ffmpeg() is None:
         raise UserError(f"{path}: MP4 needs ffmpeg (on the PATH, or pip install "
                         "'splinemotion[video]'); write a .gif instead")
@@ -154,8 +155,8 @@ def animate(result: Result, path: str | Path, fps: float = 15.0, max_seconds: fl
     mesh = body_mesh(robot)
     column_of_joint = np.array([-1] + [joint.idx_v for joint in robot.model.joints[1:]])
     face_columns = column_of_joint[mesh.face_joints]
-    performer = None
-    if result.performer_points is not None:
+    performer, parents = None, result.performer_parents
+    if result.performer_points is not None and parents is not None:
         frames = np.searchsorted(result.reference_time, times).clip(
             0, len(result.reference_time) - 1)
         performer = result.performer_points[frames]
@@ -182,8 +183,8 @@ def animate(result: Result, path: str | Path, fps: float = 15.0, max_seconds: fl
         colour = np.where(at_limit[:, None], LIMIT_COLOUR, ROBOT_COLOUR)
         body.set_verts(triangles)
         body.set_facecolor(np.clip(colour * _shading(triangles)[:, None], 0.0, 1.0))
-        if performer is not None:
-            bones.set_segments(performer_bones(performer[n], result.performer_parents))
+        if performer is not None and parents is not None:
+            bones.set_segments(performer_bones(performer[n], parents))
         time_label.set_text(f"t = {times[n]:6.2f} s")
         caption.set_text(ratios.caption(n, result.joint_names))
 
@@ -201,7 +202,8 @@ def animate(result: Result, path: str | Path, fps: float = 15.0, max_seconds: fl
 def _write_mp4(figure, draw, frames: int, fps: float, path: Path, encoder: str) -> None:
     """H.264 through ffmpeg's pipe, one rendering per frame."""
     with matplotlib.rc_context({"animation.ffmpeg_path": encoder}):
-        writer = FFMpegWriter(fps=fps, codec="h264", extra_args=["-pix_fmt", "yuv420p"])
+        writer = FFMpegWriter(fps=fps,  # type: ignore[arg-type]  # (ffmpeg takes any rate)
+                              codec="h264", extra_args=["-pix_fmt", "yuv420p"])
         with writer.saving(figure, str(path), DPI):
             for n in range(frames):
                 draw(n)

@@ -215,6 +215,7 @@ def parse(path: str | Path, text: str | None = None) -> Motion:
                 np.array(fields, dtype=float)
             except ValueError:
                 raise UserError(f"{path}:{first + n + 1}: frame {n} has a non-number") from None
+        raise UserError(f"{path}: the frames do not read as {n_channels} numbers each")
     bad = ~np.isfinite(values)
     if bad.any():
         n, c = np.argwhere(bad)[0]

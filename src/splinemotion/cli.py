@@ -258,9 +258,9 @@ def cmd_animate(args: argparse.Namespace) -> int:
     from splinemotion.animate import animate, animation_format, default_name
 
     output = Path(args.output) if args.output else Path(args.result).with_name(default_name())
-    animation_format(output)  # (before anything is written)
     with Transaction() as out:
         staged = out.file(output)
+        animation_format(output)  # (named by its path, not the staged one's)
         result = Result.load(args.result)
         with about(args.result):
             animate(result, staged, args.fps, args.max_seconds)

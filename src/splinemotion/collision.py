@@ -119,7 +119,8 @@ class CollisionModel:
         return cls(points, capsules, tuple(pairs))
 
     def check_frames(self, robot: Robot) -> None:
-        for item in (*self.points, *self.capsules):
+        items: tuple[CheckPoint | Capsule, ...] = (*self.points, *self.capsules)
+        for item in items:
             for frame in ((item.frame,) if isinstance(item, CheckPoint)
                           else (item.frame_a, item.frame_b)):
                 if not robot.model.existFrame(frame):
@@ -139,6 +140,12 @@ def _radius(value) -> float:
     if not 0.0 <= radius <= 1.0:
         raise ValueError(f"radius {value!r} must be a number in [0, 1] m")
     return radius
+
+
+def _offset(vector: np.ndarray) -> tuple[float, float, float]:
+    """A 3-vector (m) as the plain tuple a model stores."""
+    x, y, z = (float(v) for v in vector)
+    return x, y, z
 
 
 def segment_clearance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -232,7 +239,7 @@ class Evaluator:
         with ``jacobians`` the joint Jacobians at the world origin (N, 6, J)."""
         q = np.atleast_2d(q)
         homogeneous = np.empty((len(q), len(self.frame_ids), 4, 4))
-        jacobian = np.empty((len(q), 6, self.robot.model.nv)) if jacobians else None
+        jacobian = np.empty((len(q), 6, self.robot.model.nv))
         model, data = self.robot.model, self.data
         for n, qn in enumerate(q):
             if jacobians:
@@ -256,7 +263,7 @@ class Evaluator:
             return pos[:, frame] + np.einsum("nkij,kj->nki", rot[:, frame], offset)
 
         return Bodies(points, ends(self.a_frame, self.a_offset),
-                      ends(self.b_frame, self.b_offset), jacobian)
+                      ends(self.b_frame, self.b_offset), jacobian if jacobians else None)
 
     def clearances(self, q: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
         """Clearance (distance minus the critical distance) of the ``pairs`` (default all),
@@ -368,8 +375,8 @@ class Evaluator:
 
     def pair_clearances(self, bodies: Bodies, pairs: np.ndarray | None = None) -> np.ndarray:
         """``clearances`` of placed ``bodies``, shape (N, pairs)."""
-        pairs = slice(None) if pairs is None else pairs
-        point, capsule = self.pair_point[pairs], self.pair_capsule[pairs]
+        chosen = slice(None) if pairs is None else pairs
+        point, capsule = self.pair_point[chosen], self.pair_capsule[chosen]
         # one coordinate at a time, (3, N, ...): elementwise products instead of einsum
         a, ab = bodies.a.transpose(2, 0, 1), (bodies.b - bodies.a).transpose(2, 0, 1)
         scale = 1.0 / np.maximum(ab[0] ** 2 + ab[1] ** 2 + ab[2] ** 2, 1e-18)  # (N, capsules)
@@ -403,6 +410,8 @@ class Evaluator:
         gap = p - (a + s[:, None] * ab)
         distance = np.sqrt(np.einsum("mi,mi->m", gap, gap))
         normal = gap / np.maximum(distance, 1e-12)[:, None]
+        if bodies.jacobian is None:
+            raise ValueError("pair_gradients needs bodies placed with jacobians=True")
         linear, angular = bodies.jacobian[postures, :3], bodies.jacobian[postures, 3:]
         along = np.einsum("mi,mij->mj", normal, linear)  # n . v_j, the same for every point
         gradient = np.zeros_like(along)
@@ -533,16 +542,16 @@ def _arm_capsules(robot: Robot, data: pin.Data, arm, meshes: list[tuple[str, np.
         a, b = segments[k]
         radius = 0.03
         if mine:
-            mine = np.vstack(mine)
-            inside = (mine - a) @ (b - a) > 0.0  # the shoulder housing is not the arm's
+            around = np.vstack(mine)
+            inside = (around - a) @ (b - a) > 0.0  # the shoulder housing is not the arm's
             # the upper arm's meshes include the shoulder housing: its 95th percentile;
             # forearm and hand capsules hold every vertex (a gripper's motors stick out)
-            reach = segment_clearance(mine[inside], a, b)
+            reach = segment_clearance(around[inside], a, b)
             radius = float(np.percentile(reach, 95) if k == 0 else reach.max())
         (frame_a, pose_a), (frame_b, pose_b) = anchors[k]
         capsules.append((Capsule(f"{arm.side}_{name}", arm.side, frame_a,
-                                 tuple(pose_a.rotation.T @ (a - pose_a.translation)), frame_b,
-                                 tuple(pose_b.rotation.T @ (b - pose_b.translation)), radius),
+                                 _offset(pose_a.rotation.T @ (a - pose_a.translation)), frame_b,
+                                 _offset(pose_b.rotation.T @ (b - pose_b.translation)), radius),
                          {n for (n, _), o in zip(meshes, owner) if o == k}))
     points = []
     for k, name in ((1, "forearm"), (2, "hand")):
@@ -559,7 +568,7 @@ def _rigid_on(robot: Robot, capsule: Capsule, anchors, chain: np.ndarray, sample
     stays nearest the capsule's axis in random postures: on Talos' forearm (the wrist on the
     forearm's roll axis) and hand every point rides one body; across a bending joint (G1's
     wrist) each point rides the end it is nearer to."""
-    candidates = [(frame, tuple(float(v) for v in pose.rotation.T @ (x - pose.translation)))
+    candidates = [(frame, _offset(pose.rotation.T @ (x - pose.translation)))
                   for x in chain for frame, pose in anchors]
     trial = CollisionModel(tuple(CheckPoint(str(k), f, o, 0.0)
                                  for k, (f, o) in enumerate(candidates)), (capsule,), ())

@@ -9,6 +9,7 @@ link inertias, armature). Spatial vectors follow Pinocchio: motion ``(linear, an
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -41,15 +42,22 @@ def _rotation(axis: np.ndarray, angle: ca.SX) -> ca.SX:
     return ca.DM.eye(3) + ca.sin(angle) * kx + (1.0 - ca.cos(angle)) * (kx @ kx)
 
 
-def _joint_transforms(model: pin.Model, q: ca.SX) -> list[tuple[ca.SX, ca.SX, ca.SX]]:
-    """(R, p, S) per joint: placement of joint i in its parent joint frame and motion subspace."""
-    out = [None]
+#: A CasADi matrix, symbolic or numeric (SX and DM mix in the same products).
+Matrix = Any
+
+
+def _joint_transforms(model: pin.Model, q: ca.SX) -> list[tuple[Matrix, Matrix, Matrix]]:
+    """(R, p, S) per joint: placement of joint i in its parent joint frame and motion subspace
+    (index 0, the universe, holds identities)."""
+    out: list[tuple[Matrix, Matrix, Matrix]] = [(ca.DM.eye(3), ca.DM.zeros(3), ca.DM.zeros(6))]
     for i in range(1, model.njoints):
         joint = model.joints[i]
         kind, axis = joint_axis(joint)
         placement = model.jointPlacements[i]
         r0, p0 = ca.DM(placement.rotation), ca.DM(placement.translation)
         qi = q[joint.idx_q]
+        rotation: Matrix
+        translation: Matrix
         if kind == "revolute":
             rotation, translation = r0 @ _rotation(axis, qi), p0
             subspace = ca.vertcat(ca.DM.zeros(3), ca.DM(axis))
@@ -101,7 +109,7 @@ def inverse_dynamics(model: pin.Model) -> ca.Function:
     gravity = np.array(model.gravity.linear)
     velocity = [ca.SX.zeros(6)]
     acceleration = [ca.vertcat(ca.DM(-gravity), ca.DM.zeros(3))]
-    force = [None]
+    force: list[Matrix] = [ca.SX.zeros(6)]  # (the universe's: unused)
     for i in range(1, model.njoints):
         rotation, translation, subspace = transforms[i]
         parent, idx = model.parents[i], model.joints[i].idx_v
@@ -113,7 +121,7 @@ def inverse_dynamics(model: pin.Model) -> ca.Function:
         velocity.append(vi)
         acceleration.append(ai)
         force.append(_inertia_times(inertia, ai) + _cross_force(vi, _inertia_times(inertia, vi)))
-    tau = [None] * model.nv
+    tau: list[Matrix] = [ca.SX(0)] * model.nv
     for i in range(model.njoints - 1, 0, -1):
         rotation, translation, subspace = transforms[i]
         idx = model.joints[i].idx_v

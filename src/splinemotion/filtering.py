@@ -90,7 +90,8 @@ def decompose(times, angles, settings: FilterSettings) -> tuple[Spline, float]:
     method = bspline.DECOMPOSITIONS[settings.decomposition]
     rate = settings.rate
     if rate is None:
-        rate = bspline.choose_rate(times, angles, settings.threshold, settings.decomposition)
+        rate = float(bspline.choose_rate(times, angles, settings.threshold,
+                                         settings.decomposition))
     return method(times, angles, rate), rate
 
 
@@ -127,10 +128,10 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
         free[:3] = free[-3:] = False
     velocity = VelocityLimit(robot.velocity_limit, T, angle, settings.velocity_check)
     torque = TorqueLimit(robot, T, angle)
-    collision = None
+    collision, margin = None, np.zeros(p.shape[0] - 3)  # (m, per segment: raised below)
     if settings.collision and collision_model is not None:
         collision = CollisionLimit(robot, collision_model, T, angle,
-                                   settings.samples_per_period, np.zeros(p.shape[0] - 3))
+                                   settings.samples_per_period, margin)
     report.holds = {"angle": angle.holds, "velocity": velocity.holds, "torque": torque.holds,
                     **({"collision": collision.holds} if collision else {})}
     if settings.mode == "pollard":
@@ -159,7 +160,7 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
         if not colliding.any() or round_ == settings.collision_rounds:
             break
         report.collision_rounds += 1
-        collision.margin[colliding] += 0.01  # raise the critical distance of those periods
+        margin[colliding] += 0.01  # raise the critical distance of those periods
     report.timings["total_s"] = time.perf_counter() - started
     return Spline(p, T, spline.start_time), report
 

@@ -605,7 +605,7 @@ class CollisionLimit:
         clear, gradient = evaluator.pair_gradients(bodies, postures, pairs)
         A = weight[postures, None] * gradient
         return Rows(A, A @ x0 - clear + self.online_clearance, np.full(len(pairs), np.inf),
-                    evaluator.pair_names[pairs])
+                    list(evaluator.pair_names[pairs]))
 
     def online(self, window: np.ndarray, inside: bool = True) -> None:
         """Eq. (2) online: the colliding pairs at the completed segment's samples move the
@@ -613,7 +613,7 @@ class CollisionLimit:
         order, within the angle limits), a few steps."""
         for _ in range(10):
             rows = self._rows(window, inside, False, 0.0)
-            if not len(rows.labels):
+            if not len(rows.labels) or rows.A is None:
                 return
             goal = 1.05 * (rows.lower - rows.A @ window[3]) + 1e-3
             step = rows.A.T @ np.linalg.solve(rows.A @ rows.A.T + 1e-8 * np.eye(len(goal)),

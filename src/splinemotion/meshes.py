@@ -135,9 +135,10 @@ def body_mesh(robot: Robot, budget: int = TRIANGLE_BUDGET) -> BodyMesh:
         key = (item.meshPath, tuple(item.meshScale)) if shared else (id(item),)
         if key not in loaded:
             loaded[key] = primitive_triangles(item.geometry)
-        if loaded[key] is None:
+        surface = loaded[key]
+        if surface is None:
             continue
-        local, triangles = loaded[key]
+        local, triangles = surface
         placement = item.placement
         vertices.append(local @ placement.rotation.T + placement.translation)
         joints.append(np.full(len(local), item.parentJoint))

@@ -44,7 +44,8 @@ def solve(hessian: np.ndarray, linear: np.ndarray, box: Rows,
     from. Returns x (J,), the active set, and, when a row had to give, which limit gave
     most, where and by how much (else None)."""
     J = len(linear)
-    A = soft[0][1].A if len(soft) == 1 else np.vstack([rows.A for _, rows, _ in soft])
+    A = soft[0][1].A if len(soft) == 1 else np.vstack([rows.A for _, rows, _ in soft
+                                                       if rows.A is not None])
     lower = np.concatenate([box.lower] + [rows.lower for _, rows, _ in soft])
     upper = np.concatenate([box.upper] + [rows.upper for _, rows, _ in soft])
     sense = np.full(len(lower), SOFT, np.int32)

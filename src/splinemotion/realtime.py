@@ -193,7 +193,14 @@ class Stream:
             raise UserError("the stream has no complete segment yet: push frames over "
                             f"{2 if self.settings.decomposition == 'redundant' else 1} "
                             "control-point periods (or finish())")
-        return Spline(np.array(self._points), self.knot_period, self._start)
+        return Spline(np.array(self._points), self.knot_period, self._origin)
+
+    @property
+    def _origin(self) -> float:
+        """The curve's start time (s): the first frame's, or ``limit``'s ``start_time``."""
+        if self._start is None:
+            raise UserError("the stream has no frame yet: push one first")
+        return self._start
 
     def push(self, time_s: float, angles: np.ndarray) -> Commands:
         """One input frame; returns the commands that became final with it."""
@@ -214,7 +221,7 @@ class Stream:
             if not time_s > last_time:
                 raise UserError(f"frame times must increase: {time_s} after {last_time}")
             while True:
-                due = self._start + len(self._samples) * self.knot_period
+                due = self._origin + len(self._samples) * self.knot_period
                 if due > time_s + 1e-9:
                     break
                 w = (due - last_time) / (time_s - last_time)
@@ -231,9 +238,9 @@ class Stream:
             raise UserError("the stream needs frames over at least one control-point period "
                             f"({self.knot_period:.3f} s) before finish()")
         target = 2.0 * self._points[-1] - self._points[-2]
-        final_at = self._last[0]
+        final_at = self._last[0] if self._last is not None else self._origin
         commands = self._add(target, final_at, closing=True)
-        end = self._start + (len(self._points) - 4) * self.knot_period
+        end = self._origin + (len(self._points) - 4) * self.knot_period
         return Commands.concatenate([commands, self._commands(end, final_at, last=True)])
 
     def limit(self, control_points: np.ndarray, fixed_end: bool = False,
@@ -366,7 +373,7 @@ class Stream:
         if len(self._points) < 4:
             commands = Commands.empty(self.robot.n_joints)
         else:
-            begin = self._start + (len(self._points) - 4) * self.knot_period
+            begin = self._origin + (len(self._points) - 4) * self.knot_period
             if not closing:  # the closing segment is final when the stream ends
                 self.status.segment_lags.append(final_at - (begin + self.knot_period))
             commands = self._commands(begin, final_at)
@@ -377,7 +384,7 @@ class Stream:
         limits = [self.angle] + ([self.collision] if self.collision else []) + [self.velocity]
         return limits + ([self.torque] if self.settings.limiter == "eq19" else [])
 
-    def _soft_limits(self) -> list[tuple[object, float]]:
+    def _soft_limits(self) -> list[tuple[TorqueLimit | CollisionLimit, float]]:
         limits = [(self.torque, TORQUE_SLACK_WEIGHT)] if self.settings.torque else []
         return limits + ([(self.collision, COLLISION_SLACK_WEIGHT)] if self.collision else [])
 
@@ -450,12 +457,12 @@ class Stream:
         """Drive samples of the newest segment [begin, begin + T) (its end too when
         ``last``)."""
         rate, first = self.settings.drive_rate, self._emitted
-        end = (begin + self.knot_period - self._start) * rate
+        end = (begin + self.knot_period - self._origin) * rate
         count = int(np.floor(end + 1e-9) if last else np.ceil(end - 1e-9)) + (1 if last else 0)
         count -= first
         if count <= 0:
             return Commands.empty(self.robot.n_joints)
-        times = self._start + np.arange(first, first + count) / rate
+        times = self._origin + np.arange(first, first + count) / rate
         self._emitted += count
         u = np.clip((times - begin) / self.knot_period, 0.0, 1.0)
         values = bspline.state_weights(u, self.knot_period) @ np.array(self._points[-4:])

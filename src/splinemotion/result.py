@@ -237,7 +237,8 @@ class Result:
         if self.reference_hand_positions is not None:
             shapes["reference_hand_positions"] = (max(n, 0), len(self.hand_frames or ()), 3)
         if self.performer_points is not None:
-            shapes["performer_points"] = (max(n, 0), len(self.performer_parents), 3)
+            bones = 0 if self.performer_parents is None else len(self.performer_parents)
+            shapes["performer_points"] = (max(n, 0), bones, 3)
         arrays = {"control_points": cp, "knot_period": np.asarray(self.spline.knot_period),
                   "start_time": np.asarray(self.spline.start_time)}
         for key, shape in shapes.items():

@@ -169,7 +169,7 @@ class RetargetedMotion:
 
     def save(self, path: str | Path) -> None:
         extra = {} if self.arm_directions is None else {"arm_directions": self.arm_directions}
-        if self.performer_points is not None:
+        if self.performer_points is not None and self.performer_parents is not None:
             extra.update(performer_points=self.performer_points,
                          performer_parents=self.performer_parents)
         atomic_savez(path, robot=self.robot, joint_names=np.array(self.joint_names),
@@ -243,7 +243,7 @@ class _Ik:
 
     def arm_scale(self, side: str, human: HumanFeatures) -> float:
         """Robot arm length (upper arm + forearm) over the performer's."""
-        return (self.lengths[side][0] + self.lengths[side][1]) / human.arm_length[side]
+        return float(self.lengths[side][0] + self.lengths[side][1]) / human.arm_length[side]
 
     def _elbow(self, arm):
         """(joint id, axis in the joint frame, sign) of the elbow: the sign makes
@@ -333,7 +333,7 @@ class _Ik:
     def first_frame(self, targets) -> np.ndarray:
         """Best of several starts (``starts``): the first frame picks the branch every later
         frame continues."""
-        best, best_cost = None, np.inf
+        best, best_cost = self.q_init, np.inf
         for q0 in self.starts():
             q = self.q_init.copy()
             for _ in range(3):  # re-centre the pull on the solution: only the task counts
@@ -402,7 +402,7 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
         settings = feasible_settings(settings, feasible)
     ik = _Ik(robot, settings)
     solver = None
-    if mode == "feasible":
+    if mode == "feasible" and feasible is not None:
         solver = FeasibleIk(ik, collision or default_model(robot.spec.source), feasible)
     n = len(human.times)
     angles = np.zeros((n, robot.n_joints))

@@ -376,8 +376,8 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
         raise UserError(f"joint {joints[j]!r} of {name!r} has no velocity/effort limit in its "
                         "URDF; give one in the limit overrides")
     model.armature[idx] = armature
-    locked_values = np.array([rest[full.joints[i].idx_q] for i in locked_ids])
-    robot = Robot(spec, model, full, joints, locked, locked_values, lower, upper,
+    locked_posture = np.array([rest[full.joints[i].idx_q] for i in locked_ids])
+    robot = Robot(spec, model, full, joints, locked, locked_posture, lower, upper,
                   velocity * velocity_scale, effort * torque_scale, allow_looser, urdf)
     looser = looser_than_urdf(robot)
     if looser and not allow_looser:

@@ -132,7 +132,8 @@ class SkeletonMap:
             lowest = next((p for p in arm if p in found), None)
             if lowest is None or not set(arm) & set(missing):
                 continue
-            chain, joint = [], int(motion.parents[found[lowest]])
+            chain: list[str] = []
+            joint = int(motion.parents[found[lowest]])
             while joint >= 0 and len(chain) < 4:
                 chain.append(repr(motion.joint_names[joint]))
                 joint = int(motion.parents[joint])

@@ -207,7 +207,7 @@ class _Torque:
         self.points, self.model, self.data = points, robot.model, data
         self.limit = robot.torque_limit
         n = len(times)
-        self.keys = [round(float(t), 9) for t in times]
+        self.keys: list = [round(float(t), 9) for t in times]
         self.bounds = (np.full((n, len(self.limit)), -share), np.full((n, len(self.limit)),
                                                                       share))
 

@@ -83,7 +83,7 @@ def play(result: Result, fps: float = 30.0, loops: int = 1, open_browser: bool =
                 time.sleep(max(0.0, began + (t - times[0]) - time.monotonic()))
             generated.display(curve[n])
             reference.display(target[n])
-            if result.performer_points is not None:
+            if result.performer_points is not None and result.performer_parents is not None:
                 show_performer(viewer, result.performer_points[frames[n]],
                                result.performer_parents)
             shown += 1
