@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -18,6 +19,7 @@ from splinemotion.config import RunConfig
 from splinemotion.errors import UserError
 from splinemotion.filtering import filter_motion
 from splinemotion.hierarchy import refine
+from splinemotion.optimization import OptimizationReport
 from splinemotion.output import Transaction, atomic_write_json
 from splinemotion.realtime import stream_motion
 from splinemotion.result import Result
@@ -62,8 +64,9 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
         robot = load_robot(config.robot, config.joints, config.limits.overrides,
                            config.limits.velocity_scale, config.limits.torque_scale,
                            allow_looser=config.limits.allow_looser)
-        collision = {"default": lambda: default_model(robot.spec.source),
-                     "none": lambda: None}.get(config.collision, lambda: config.collision)()
+        collision: CollisionModel | None = (
+            config.collision if isinstance(config.collision, CollisionModel)
+            else default_model(robot.spec.source) if config.collision == "default" else None)
         if collision is not None:
             collision.check_frames(robot)
     except UserError as exc:
@@ -75,6 +78,8 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
     echo(f"[2/4] motion: {len(motion.times)} samples over {motion.times[-1]:.2f} s, "
          f"{motion.mode} reference")
     tick = time.perf_counter()
+    details: dict[str, Any]
+    solved: OptimizationReport | None = None  # (the optimization's)
     if config.approach == "filter":
         spline, approach_report = filter_motion(motion.times, motion.angles, robot, collision,
                                                 config.filter)
@@ -107,27 +112,27 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
     else:
         if not config.optimization.collision:
             collision = None
-        spline, approach_report, levels = refine(
+        spline, solved, levels = refine(
             robot, motion.times, motion.angles, config.optimization, config.hierarchy,
             hand_frames=motion.hand_frames, hand_positions=motion.hand_positions,
             collision=collision)
-        details = {"status": approach_report.status, "success": approach_report.success,
-                   "rounds": approach_report.rounds, "levels": levels,
+        details = {"status": solved.status, "success": solved.success,
+                   "rounds": solved.rounds, "levels": levels,
                    "control_points": int(spline.control_points.shape[0])}
         for level in levels:
             echo(f"      level {level['level']}: {level['control_points']} control points, "
                  f"{level['marked_periods']} periods marked, RMS error "
                  f"{level['rms_error']:.4f} rad, {level['elapsed_s']:.1f} s")
-        summary = (f"IPOPT {approach_report.status}, {len(approach_report.rounds)} round(s), "
-                   f"{sum(r['iterations'] for r in approach_report.rounds)} iterations")
+        summary = (f"IPOPT {solved.status}, {len(solved.rounds)} round(s), "
+                   f"{sum(r['iterations'] for r in solved.rounds)} iterations")
         settings = {**vars(config.optimization), "hierarchy": vars(config.hierarchy)}
-        holds, timings = approach_report.holds, approach_report.timings
+        holds, timings = solved.holds, solved.timings
     approach_s = time.perf_counter() - tick
     echo(f"[3/4] {config.approach}: {summary}, {approach_s:.2f} s")
     result = Result.of_motion(robot, spline, motion, collision)
     check = verify(result, 1000.0)
     error = bspline.tracking_error(spline, motion.times, motion.angles)
-    report = {
+    report: dict[str, Any] = {
         "approach": config.approach,
         "config": config.path,
         "settings": {config.approach: settings, "limits": vars(config.limits),
@@ -160,8 +165,8 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
 
         animation = animate(result, output / default_name()).name
     failures = check.failures()
-    if config.approach == "optimization" and not approach_report.success:
-        failures.insert(0, f"IPOPT did not solve the problem: {approach_report.status} (the "
+    if solved is not None and not solved.success:
+        failures.insert(0, f"IPOPT did not solve the problem: {solved.status} (the "
                            "limits may be infeasible; see the worst limits below)")
     echo(f"[4/4] wrote {Path(config.output) / 'trajectory.npz'}, report.json"
          f"{', figures/' if config.plots else ''}"
