@@ -19,7 +19,7 @@ from splinemotion.runs import run
 from splinemotion.verify import verify
 
 TORQUE_SCALE = 0.5
-DURATION = 2.5
+DURATION = 2.0
 
 
 def in_body_start(motion, seed: int = 0):

@@ -27,7 +27,7 @@ import functools
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -181,7 +181,7 @@ class Problem:
     def torque_times(self) -> np.ndarray:
         """Knots and ``torque_points - 1`` more points per period (none when 0: lazy only),
         plus the points added from the 1 kHz re-check."""
-        segments, count = self.K - 3, self.settings.torque_points
+        segments, count = self.K - 3, self.settings.torque_points or 0
         local = np.zeros(0)
         if count > 0:
             per = np.arange(count) / count
@@ -201,7 +201,8 @@ class Problem:
         the problem counts: those a free row moves (the others are constants)."""
         if self.frozen is None:
             return np.ones(len(first), bool)
-        return ~self.frozen[np.asarray(first)[:, None] + np.arange(width)].all(axis=1)
+        return np.asarray(~self.frozen[np.asarray(first)[:, None]
+                                       + np.arange(width)].all(axis=1))
 
     def _moving(self, at: np.ndarray) -> np.ndarray:
         """The times among ``at`` whose rows the problem counts."""
@@ -237,7 +238,7 @@ class Problem:
                 error = positions[:, h::len(self.hand_frames)] - ca.DM(goal[:, h].T)
                 objective += s.weight * ca.sumsqr(error) / len(self.times[:: s.hand_stride])
         g, jacobian, lbg, ubg = [], [], [], []
-        self.row_keys = []  # (kind, row label, column label) of every constraint row
+        self.row_keys: list[tuple] = []  # (kind, row label, column label) of every row
 
         def bound(expression, low, high, jac=None, kind="", rows=(), columns=()):
             self.row_keys += [(kind, r, c) for c in columns for r in rows]  # vec order
@@ -269,18 +270,18 @@ class Problem:
         if s.torque and not s.fixed_end and len(self._moving(np.array([self.start]))):
             # the first posture (eq. 1 at u = 0), where the robot stands before it starts:
             # its gravity torque within the limit too
-            first = ((P[0, :] + 4.0 * P[1, :] + P[2, :]) / 6.0).T
+            posture = ((P[0, :] + 4.0 * P[1, :] + P[2, :]) / 6.0).T
             rest = ca.DM.zeros(self.J, 1)
-            bound(self.tau(first, rest, rest).T, -limit, limit, None, "hold",
+            bound(self.tau(posture, rest, rest).T, -limit, limit, None, "hold",
                   [round(self.start, 9)], joints)
-        for pair, at in sorted(self.contacts.items()):
-            at = self._moving(at)
+        for pair, contact_times in sorted(self.contacts.items()):
+            at = self._moving(np.asarray(contact_times))
             if not len(at):
                 continue
-            function, joints = self._clearance(pair)
+            function, moved = self._clearance(pair)
             clearance, gradient = function.map(len(at))((self._matrix(at, 0) @ P).T)
             bound(clearance.T, s.collision_margin, np.inf,
-                  self._chain(at, [gradient], 1, joints), "contact", np.round(at, 9), [pair])
+                  self._chain(at, [gradient], 1, moved), "contact", np.round(at, 9), [pair])
         lbx = np.tile(robot.position_lower, (self.K, 1))
         ubx = np.tile(robot.position_upper, (self.K, 1))
         if self.frozen is not None:
@@ -291,7 +292,7 @@ class Problem:
             for rows in (slice(0, 3), slice(-3, None)):
                 lbx[rows] = ubx[rows] = pinned[rows]
         nlp = {"x": x, "f": objective, "g": ca.vertcat(*g)}
-        options = {"ipopt.print_level": s.print_level, "print_time": False,
+        options: dict[str, Any] = {"ipopt.print_level": s.print_level, "print_time": False,
                    "ipopt.max_iter": max_iter or s.max_iter, "ipopt.tol": s.tolerance,
                    "ipopt.acceptable_tol": 1e-4, "ipopt.sb": "yes",
                    "jac_g": ca.Function("nlp_jac_g", [x, ca.MX.sym("p", 0)],
@@ -311,9 +312,9 @@ class Problem:
             # the objective's Hessian only (exact for objective 12, a quadratic): IPOPT then
             # never differentiates the dynamics twice, the bulk of an exact Hessian's cost
             lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", nlp["g"].shape[0])
-            hessian = ca.triu(ca.hessian(objective, x)[0])
-            options["hess_lag"] = ca.Function("nlp_hess_l", [x, ca.MX.sym("p", 0), lam_f,
-                                                              lam_g], [lam_f * hessian])
+            upper = ca.triu(ca.hessian(objective, x)[0])
+            options["hess_lag"] = ca.Function(  # type: ignore[call-overload]  # (MX: fine)
+                "nlp_hess_l", [x, ca.MX.sym("p", 0), lam_f, lam_g], [lam_f * upper])
         solver = ca.nlpsol("splinemotion", "ipopt", nlp, options)
         bounds = dict(lbx=lbx.ravel(), ubx=ubx.ravel(),
                       lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
@@ -363,6 +364,8 @@ class Problem:
         capsule) pair, an SX function, and those joints."""
         if pair not in self._clearance_functions:
             model = self.collision
+            if model is None:
+                raise ValueError("a contact row needs the problem's collision model")
             i, j = model.pairs[pair]
             point, capsule = model.points[i], model.capsules[j]
             frames = [point.frame, capsule.frame_a, capsule.frame_b]
@@ -425,7 +428,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
                      "guaranteed" else "at knots (eq. 3) and mid-periods (eq. 4) only"),
     }
     if settings.torque:
-        report.holds["torque"] = (f"at knots and {settings.torque_points - 1} more point(s) "
+        report.holds["torque"] = (f"at knots and {(settings.torque_points or 1) - 1} more "
+                                  "point(s) "
                                   "per period (within "
                                   f"{1 - settings.torque_margin:g} x the limit there), plus "
                                   "the points the 1 kHz re-check added; the first "
@@ -528,13 +532,15 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     return spline, report
 
 
-def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
+def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | dict | None,
                  settings: OptimizationSettings, feasible: bool = False,
                  evaluator: Evaluator | None = None):
     """One solve by the chosen backend (``_interior_round`` or ``_ipopt_round``)."""
     if settings.solver == "interior":
-        return _interior_round(problem, warm, duals, settings, evaluator)
-    return _ipopt_round(problem, warm, duals, settings, feasible)
+        return _interior_round(problem, warm, duals if isinstance(duals, dict) else None,
+                               settings, evaluator)
+    return _ipopt_round(problem, warm, duals if isinstance(duals, tuple) else None, settings,
+                        feasible)
 
 
 def _interior_round(problem: Problem, warm: np.ndarray, duals: dict | None,
@@ -563,9 +569,10 @@ def _interior_round(problem: Problem, warm: np.ndarray, duals: dict | None,
         print(file=sys.stderr)
     stats = {"iter_count": result.iterations, "return_status": result.status,
              **result.timings}
-    out = {"box": (result.duals.box_lower, result.duals.box_upper), "rows": {}}
+    rows: dict = {}
+    out = {"box": (result.duals.box_lower, result.duals.box_upper), "rows": rows}
     for group_keys, low, high in zip(keys, result.duals.rows_lower, result.duals.rows_upper):
-        out["rows"].update(zip(group_keys, zip(low, high)))
+        rows.update(zip(group_keys, zip(low, high)))
     return result.x, [stats], result.status, result.timings["total_s"], out
 
 
@@ -611,7 +618,8 @@ def _dm(matrix: scipy.sparse.spmatrix) -> ca.DM:
     matrix = scipy.sparse.csc_matrix(matrix)
     matrix.sum_duplicates()
     matrix.sort_indices()
-    return ca.DM(ca.Sparsity(*matrix.shape, matrix.indptr.tolist(), matrix.indices.tolist()),
+    rows, columns = (int(n) for n in matrix.shape)
+    return ca.DM(ca.Sparsity(rows, columns, matrix.indptr.tolist(), matrix.indices.tolist()),
                  matrix.data)
 
 
@@ -650,8 +658,8 @@ def _contact_check(evaluator: Evaluator, spline: Spline, band: float, within: fl
     check points follow it; the next round's re-check adds any that do not): 3,000
     constraints instead of 20,000 on CMU 93_03."""
     at = sample_times(spline, 1000.0)
-    samples, pairs, clear = evaluator.close_pairs(
-        *(spline.evaluate(at, d) for d in range(3)), float(np.diff(at).max()), within)
+    q, qd, qdd = (spline.evaluate(at, d) for d in range(3))
+    samples, pairs, clear = evaluator.close_pairs(q, qd, qdd, float(np.diff(at).max()), within)
     # each capsule's worst contacts only, per sample
     group = np.unique(samples * len(evaluator.model.capsules) + evaluator.pair_capsule[pairs],
                       return_inverse=True)[1]
