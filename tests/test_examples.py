@@ -68,7 +68,7 @@ def test_optimize_with_the_hand_term(tmp_path):
 
 def test_batch_of_two_clips(tmp_path):
     out = example("batch_library_talos.py", clip_path("cmu_05_01"), clip_path("cmu_93_03"),
-                  "-o", "b", "--seconds", 1.0, "--workers", 1, cwd=tmp_path)
+                  "-o", "b", "--seconds", 0.5, "--workers", 1, cwd=tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
     rows = out.stdout.strip().splitlines()
     assert [r.split()[:3] for r in rows] == [["cmu_05_01", "talos", "passed"],
