@@ -7,7 +7,18 @@ import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "splinemotion"
-MODULES = sorted(p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__")
+#: Top-level modules and subpackages (``limits``: its files count as one node).
+MODULES = sorted([p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__"]
+                 + [p.parent.name for p in PACKAGE.glob("*/__init__.py")])
+
+
+SUBMODULES = sorted(f"{p.parent.name}.{p.stem}" for p in PACKAGE.glob("*/*.py")
+                    if p.stem != "__init__")
+
+
+def sources(module: str) -> list[Path]:
+    folder = PACKAGE / module
+    return sorted(folder.glob("*.py")) if folder.is_dir() else [PACKAGE / f"{module}.py"]
 
 
 def _type_checking_only(node: ast.AST) -> bool:
@@ -31,13 +42,15 @@ def imports_of(module: str) -> set[str]:
         for child in ast.iter_child_nodes(node):
             visit(child)
 
-    visit(ast.parse((PACKAGE / f"{module}.py").read_text()))
-    return found & set(MODULES)
+    for path in sources(module):
+        visit(ast.parse(path.read_text()))
+    return (found & set(MODULES)) - {module}
 
 
 def test_the_import_graph_has_no_circle():
     graph = {m: imports_of(m) for m in MODULES}
     assert graph["verify"] >= {"result", "robot"}  # (the walk finds imports at all)
+    assert "limits" in graph["realtime"] and "collision" in graph["limits"]
     order: list[str] = []
     state: dict[str, str] = {}
 
@@ -62,7 +75,7 @@ def test_every_module_imports_alone():
     them (third-party modules stay loaded: only the package's own order matters)."""
     script = (
         "import importlib, sys\n"
-        f"for name in {MODULES!r}:\n"
+        f"for name in {MODULES + SUBMODULES!r}:\n"
         "    for loaded in [m for m in sys.modules if m.startswith('splinemotion')]:\n"
         "        del sys.modules[loaded]\n"
         "    importlib.import_module('splinemotion.' + name)\n"

@@ -152,3 +152,21 @@ def test_collision_filter_clears_a_hand_from_the_chest():
     assert np.abs(p[[0, 1, 3, 4, 5]] - q).max() == 0  # only the control point weighing most
     moved = r.joint_names[int(np.abs(p[2] - q).argmax())]
     assert moved.startswith("arm_left_") or moved.startswith("torso_")
+
+
+def test_every_limit_declares_the_protocol_and_where_it_holds():
+    """Each limit is a ``Limit`` (name, holds, excess, online, linearized) and says where
+    it holds: for all t, or at the points it checks."""
+    from splinemotion.collision import default_model
+    from splinemotion.limits import Limit
+
+    r = robot("talos")
+    angle = AngleLimit(r.position_lower, r.position_upper)
+    limits = [angle, VelocityLimit(r.velocity_limit, 0.05, angle),
+              VelocityLimit(r.velocity_limit, 0.05, angle, "hull"),
+              TorqueLimit(r, 0.05, angle), CollisionLimit(r, default_model("talos"), 0.05, angle)]
+    for limit in limits:
+        assert isinstance(limit, Limit), limit.name
+        assert limit.holds.startswith(("for all t", "at ")), (limit.name, limit.holds)
+    assert [limit.name for limit in limits] == ["angle", "velocity", "velocity", "torque",
+                                                 "collision"]
