@@ -16,7 +16,6 @@ from splinemotion.errors import (
     SolverError,
     SplinemotionError,
     UserError,
-    exit_code,
 )
 from splinemotion.limits import Rows
 from splinemotion.qp import QpError, nearest_point
@@ -38,7 +37,7 @@ def test_each_kind_is_a_splinemotion_error_with_its_exit_code():
     assert issubclass(QpError, SolverError)
     for kind, code in ((UserError, 2), (InfeasibleError, 1), (SolverError, 1), (QpError, 1)):
         assert issubclass(kind, SplinemotionError)
-        assert exit_code(kind("x")) == code
+        assert kind("x").exit_code == code
 
 
 def test_an_infeasible_box_is_a_solver_error():

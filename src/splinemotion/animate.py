@@ -39,6 +39,9 @@ LIMIT_COLOUR = np.array([0.95, 0.45, 0.1])
 PERFORMER_COLOUR = "#b03a2e"
 LIGHT = np.array([0.5, 0.35, 0.8]) / np.linalg.norm([0.5, 0.35, 0.8])  # base frame
 VIEW = dict(elev=12.0, azim=30.0)  # degrees: in front of the robot, from its left
+_ELEV, _AZIM = np.radians(VIEW["elev"]), np.radians(VIEW["azim"])
+#: Unit vector from the scene towards the (orthographic) camera of ``VIEW``.
+EYE = np.array([np.cos(_ELEV) * np.cos(_AZIM), np.cos(_ELEV) * np.sin(_AZIM), np.sin(_ELEV)])
 
 
 def ffmpeg() -> str | None:
@@ -100,18 +103,12 @@ class LimitRatios:
         return np.maximum.reduce([self.angle[n], self.velocity[n], self.torque[n]]) >= AT_LIMIT
 
 
-def _eye() -> np.ndarray:
-    """Unit vector (3,) from the scene towards the (orthographic) camera of ``VIEW``."""
-    elev, azim = np.radians(VIEW["elev"]), np.radians(VIEW["azim"])
-    return np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
-
-
 def _shading(triangles: np.ndarray) -> np.ndarray:
     """Lambert factor (F,) of each triangle (F, 3, 3) under ``LIGHT``, the normal turned to
     the camera (mesh files do not all wind their triangles the same way)."""
     normal = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
     normal /= np.linalg.norm(normal, axis=1, keepdims=True) + 1e-15
-    normal *= np.sign(normal @ _eye())[:, None]
+    normal *= np.sign(normal @ EYE)[:, None]
     return 0.35 + 0.65 * np.clip(normal @ LIGHT, 0.0, 1.0)
 
 
@@ -155,12 +152,9 @@ def animate(result: Result, path: str | Path, fps: float = 15.0, max_seconds: fl
     mesh = body_mesh(robot)
     column_of_joint = np.array([-1] + [joint.idx_v for joint in robot.model.joints[1:]])
     face_columns = column_of_joint[mesh.face_joints]
-    performer, parents = None, result.performer_parents
-    if result.performer_points is not None and parents is not None:
-        frames = np.searchsorted(result.reference_time, times).clip(
-            0, len(result.reference_time) - 1)
-        performer = result.performer_points[frames]
-    centre, reach = _frame_box(mesh, robot, generated[:: max(1, len(times) // 8)], performer)
+    performer = result.performer_at(times)
+    centre, reach = _frame_box(mesh, robot, generated[:: max(1, len(times) // 8)],
+                               None if performer is None else performer[0])
 
     figure = plt.figure(figsize=(WIDTH / DPI, HEIGHT / DPI), dpi=DPI)
     figure.subplots_adjust(0.0, 0.07, 1.0, 0.93, 0.0, 0.0)
@@ -183,8 +177,8 @@ def animate(result: Result, path: str | Path, fps: float = 15.0, max_seconds: fl
         colour = np.where(at_limit[:, None], LIMIT_COLOUR, ROBOT_COLOUR)
         body.set_verts(triangles)
         body.set_facecolor(np.clip(colour * _shading(triangles)[:, None], 0.0, 1.0))
-        if performer is not None and parents is not None:
-            bones.set_segments(performer_bones(performer[n], parents))
+        if performer is not None:
+            bones.set_segments(performer_bones(performer[0][n], performer[1]))
         time_label.set_text(f"t = {times[n]:6.2f} s")
         caption.set_text(ratios.caption(n, result.joint_names))
 

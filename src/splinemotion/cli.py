@@ -23,7 +23,7 @@ import numpy as np
 
 from splinemotion import bspline
 from splinemotion.bvh import DEFAULT_CLIP, load_clip
-from splinemotion.errors import SplinemotionError, UserError, exit_code
+from splinemotion.errors import SplinemotionError, UserError
 from splinemotion.output import Transaction, atomic_write_json, atomic_write_text, check_target
 from splinemotion.result import Result
 from splinemotion.retarget import MODES, RetargetedMotion, retarget
@@ -504,7 +504,7 @@ def main(argv: list[str] | None = None) -> int:
         return args.run(args)
     except SplinemotionError as exc:
         print(f"splinemotion: error: {exc}", file=sys.stderr)
-        return exit_code(exc)
+        return exc.exit_code
     except KeyboardInterrupt:
         print("splinemotion: interrupted; nothing written (earlier outputs are intact)",
               file=sys.stderr)

@@ -239,10 +239,10 @@ class Evaluator:
         with ``jacobians`` the joint Jacobians at the world origin (N, 6, J)."""
         q = np.atleast_2d(q)
         homogeneous = np.empty((len(q), len(self.frame_ids), 4, 4))
-        jacobian = np.empty((len(q), 6, self.robot.model.nv))
+        jacobian = np.empty((len(q), 6, self.robot.model.nv)) if jacobians else None
         model, data = self.robot.model, self.data
         for n, qn in enumerate(q):
-            if jacobians:
+            if jacobian is not None:
                 jacobian[n] = pin.computeJointJacobians(model, data, qn)  # FK too
             else:
                 pin.forwardKinematics(model, data, qn)
@@ -263,7 +263,7 @@ class Evaluator:
             return pos[:, frame] + np.einsum("nkij,kj->nki", rot[:, frame], offset)
 
         return Bodies(points, ends(self.a_frame, self.a_offset),
-                      ends(self.b_frame, self.b_offset), jacobian if jacobians else None)
+                      ends(self.b_frame, self.b_offset), jacobian)
 
     def clearances(self, q: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
         """Clearance (distance minus the critical distance) of the ``pairs`` (default all),

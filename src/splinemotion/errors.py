@@ -14,9 +14,13 @@
 class SplinemotionError(Exception):
     """What splinemotion raises on purpose (never a bug's traceback)."""
 
+    exit_code = 1  # the CLI's
+
 
 class UserError(SplinemotionError):
     """A mistake in the user's input (file, field, joint, value); the message names it."""
+
+    exit_code = 2
 
 
 class InfeasibleError(SplinemotionError):
@@ -26,16 +30,3 @@ class InfeasibleError(SplinemotionError):
 
 class SolverError(SplinemotionError):
     """A numerical solver failed; the message names the solver and its status."""
-
-
-#: The CLI's exit code for each kind (a subclass takes its nearest listed base's).
-EXIT_CODES: dict[type[SplinemotionError], int] = {UserError: 2, InfeasibleError: 1,
-                                                   SolverError: 1}
-
-
-def exit_code(error: SplinemotionError) -> int:
-    """The CLI's exit code for ``error`` (see ``EXIT_CODES``; another kind: 1)."""
-    for kind in type(error).__mro__:
-        if kind in EXIT_CODES:
-            return EXIT_CODES[kind]
-    return 1

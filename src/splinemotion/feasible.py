@@ -236,9 +236,9 @@ class FeasibleIk:
             if r @ r < best_cost:
                 best, best_cost = q, r @ r
         if best is None:
-            raise InfeasibleError(f"{robot.spec.name}: no posture within the angle limits found "
-                            f"that clears the capsule model at the first frame (nearest "
-                            f"attempt {worst * 1e3:.1f} mm inside)")
+            raise InfeasibleError(f"{robot.spec.name}: no posture within the angle limits "
+                                  "found that clears the capsule model at the first frame "
+                                  f"(nearest attempt {worst * 1e3:.1f} mm inside)")
         return best
 
     def _clear(self, q: np.ndarray) -> np.ndarray:

@@ -3,8 +3,8 @@
 Every visual mesh of the URDF (as Pinocchio loaded it through coal, scale included) and its
 primitives (box, sphere, cylinder, capsule, cone; tessellated) are expressed in the frame of
 the joint that carries them, then simplified by vertex clustering -- vertices snapped to a grid
-of cubes of side ``cell`` merge, triangles that collapse vanish -- with the cell doubled until
-the robot fits the triangle budget that matplotlib draws at a few frames per second.
+of cubes of side ``cell`` merge, triangles that collapse vanish -- with the cell grown by 15 %
+until the robot fits the triangle budget that matplotlib draws at a few frames per second.
 """
 
 from __future__ import annotations

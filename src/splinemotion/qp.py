@@ -44,8 +44,13 @@ def solve(hessian: np.ndarray, linear: np.ndarray, box: Rows,
     from. Returns x (J,), the active set, and, when a row had to give, which limit gave
     most, where and by how much (else None)."""
     J = len(linear)
-    A = soft[0][1].A if len(soft) == 1 else np.vstack([rows.A for _, rows, _ in soft
-                                                       if rows.A is not None])
+    if len(soft) == 1:
+        A = soft[0][1].A
+    else:
+        matrices = [rows.A for _, rows, _ in soft if rows.A is not None]
+        if len(matrices) < len(soft):
+            raise ValueError("soft rows stacked into one QP each need their matrix A")
+        A = np.vstack(matrices)
     lower = np.concatenate([box.lower] + [rows.lower for _, rows, _ in soft])
     upper = np.concatenate([box.upper] + [rows.upper for _, rows, _ in soft])
     sense = np.full(len(lower), SOFT, np.int32)

@@ -234,11 +234,11 @@ class Stream:
     def finish(self) -> Commands:
         """Close the curve with the redundant end point; returns the last commands."""
         self._finished = True
-        if len(self._points) < 3:
+        if len(self._points) < 3 or self._last is None:
             raise UserError("the stream needs frames over at least one control-point period "
                             f"({self.knot_period:.3f} s) before finish()")
         target = 2.0 * self._points[-1] - self._points[-2]
-        final_at = self._last[0] if self._last is not None else self._origin
+        final_at = self._last[0]
         commands = self._add(target, final_at, closing=True)
         end = self._origin + (len(self._points) - 4) * self.knot_period
         return Commands.concatenate([commands, self._commands(end, final_at, last=True)])

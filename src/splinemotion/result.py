@@ -116,8 +116,8 @@ def check_names(path: str | Path, data: dict[str, np.ndarray], keys: Iterable[st
 
 def check_performer(path: str | Path, points: np.ndarray | None, parents: np.ndarray | None,
                     frames: int) -> None:
-    """``points`` (frames, B, 3) and ``parents`` (B,) come together and form a tree: each
-    parent is -1 or another joint's index."""
+    """``points`` (frames, B, 3), finite, and ``parents`` (B,) come together and form a
+    tree: each parent is -1 or another joint's index."""
     if points is None and parents is None:
         return
     if points is None or parents is None:
@@ -131,6 +131,8 @@ def check_performer(path: str | Path, points: np.ndarray | None, parents: np.nda
     if np.any((parents < -1) | (parents >= len(parents)) | (parents == own)):
         raise UserError(f"{path}: performer_parents must hold -1 or the index of another "
                         "joint")
+    if not np.all(np.isfinite(points)):
+        raise UserError(f"{path}: performer_points holds a non-finite value")
 
 
 def performer_bones(points: np.ndarray, parents: np.ndarray) -> np.ndarray:
@@ -194,6 +196,15 @@ class Result:
                               motion.hand_positions, collision_model, motion.mode,
                               motion.arm_directions, motion.performer_points,
                               motion.performer_parents)
+
+    def performer_at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The performer's points (N, B, 3) at the first reference frame at or after each
+        of ``times`` (N,), and the joints' parents (B,); None when the file has none."""
+        if self.performer_points is None or self.performer_parents is None:
+            return None
+        frames = np.searchsorted(self.reference_time, times).clip(
+            0, len(self.reference_time) - 1)
+        return self.performer_points[frames], self.performer_parents
 
     def save(self, path: str | Path) -> None:
         arrays = dict(robot=self.robot, joint_names=np.array(self.joint_names),

@@ -209,8 +209,6 @@ class RetargetedMotion:
         if n < 2 or np.any(np.diff(data["time"]) <= 0):
             raise UserError(f"{path}: time must hold at least 2 samples, increasing")
         check_performer(path, data.get("performer_points"), data.get("performer_parents"), n)
-        if "performer_points" in data and not np.all(np.isfinite(data["performer_points"])):
-            raise UserError(f"{path}: performer_points holds a non-finite value")
         return cls(str(data["robot"]), [str(n) for n in data["joint_names"]], data["time"],
                    data["angles"], [str(n) for n in data["hand_frames"]],
                    data["hand_positions"], str(data["source"]), mode=mode,

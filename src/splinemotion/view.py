@@ -74,7 +74,7 @@ def play(result: Result, fps: float = 30.0, loops: int = 1, open_browser: bool =
     times = np.arange(spline.start_time, spline.end_time + 1e-9, 1.0 / fps)
     curve = spline.evaluate(times)
     target = bspline.resample(result.reference_time, result.reference_angles, times)
-    frames = np.searchsorted(result.reference_time, times).clip(0, len(result.reference_time) - 1)
+    performer = result.performer_at(times)
     shown = 0
     for _ in range(loops):
         began = time.monotonic()
@@ -83,8 +83,7 @@ def play(result: Result, fps: float = 30.0, loops: int = 1, open_browser: bool =
                 time.sleep(max(0.0, began + (t - times[0]) - time.monotonic()))
             generated.display(curve[n])
             reference.display(target[n])
-            if result.performer_points is not None and result.performer_parents is not None:
-                show_performer(viewer, result.performer_points[frames[n]],
-                               result.performer_parents)
+            if performer is not None:
+                show_performer(viewer, performer[0][n], performer[1])
             shown += 1
     return shown
