@@ -50,7 +50,10 @@ def imports_of(module: str) -> set[str]:
 def test_the_import_graph_has_no_circle():
     graph = {m: imports_of(m) for m in MODULES}
     assert graph["verify"] >= {"result", "robot"}  # (the walk finds imports at all)
-    assert "limits" in graph["realtime"] and "collision" in graph["limits"]
+    assert "limits" in graph["limiter"] and "collision" in graph["limits"]
+    # the sweep filter and the stream share the limiter; the filter needs no streaming code
+    assert "limiter" in graph["realtime"] and "limiter" in graph["filtering"]
+    assert "realtime" not in graph["filtering"] | graph["limiter"]
     order: list[str] = []
     state: dict[str, str] = {}
 

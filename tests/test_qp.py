@@ -5,7 +5,7 @@ import pytest
 
 from splinemotion.limits import Rows
 from splinemotion.qp import nearest_point, solve
-from splinemotion.realtime import COLLISION_SLACK_WEIGHT, TORQUE_SLACK_WEIGHT
+from splinemotion.limiter import COLLISION_SLACK_WEIGHT, TORQUE_SLACK_WEIGHT
 
 
 def test_joint_limiter_qp_relaxes_the_lighter_limit_and_says_where():

@@ -147,7 +147,7 @@ def test_velocity_knots_mode_is_eq_3_and_leaves_the_mid_periods_open():
     limit = robot("talos").velocity_limit
     assert (np.abs(bspline.knot_velocities(points, T)) <= limit * (1 + 1e-9)).all()
     assert (np.abs(bspline.peak_velocities(points, T)) / limit).max() > 1.005
-    assert "knots" in stream.velocity.holds
+    assert "knots" in stream.limiter.velocity.holds
 
 
 @pytest.mark.parametrize("stride", [1, 2])
@@ -157,12 +157,12 @@ def test_torque_rows_are_the_linearized_inverse_dynamics(stride):
     check (with each check's own eq. 1 weights of the newest point)."""
     rob = robot("talos")
     stream = Stream(rob)
-    stream.torque.online_derivative_stride = stride
+    stream.limiter.torque.online_derivative_stride = stride
     rng = np.random.default_rng(3)
     window = (0.5 * (rob.position_lower + rob.position_upper)
               + rng.normal(0.0, 0.05, (4, rob.n_joints)))
-    rows = stream.torque.linearized(window, True)
-    checks = online_checks(True, stream.torque.online_points, True, stream.knot_period)
+    rows = stream.limiter.torque.linearized(window, True)
+    checks = online_checks(True, stream.limiter.torque.online_points, True, stream.knot_period)
     q, v, a = online_states(window, window[3], checks)
     n, J = q.shape
 
@@ -180,10 +180,10 @@ def test_torque_rows_are_the_linearized_inverse_dynamics(stride):
                                     for e in np.eye(J)])
         block = rows.A[i * J:(i + 1) * J]
         np.testing.assert_allclose(block, jacobian, atol=1e-6 * np.abs(jacobian).max())
-        margin = stream.torque.online_margin
+        margin = stream.limiter.torque.online_margin
         np.testing.assert_allclose(block @ window[3] + margin - rows.upper[i * J:(i + 1) * J],
                                    scaled_torque(i, weights, 0.0), atol=1e-12)
-    np.testing.assert_allclose(rows.upper - rows.lower, 2 * stream.torque.online_margin)
+    np.testing.assert_allclose(rows.upper - rows.lower, 2 * stream.limiter.torque.online_margin)
 
 
 def test_secant_rows_are_exact_at_both_points_of_the_step():
@@ -194,7 +194,7 @@ def test_secant_rows_are_exact_at_both_points_of_the_step():
     rng = np.random.default_rng(5)
     window = (0.5 * (rob.position_lower + rob.position_upper)
               + rng.normal(0.0, 0.05, (4, rob.n_joints)))
-    checks = online_checks(True, stream.torque.online_points, True, stream.knot_period)
+    checks = online_checks(True, stream.limiter.torque.online_points, True, stream.knot_period)
 
     def scaled_torques(x):
         q, v, a = online_states(window, x, checks)
@@ -202,11 +202,11 @@ def test_secant_rows_are_exact_at_both_points_of_the_step():
                                for n in range(len(q))]) / np.tile(rob.torque_limit, len(q))
 
     x0 = window[3].copy()
-    exact = stream.torque.linearized(window, True)
+    exact = stream.limiter.torque.linearized(window, True)
     x1 = x0 + rng.normal(0.0, 0.05, rob.n_joints)
     window[3] = x1
-    secant = stream.torque.linearized(window, True, secant=True)
-    margin = stream.torque.online_margin
+    secant = stream.limiter.torque.linearized(window, True, secant=True)
+    margin = stream.limiter.torque.online_margin
     for x in (x0, x1):
         np.testing.assert_allclose(secant.A @ x + margin - secant.upper, scaled_torques(x),
                                    atol=1e-10)

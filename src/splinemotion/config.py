@@ -18,7 +18,9 @@ the config file's folder. The layout::
     limits:
       velocity_scale: 1.0             # <= 1 unless allow_looser
       torque_scale: 1.0
-      overrides: {}                   # joint -> {lower, upper, velocity, effort, armature}
+      acceleration: null              # rad/s^2 for every joint without one (null: none)
+      overrides: {}                   # joint -> {lower, upper, velocity, effort, armature,
+                                      #           acceleration}
       allow_looser: false             # true: limits looser than the URDF's are allowed
                                       # (recorded in the result, printed by every verify)
     collision: default                # "default", "none", or {points, capsules, pairs}
@@ -79,11 +81,13 @@ class MotionSource:
 class LimitSettings:
     velocity_scale: float = 1.0
     torque_scale: float = 1.0
+    acceleration: float | None = None  # rad/s^2, for joints the spec and overrides leave
     overrides: dict = field(default_factory=dict)
     allow_looser: bool = False
 
     RANGES: ClassVar[dict[str, Range]] = {"velocity_scale": Range(0.0, 100.0),
-                                          "torque_scale": Range(0.0, 100.0)}
+                                          "torque_scale": Range(0.0, 100.0),
+                                          "acceleration": Range(0.0, 1e6, unit="rad/s^2")}
 
     def check(self) -> None:
         check_ranges(self, self.RANGES, "limits")
@@ -94,7 +98,7 @@ class LimitSettings:
         for joint, values in self.overrides.items():
             if not isinstance(values, dict):
                 raise UserError(f"limits.overrides.{joint} must be a mapping of lower, upper, "
-                                "velocity, effort, armature")
+                                "velocity, effort, armature, acceleration")
             for key, value in values.items():
                 if isinstance(value, bool) or not isinstance(value, (int, float)) \
                         or not math.isfinite(value):

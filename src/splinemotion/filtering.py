@@ -10,10 +10,11 @@ Modes:
   the filter runs again. Its torque rule (p1 of one joint, M, C, G held) leaves sustained
   overloads (gravity, Coriolis, coupling) and its collision step leaves contacts.
 - ``sweep`` (beyond the paper): one pass over the control points in time order, each moved by
-  the real-time joint limiter's QP (all joints of one point together: angle and velocity as
-  bounds, torque and capsule clearance at points of its segment and of the stopping
-  continuation as linearized rows, re-checked nonlinearly), so the four limits hold together
-  without soft-limit passes.
+  the per-point joint limiter's QP (``splinemotion.limiter``; all joints of one point
+  together: angle, velocity and acceleration as bounds, torque and capsule clearance at
+  points of its segment and of the stopping continuation as linearized rows, re-checked
+  nonlinearly), so the limits hold together without soft-limit passes. The other modes
+  have no acceleration limit (a robot with one is refused).
 - ``pollard``: the comparison baseline of Pollard et al. (2002).
 """
 
@@ -29,8 +30,8 @@ from splinemotion import bspline
 from splinemotion.bspline import Spline
 from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
+from splinemotion.limiter import Limiter, LimiterSettings, limit_curve
 from splinemotion.limits import AngleLimit, CollisionLimit, TorqueLimit, VelocityLimit
-from splinemotion.realtime import Stream, StreamSettings
 from splinemotion.robot import Robot
 from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, check_ranges
 
@@ -110,16 +111,20 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
     report = FilterReport(rate, p.shape[0])
     report.timings["decompose_s"] = time.perf_counter() - started
 
+    if settings.mode != "sweep" and np.isfinite(robot.acceleration_limit).any():
+        joint = robot.joint_names[int(np.argmax(np.isfinite(robot.acceleration_limit)))]
+        raise UserError(f"filter.mode {settings.mode} has no acceleration limit (joint "
+                        f"{joint!r} has one): use filter.mode sweep")
     angle = AngleLimit(robot.position_lower, robot.position_upper)
     p[:] = angle.clamp(p)  # angle wins over the fixed end
     if settings.mode == "sweep":
-        stream = Stream(robot, StreamSettings(rate=1.0 / T, torque=settings.torque,
-                                              torque_points=settings.torque_points),
-                        collision_model if settings.collision else None, frame_period=T)
+        limiter = Limiter(robot, T, LimiterSettings(torque=settings.torque,
+                                                    torque_points=settings.torque_points),
+                          collision_model if settings.collision else None)
         tick = time.perf_counter()
-        p = stream.limit(p, settings.fixed_end, spline.start_time)
+        p = limit_curve(limiter, p, settings.fixed_end, spline.start_time)
         report.timings["sweep_s"] = time.perf_counter() - tick
-        report.holds, report.relaxed = stream.guarantees(), stream.status.relaxed
+        report.holds, report.relaxed = limiter.guarantees(), limiter.relaxed
         report.timings["total_s"] = time.perf_counter() - started
         return Spline(p, T, spline.start_time), report
 

@@ -14,22 +14,8 @@ Decompositions (the stream's first control points):
 
 A redundant point 2 s_M - s_{M-1} closes the curve at ``finish()``.
 
-Limiters:
-
-- ``paper``: angle, collision, velocity as in the paper, each altering the newest point in
-  turn (the last one applied wins);
-- ``eq19``: ``paper`` followed by the real-time torque limit of eq. (19), which changes the
-  newest point without clamping it (the paper's Fig. 14: the angle limit breaks);
-- ``joint``: beyond the paper (its open problems 1 and 2): one small QP over all joints of the
-  newest point, the distance to the incoming point as objective, angle and velocity as bounds,
-  torque at ``torque_points`` parameters of the completed segment and every nearby collision
-  pair (and the stopping continuation) as linearized rows. The rows are linearized where the
-  curve would go on at its present velocity, then corrected along each QP step (a secant
-  update: no new derivatives) and re-solved; a point is accepted only when the nonlinear
-  check passes, else it backs off towards the previous point (which its own continuation
-  made safe to repeat). When the rows leave no room, angle and velocity stay hard and the
-  torque (then collision) rows give the least (DAQP's weighted soft constraints): the status
-  says where.
+The limiter (``splinemotion.limiter``: ``paper``, ``eq19`` or the ``joint`` QP) alters the
+newest point; this module decomposes the stream and sends the commands.
 """
 
 from __future__ import annotations
@@ -39,62 +25,31 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
-import pinocchio as pin
 
 from splinemotion import bspline
 from splinemotion.bspline import Spline
 from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
-from splinemotion.limits import AngleLimit, CollisionLimit, Rows, TorqueLimit, VelocityLimit
-from splinemotion.qp import nearest_point
+from splinemotion.limiter import Limiter, LimiterSettings
 from splinemotion.robot import Robot
-from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, check_ranges
+from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range
 
-LIMITERS = ("paper", "eq19", "joint")
 DECOMPOSITIONS = ("redundant", "two_redundant")
-VELOCITY_CHECKS = ("hull", "knots")
-
-#: Slack weights of the joint limiter (per squared relative torque excess, per squared metre
-#: of clearance) against the squared distance (rad^2) to the incoming point: lexicographic in
-#: practice, collision above torque.
-TORQUE_SLACK_WEIGHT = 1e6
-COLLISION_SLACK_WEIGHT = 1e8
-#: Nonlinear re-checks of the joint limiter's back-off towards the previous point, and the
-#: fraction of the chord estimate each one tries (the excess, a maximum of nearly linear
-#: functions of the step, is nearly convex: its chord lies above it)
-BACK_OFF_CHECKS = 3
-BACK_OFF_FRACTION = 0.9
-#: Linearized solves that project the stream's first posture onto the torque and collision rows
-START_SOLVES = 20
-START_STEP = 0.1  # rad: the largest change per solve
 
 
 @dataclass
-class StreamSettings:
+class StreamSettings(LimiterSettings):
+    """The limiter's settings (``LimiterSettings``) and the stream's own."""
+
     rate: float = 20.0  # control points per second (Section 5.1: set, not chosen by eq. 11)
     drive_rate: float = 200.0  # commands per second
-    limiter: str = "joint"  # paper | eq19 | joint
     decomposition: str = "redundant"  # redundant (Fig. 9) | two_redundant (Fig. 10)
-    velocity_check: str = "hull"  # hull (for all t) | knots (eq. 3, at knots only)
-    torque: bool = True  # the joint limiter's torque rows
-    torque_points: int = 3  # parameters per segment where the joint limiter bounds torque
-    collision_samples: int = 2  # parameters per segment of the linearized collision rows
-    look_ahead: bool = True  # joint limiter: keep the stopping continuation feasible too
-    relinearizations: int = 1  # joint limiter: QP solves per point (later ones: secant rows)
     collision: bool = False  # runs: limit the run's collision model too (slow with the default)
 
     RANGES: ClassVar[dict[str, Range]] = {
-        "rate": CONTROL_RATE, "drive_rate": SAMPLE_RATE, "torque_points": at_least(1, 100),
-        "collision_samples": at_least(1, 100), "relinearizations": at_least(1, 100)}
-
-    def check(self) -> None:
-        check_ranges(self, self.RANGES, "stream")
-        for key, value, allowed in (("limiter", self.limiter, LIMITERS),
-                                    ("decomposition", self.decomposition, DECOMPOSITIONS),
-                                    ("velocity_check", self.velocity_check, VELOCITY_CHECKS)):
-            if value not in allowed:
-                raise UserError(f"stream.{key} must be one of {', '.join(allowed)}, got "
-                                f"{value!r}")
+        **LimiterSettings.RANGES, "rate": CONTROL_RATE, "drive_rate": SAMPLE_RATE}
+    CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {
+        **LimiterSettings.CHOICES, "decomposition": DECOMPOSITIONS}
 
 
 @dataclass
@@ -164,24 +119,14 @@ class Stream:
         self.robot, self.settings = robot, settings or StreamSettings()
         self.settings.check()
         s = self.settings
-        self.knot_period = T = knot_period(s.rate, frame_period)
-        self.angle = AngleLimit(robot.position_lower, robot.position_upper)
-        self.velocity = VelocityLimit(robot.velocity_limit, T, self.angle,
-                                      "hull" if s.velocity_check == "hull" else "mid")
-        self.torque = TorqueLimit(robot, T, self.angle, online_points=s.torque_points,
-                                  look_ahead=s.look_ahead)
-        self.collision = (CollisionLimit(robot, collision, T, self.angle,
-                                         online_samples=s.collision_samples,
-                                         look_ahead=s.look_ahead)
-                          if collision is not None and collision.pairs else None)
-        self.status = StreamStatus()
+        self.knot_period = knot_period(s.rate, frame_period)
+        self.limiter = Limiter(robot, self.knot_period, s, collision)
+        self.status = StreamStatus(relaxed=self.limiter.relaxed)
         self._points: list[np.ndarray] = []
         self._samples: list[np.ndarray] = []  # raw control-point samples (before limiting)
         self._start: float | None = None
         self._last: tuple[float, np.ndarray] | None = None
         self._emitted = 0  # drive samples sent
-        self._active: dict[str, np.ndarray] | None = None  # the joint limiter's last QP
-        self._hold_excess: np.ndarray | None = None  # repeating this point: at most these
         self._finished = False
 
     # --- the stream ------------------------------------------------------------------------
@@ -243,35 +188,6 @@ class Stream:
         end = self._origin + (len(self._points) - 4) * self.knot_period
         return Commands.concatenate([commands, self._commands(end, final_at, last=True)])
 
-    def limit(self, control_points: np.ndarray, fixed_end: bool = False,
-              start_time: float = 0.0) -> np.ndarray:
-        """Offline use (the filter's ``sweep`` mode): the limiter on a decomposed curve's
-        control points in time order, each the incoming point of one step. The redundant
-        start and end points are rebuilt as the stream builds them, or, with ``fixed_end``,
-        the first and last three points are kept as they are (the stream then starts from
-        them as given). Returns the limited control points (as many as given); the status
-        times are those of each point's knot (``start_time`` + (index - 1) x period)."""
-        if self._points or self._finished:
-            raise UserError("Stream.limit needs a fresh stream")
-        points = np.asarray(control_points, float)
-        if len(points) < 7:
-            raise UserError(f"Stream.limit needs at least 7 control points, got {len(points)}")
-        self._start = start_time
-        self._last = (start_time + (len(points) - 3) * self.knot_period, points[-2])
-        if fixed_end:
-            self._points = [p.copy() for p in points[:3]]
-            targets = points[3:-3]
-        else:
-            self._points = self._seeds(points[1], points[2])
-            targets = points[2:-1]
-        for target in targets:
-            self._add(target, start_time + (len(self._points) - 1) * self.knot_period)
-        if fixed_end:
-            self._finished = True
-            return np.vstack([self._points, points[-3:]])
-        self.finish()
-        return np.array(self._points)
-
     # --- decomposition (Section 5.1) -------------------------------------------------------
 
     def _sample(self, sample: np.ndarray, final_at: float) -> Commands:
@@ -284,91 +200,19 @@ class Stream:
         return self._add(sample, final_at)
 
     def _seeds(self, first: np.ndarray, second: np.ndarray) -> list[np.ndarray]:
-        """The redundant point(s) before ``first``, continuing the line from ``second`` back
-        (Fig. 9 / Fig. 10), within the angle limits and the velocity hull. The joint limiter
-        shortens the line (halving it) until the robot could stop from it within the torque
-        limits: the first control points are never limited again."""
+        """The redundant point(s) before ``first`` (Fig. 9: one, Fig. 10: two), then
+        ``first`` (``Limiter.seeds``)."""
         tick = time.perf_counter()
-        bound = self.robot.velocity_limit * self.knot_period
-        slope = np.clip(first - second, -bound, bound)
         count = 1 if self.settings.decomposition == "redundant" else 2
-        joint = self.settings.limiter == "joint" and bool(self._soft_limits())
-        start = self._feasible_start(self.angle.clamp(first)) if joint \
-            else self.angle.clamp(first)
-        for scale in (1.0, 0.5, 0.25, 0.125, 0.0):
-            seeds = [start]
-            for _ in range(count):
-                seeds.insert(0, self.angle.clamp(seeds[0] + scale * slope))
-            if not joint:
-                break
-            window = np.vstack([seeds[0]] * (3 - len(seeds)) + seeds + [seeds[-1]])
-            if self._excesses(self._soft_limits(), window, len(seeds) == 3).max() <= 0.0:
-                break
+        seeds = self.limiter.seeds(first, second, count)
         self.status.start_seconds = time.perf_counter() - tick
         return seeds
-
-    def _feasible_start(self, posture: np.ndarray) -> np.ndarray:
-        """The posture nearest ``posture`` in the angle limits that the robot can hold: its
-        gravity torque within the torque rows' margin and (with a collision model) every
-        pair clear. Linearized rows, re-solved; when the full steps cycle (gravity and
-        clearance pull apart), again in steps of at most ``START_STEP`` (a trust region);
-        the better of the two."""
-        full = self._projected_start(posture, None)
-        full_excess = self._start_excess(full)
-        if full_excess <= 0.0:
-            return full
-        damped = self._projected_start(posture, START_STEP)
-        return damped if self._start_excess(damped) < full_excess else full
-
-    def _start_excess(self, x: np.ndarray) -> float:
-        """How far a held posture ``x`` is past the torque (relative) or collision (m) rows."""
-        return float(self._excesses(self._soft_limits(), np.array([x] * 4), True).max())
-
-    def _projected_start(self, posture: np.ndarray, step: float | None) -> np.ndarray:
-        model, data, limit = self.robot.model, self.robot.data, self.robot.torque_limit
-        bound = self.torque.online_margin * limit
-        box = self.angle.linearized(np.zeros((4, self.robot.n_joints)))
-        x, binding = posture.copy(), set()  # a limit once violated keeps its rows
-        for _ in range(START_SOLVES):
-            rows, violated = [], False
-            if self.settings.torque:
-                gravity = pin.computeGeneralizedGravity(model, data, x)
-                over = (np.abs(gravity) > limit * (1.0 + self.torque.online_tolerance)).any()
-                if over or "torque" in binding:
-                    slope = pin.computeGeneralizedGravityDerivatives(model, data, x)
-                    offset = gravity - slope @ x
-                    rows.append(("torque", Rows(slope, -bound - offset, bound - offset,
-                                                list(self.robot.joint_names)),
-                                 TORQUE_SLACK_WEIGHT))
-                violated |= over
-            if self.collision:
-                clear = self.collision.posture_rows(np.zeros((1, len(x))), np.ones(1), x,
-                                                    self.collision.activation)
-                over = bool((clear.A @ x < clear.lower).any())
-                if over or "collision" in binding:
-                    rows.append(("collision", clear, COLLISION_SLACK_WEIGHT))
-                violated |= over
-            if not violated:
-                break
-            binding |= {name for name, _, _ in rows}
-            region = box if step is None else Rows(  # the rows are linearized at x
-                None, np.maximum(box.lower, x - step), np.minimum(box.upper, x + step), [])
-            x, _, _ = nearest_point(posture, region, rows)
-        return x
 
     # --- limiting (Section 5.2) ------------------------------------------------------------
 
     def _add(self, target: np.ndarray, final_at: float, closing: bool = False) -> Commands:
         tick = time.perf_counter()
-        inside = len(self._points) >= 3  # else: the first knot only (window[0] unused)
-        previous = self._points[-3:] if inside else [self._points[0], *self._points]
-        window = np.vstack([*previous, target])
-        if self.settings.limiter == "joint":
-            self._joint_limiter(window, inside, target, final_at)
-        else:
-            for limit in self._paper_limits():
-                limit.online(window, inside)
-        self._points.append(window[3].copy())
+        self._points.append(self.limiter.next_point(self._points, target, final_at))
         self.status.control_points = len(self._points)
         if len(self._points) < 4:
             commands = Commands.empty(self.robot.n_joints)
@@ -379,77 +223,6 @@ class Stream:
             commands = self._commands(begin, final_at)
         self.status.step_seconds.append(time.perf_counter() - tick)  # limiter + commands
         return commands
-
-    def _paper_limits(self) -> list:
-        limits = [self.angle] + ([self.collision] if self.collision else []) + [self.velocity]
-        return limits + ([self.torque] if self.settings.limiter == "eq19" else [])
-
-    def _soft_limits(self) -> list[tuple[TorqueLimit | CollisionLimit, float]]:
-        limits = [(self.torque, TORQUE_SLACK_WEIGHT)] if self.settings.torque else []
-        return limits + ([(self.collision, COLLISION_SLACK_WEIGHT)] if self.collision else [])
-
-    def _joint_limiter(self, window: np.ndarray, inside: bool, target: np.ndarray,
-                       final_at: float) -> None:
-        """The QP of the module docstring, linearized first where the curve would go on at
-        its present velocity (2 p2 - p1, in the box), then updated along each step (secant)
-        and re-solved; if the nonlinear re-check still fails, the point backs off towards the
-        previous one (repeating it is feasible: its continuation was checked)."""
-        box = self.velocity.linearized(window, inside)  # angle and velocity: hard bounds
-        soft = self._soft_limits()
-        if not soft:
-            window[3] = np.clip(target, box.lower, box.upper)
-            return
-        hold = np.clip(window[2], box.lower, box.upper)
-        window[3] = np.clip(2.0 * window[2] - window[1], box.lower, box.upper)
-        for solve in range(self.settings.relinearizations):
-            rows = [(limit.name, limit.linearized(window, inside, secant=solve > 0), weight)
-                    for limit, weight in soft]
-            window[3], self._active, relaxed = nearest_point(target, box, rows, self._active)
-            excesses = self._excesses(soft, window, inside)
-            if excesses.max() <= 0.0:
-                break
-        else:
-            solution = window[3].copy()
-            window[3] = hold
-            # repeating the previous point passes when its continuation was checked
-            held = self._excesses(soft, window, inside) if self._hold_excess is None \
-                else self._hold_excess
-            if held.max() <= 0.0:
-                window[3], excesses = self._back_off(soft, window, inside, hold, held,
-                                                     solution, excesses)
-            else:  # even repeating the previous point breaks a limit: say so
-                window[3] = solution
-                relaxed = {"limit": "/".join(limit.name for limit, _ in soft),
-                           "where": "previous point infeasible",
-                           "relaxed_by": float(excesses.max())}
-        excess = float(excesses.max())
-        if relaxed is not None and excess > 0.0:
-            self.status.relaxed.append({"time": final_at, **relaxed, "excess": excess})
-        self._hold_excess = excesses if inside and self.settings.look_ahead and excess <= 0.0 \
-            else None
-
-    def _back_off(self, soft, window, inside, hold, held, solution, excesses):
-        """The point on the line from ``hold`` (excesses ``held`` <= 0, one per limit) to
-        ``solution`` where the chord of the first limit it breaks crosses zero (each limit's
-        excess, a maximum of nearly linear functions of the step, is nearly convex: its chord
-        lies above it), scaled by ``BACK_OFF_FRACTION``; re-checked, and on failure again on
-        the chords to the failed point. Returns the point and its excesses (the hold itself
-        when every check fails)."""
-        step, reach = solution - hold, 1.0
-        for _ in range(BACK_OFF_CHECKS):
-            broken = excesses > 0.0
-            reach *= BACK_OFF_FRACTION * (held[broken] / (held[broken]
-                                                           - excesses[broken])).min()
-            window[3] = hold + reach * step
-            excesses = self._excesses(soft, window, inside)
-            if excesses.max() <= 0.0:
-                return window[3], excesses
-        return hold, held
-
-    @staticmethod
-    def _excesses(soft, window, inside) -> np.ndarray:
-        """Each soft limit's online excess (<= 0: it holds)."""
-        return np.array([limit.online_excess(window, inside) for limit, _ in soft])
 
     # --- commands ---------------------------------------------------------------------------
 
@@ -473,26 +246,12 @@ class Stream:
         points = np.array(self._points)
         return {"settings": vars(self.settings), "knot_period": self.knot_period,
                 "guarantees": self.guarantees(),
-                "control_point_angle_excess": float(self.angle.excess(points).max()),
+                "control_point_angle_excess": float(
+                    self.limiter.angle.excess(points).max()),
                 **self.status.summary()}
 
     def guarantees(self) -> dict:
-        holds = {"angle": self.angle.holds,
-                 "velocity": self.velocity.holds if self.settings.velocity_check == "hull"
-                 else "at knots only (eq. 3)"}
-        if self.settings.limiter == "eq19":
-            holds["angle"] = "not guaranteed: eq. (19) moves the newest point past it"
-            holds["torque"] = "at knots only (eq. 19)"
-        if self.settings.limiter == "joint" and self.settings.torque:
-            holds["torque"] = (f"at {self.settings.torque_points} points per period "
-                               "(linearized, re-checked), unless the status reports it relaxed")
-        if self.collision:
-            holds["collision"] = (
-                "at points 1/128 of a period apart (a prismatic joint: no lever bound), "
-                "unless relaxed" if self.collision.evaluator.any_prismatic else
-                "for all t (capsule model: each segment's re-check bounds the clearance "
-                "between its samples by the joints' lever and speed), unless relaxed")
-        return holds
+        return self.limiter.guarantees()
 
 
 def uniform_frame_period(times: np.ndarray) -> float | None:

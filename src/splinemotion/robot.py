@@ -19,6 +19,7 @@ import numpy as np
 import pinocchio as pin
 
 from splinemotion.errors import UserError
+from splinemotion.validation import Range, check_number
 from splinemotion.yaml_file import read_yaml
 
 
@@ -198,7 +199,7 @@ def _lower_indices(size: int) -> tuple[np.ndarray, np.ndarray]:
     return np.tril_indices(size, -1)
 
 
-LIMIT_FIELDS = ("lower", "upper", "velocity", "effort", "armature")
+LIMIT_FIELDS = ("lower", "upper", "velocity", "effort", "armature", "acceleration")
 
 
 @cache
@@ -239,6 +240,7 @@ class Robot:
     position_upper: np.ndarray
     velocity_limit: np.ndarray
     torque_limit: np.ndarray
+    acceleration_limit: np.ndarray  # rad/s^2, inf where the joint has none (URDFs give none)
     allow_looser: bool = False  # limits looser than the URDF's were asked for explicitly
     #: the URDF's own limits of the controlled joints (``LIMIT_FIELDS``; no defaults,
     #: overrides or scales; 0 where the URDF gives no velocity/effort limit)
@@ -314,14 +316,16 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
                overrides: Mapping[str, Mapping[str, float]] | None = None,
                velocity_scale: float = 1.0, torque_scale: float = 1.0,
                locked_values: Mapping[str, float] | None = None,
-               allow_looser: bool = False) -> Robot:
+               allow_looser: bool = False, acceleration: float | None = None) -> Robot:
     """Load a robot (a bundled name or a spec file, ``load_spec``), controlling ``joints``
     (default: its upper body).
 
     ``overrides`` maps a joint to any of ``lower``, ``upper``, ``velocity``, ``effort`` (URDF
-    units) and ``armature`` (kg m^2); the scale factors then multiply the velocity and torque
-    limits (e.g. ``torque_scale=0.5`` as in the paper's Fig. 6). ``locked_values`` replaces
-    the rest posture of locked joints (e.g. the values a result file recorded). Limits looser
+    units), ``armature`` (kg m^2) and ``acceleration`` (rad/s^2; ``acceleration`` gives one
+    to every joint the spec and overrides leave without); the scale factors then multiply the
+    velocity and torque limits (e.g. ``torque_scale=0.5`` as in the paper's Fig. 6).
+    ``locked_values`` replaces the rest posture of locked joints (e.g. the values a result
+    file recorded). Limits looser
     than the URDF's (a scale > 1, a widening override, a smaller armature) raise
     :class:`UserError` unless ``allow_looser`` (then recorded in ``Robot.allow_looser``).
     """
@@ -348,13 +352,16 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
     idx = np.array([model.joints[model.getJointId(n)].idx_v for n in joints])
 
     urdf = _urdf_limits(model, idx)
-    lower, upper, velocity, effort, armature = (urdf[key].copy() for key in LIMIT_FIELDS)
+    lower, upper, velocity, effort, armature, accel = (urdf[key].copy() for key in LIMIT_FIELDS)
+    if acceleration is not None:
+        check_number("limits.acceleration", acceleration, Range(0.0, 1e6, unit="rad/s^2"))
+        accel[:] = acceleration
     defaults = {j: v for j, v in spec.limit_defaults.items() if j in joints}
     for joint, values in (overrides or {}).items():
         _check_names("joint in limit overrides", [joint], joints, name)
         _check_names(f"limit field for joint {joint!r}", list(values), LIMIT_FIELDS, name)
     fields = {"lower": lower, "upper": upper, "velocity": velocity, "effort": effort,
-              "armature": armature}
+              "armature": armature, "acceleration": accel}
     for joint, values in (*defaults.items(), *(overrides or {}).items()):
         for key, value in values.items():
             if not isinstance(value, (int, float)) or isinstance(value, bool) \
@@ -371,6 +378,10 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
     if np.any(lower > upper):
         j = int(np.argmax(lower > upper))
         raise UserError(f"joint {joints[j]!r}: lower limit {lower[j]} is above upper {upper[j]}")
+    if np.any(accel <= 0):
+        j = int(np.argmax(accel <= 0))
+        raise UserError(f"joint {joints[j]!r}: acceleration limit {accel[j]} rad/s^2 "
+                        "must be > 0")
     if np.any(velocity <= 0) or np.any(effort <= 0):
         j = int(np.argmax((velocity <= 0) | (effort <= 0)))
         raise UserError(f"joint {joints[j]!r} of {name!r} has no velocity/effort limit in its "
@@ -378,7 +389,8 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
     model.armature[idx] = armature
     locked_posture = np.array([rest[full.joints[i].idx_q] for i in locked_ids])
     robot = Robot(spec, model, full, joints, locked, locked_posture, lower, upper,
-                  velocity * velocity_scale, effort * torque_scale, allow_looser, urdf)
+                  velocity * velocity_scale, effort * torque_scale, accel, allow_looser,
+                  urdf)
     looser = looser_than_urdf(robot)
     if looser and not allow_looser:
         raise UserError(f"{looser[0]} (allow_looser to run with limits looser than the "
@@ -392,7 +404,8 @@ def _urdf_limits(model: pin.Model, idx: np.ndarray) -> dict[str, np.ndarray]:
             "upper": np.array(model.upperPositionLimit)[idx],
             "velocity": np.array(model.velocityLimit)[idx],
             "effort": np.array(model.effortLimit)[idx],
-            "armature": np.array(model.armature)[idx]}
+            "armature": np.array(model.armature)[idx],
+            "acceleration": np.full(len(idx), np.inf)}  # URDFs have no acceleration limit
 
 
 def looser_than_urdf(robot: Robot) -> list[str]:
@@ -402,14 +415,15 @@ def looser_than_urdf(robot: Robot) -> list[str]:
     urdf = robot.urdf
     mine = {"lower": robot.position_lower, "upper": robot.position_upper,
             "velocity": robot.velocity_limit, "effort": robot.torque_limit,
-            "armature": robot.armature}
+            "armature": robot.armature, "acceleration": robot.acceleration_limit}
     slack = 1e-9
     looser = {"lower": mine["lower"] < urdf["lower"] - slack,
               "upper": mine["upper"] > urdf["upper"] + slack,
               "velocity": (urdf["velocity"] > 0) & (mine["velocity"] > urdf["velocity"]
                                                     * (1 + slack)),
               "effort": (urdf["effort"] > 0) & (mine["effort"] > urdf["effort"] * (1 + slack)),
-              "armature": mine["armature"] < urdf["armature"] * (1 - slack)}
+              "armature": mine["armature"] < urdf["armature"] * (1 - slack),
+              "acceleration": np.zeros(robot.n_joints, bool)}  # the URDF has none
     return [f"joint {robot.joint_names[j]!r}: {key} {float(mine[key][j]):.6g} is looser than "
             f"the URDF's {float(urdf[key][j]):.6g}"
             for key in LIMIT_FIELDS for j in np.flatnonzero(looser[key])]

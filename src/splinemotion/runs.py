@@ -63,7 +63,8 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
     try:
         robot = load_robot(config.robot, config.joints, config.limits.overrides,
                            config.limits.velocity_scale, config.limits.torque_scale,
-                           allow_looser=config.limits.allow_looser)
+                           allow_looser=config.limits.allow_looser,
+                           acceleration=config.limits.acceleration)
         collision: CollisionModel | None = (
             config.collision if isinstance(config.collision, CollisionModel)
             else default_model(robot.spec.source) if config.collision == "default" else None)
@@ -100,7 +101,7 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
         stream, _ = stream_motion(robot, motion.times, motion.angles, config.stream,
                                   collision if config.stream.collision else None)
         spline, details = stream.spline, stream.report()
-        collision = stream.collision.model if stream.collision else None
+        collision = stream.limiter.collision.model if stream.limiter.collision else None
         steps = details["step_ms"]
         summary = (f"{details['control_points']} control points, limiter "
                    f"{config.stream.limiter}: {steps['p50']:.3f} ms p50, {steps['p99']:.3f} ms "
