@@ -281,7 +281,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 def cmd_verify(args: argparse.Namespace) -> int:
     result = Result.load(args.result)
     tolerances = Tolerances(args.angle_tolerance, args.velocity_tolerance,
-                            args.torque_tolerance)
+                            args.torque_tolerance, acceleration=args.acceleration_tolerance)
     with about(args.result):
         check = verify(result, args.rate, args.meshes, tolerances)
     print(f"{args.result}: {result.robot}, {len(result.joint_names)} joints, "
@@ -452,6 +452,11 @@ def parser() -> argparse.ArgumentParser:
     sub.add_argument("--torque-tolerance", type=option(Tolerances.RANGES["torque"]),
                      default=defaults.torque,
                      help=f"ratio to the limit (default {defaults.torque:g})")
+    sub.add_argument("--acceleration-tolerance",
+                     type=option(Tolerances.RANGES["acceleration"]),
+                     default=defaults.acceleration,
+                     help=f"ratio to the limit, where a joint has one (default "
+                          f"{defaults.acceleration:g})")
     sub.set_defaults(run=cmd_verify)
     return main
 

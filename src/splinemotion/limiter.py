@@ -148,7 +148,9 @@ class Limiter:
                 continue
             if not joint:
                 break
-            window = np.vstack([seeds[0]] * (3 - len(seeds)) + seeds + [seeds[-1]])
+            # the first step's hold point: what the next point may always be
+            window = np.vstack([seeds[0]] * (3 - len(seeds)) + seeds
+                               + [self._hold(seeds[-2], seeds[-1])])
             if self._excesses(self._soft_limits(), window, len(seeds) == 3).max() <= 0.0:
                 break
         return seeds
@@ -257,7 +259,7 @@ class Limiter:
         if not soft:
             window[3] = np.clip(target, box.lower, box.upper)
             return
-        hold = np.clip(window[2], box.lower, box.upper)
+        hold = np.clip(self._hold(window[1], window[2]), box.lower, box.upper)
         window[3] = np.clip(2.0 * window[2] - window[1], box.lower, box.upper)
         for solve in range(self.settings.relinearizations):
             rows = [(limit.name, limit.linearized(window, inside, secant=solve > 0), weight)
@@ -306,10 +308,21 @@ class Limiter:
                 return window[3], excesses
         return hold, held
 
-    @staticmethod
-    def _excesses(soft, window, inside) -> np.ndarray:
-        """Each soft limit's online excess (<= 0: it holds)."""
-        return np.array([limit.online_excess(window, inside) for limit, _ in soft])
+    def _hold(self, previous: np.ndarray, point: np.ndarray) -> np.ndarray:
+        """The point after ``point`` that its checked continuation makes feasible: ``point``
+        again, or with an acceleration limit the first point of its braking."""
+        return point if self.acceleration is None else self.acceleration.brake(previous,
+                                                                               point)
+
+    def _excesses(self, soft, window, inside) -> np.ndarray:
+        """Each soft limit's online excess (<= 0: it holds), over the stopping continuation
+        too (with ``look_ahead``): the newest point repeated, or with an acceleration limit
+        its braking (``AccelerationLimit.braking``)."""
+        continuation = None
+        if self.acceleration is not None and self.settings.look_ahead:
+            continuation = self.acceleration.braking(window[2], window[3])
+        return np.array([limit.online_excess(window, inside, continuation)
+                         for limit, _ in soft])
 
 
 def limit_curve(limiter: Limiter, control_points: np.ndarray, fixed_end: bool = False,

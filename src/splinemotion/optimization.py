@@ -40,6 +40,7 @@ from splinemotion.collision import CollisionModel, Evaluator
 from splinemotion.dynamics import frame_placements, inverse_dynamics
 from splinemotion.errors import UserError
 from splinemotion.filtering import FilterSettings, filter_motion
+from splinemotion.limits.rows import linear_rows
 from splinemotion.robot import Robot, mirror_upper_triangle
 from splinemotion.trajectory_windows import TrajectoryWindows
 from splinemotion.validation import CONTROL_RATE, Range, at_least, check_ranges
@@ -247,19 +248,23 @@ class Problem:
             lbg.append(np.broadcast_to(low, expression.shape).ravel(order="F"))
             ubg.append(np.broadcast_to(high, expression.shape).ravel(order="F"))
 
-        v, joints = robot.velocity_limit, range(self.J)
-        stencils = ({"velocity": [-1, 1]} if s.velocity_mode == "guaranteed" else
-                    {"knot": [-0.5, 0, 0.5], "mid": [-0.125, -0.625, 0.625, 0.125]})
-        for kind, weights in stencils.items():  # eqs. (3)-(4), or the derivative points
+        joints = range(self.J)
+        for kind, weights, limit in linear_rows(s.velocity_mode, robot.velocity_limit,
+                                                 robot.acceleration_limit, self.T):
             first = np.flatnonzero(self._counted(np.arange(self.K - len(weights) + 1),
                                                  len(weights)))
+            limited = np.flatnonzero(np.isfinite(limit))
             if len(first):
                 rows = scipy.sparse.csc_matrix(
-                    (np.tile(weights, len(first)) / self.T,
+                    (np.tile(weights, len(first)),
                      (np.repeat(np.arange(len(first)), len(weights)),
                       (first[:, None] + np.arange(len(weights))).ravel())),
                     shape=(len(first), self.K))
-                bound(_dm(rows) @ P, -v, v, None, kind, first, joints)
+                values = _dm(rows) @ P
+                if len(limited) < self.J:
+                    values = values[:, limited.tolist()]
+                bound(values, -limit[limited], limit[limited], None, kind, first,
+                      [joints[j] for j in limited])
         at = self._moving(self.torque_times()) if s.torque else np.zeros(0)
         limit = (1.0 - s.torque_margin) * robot.torque_limit
         if len(at):
@@ -427,6 +432,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         "velocity": ("for all t (derivative control points)" if settings.velocity_mode ==
                      "guaranteed" else "at knots (eq. 3) and mid-periods (eq. 4) only"),
     }
+    if np.isfinite(robot.acceleration_limit).any():
+        report.holds["acceleration"] = "for all t (second-derivative control points)"
     if settings.torque:
         report.holds["torque"] = (f"at knots and {(settings.torque_points or 1) - 1} more "
                                   "point(s) "

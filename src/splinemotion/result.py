@@ -16,6 +16,8 @@ control_points            (K, J)    segment k = 0..K-4 covers [start + k T, star
 position_lower/upper      (J,)      enforced angle limits (rad), after overrides
 velocity_limit            (J,)      enforced |velocity| limit (rad/s), after overrides/scaling
 torque_limit              (J,)      enforced |torque| limit (N m), after overrides/scaling
+acceleration_limit        (J,)      enforced |acceleration| limit (rad/s^2), inf for a joint
+                                    without one; absent: no joint has one
 armature                  (J,)      actuator inertia I of eq. (6) (kg m^2)
 reference_time            (N,)      times of the retargeted reference samples (s)
 reference_angles          (N, J)    the reference the approach tracked: the feasible
@@ -35,7 +37,8 @@ limits_allow_looser       ()        True when the run was told to use limits loo
                                     URDF's (``limits.allow_looser``); absent: False
 ========================= ========= ===========================================================
 
-Every number must be finite; :meth:`Result.load` refuses a file that breaks the layout above.
+Every number must be finite (but an acceleration limit's inf); :meth:`Result.load` refuses a
+file that breaks the layout above.
 
 Writes are atomic: a temporary file in the same folder, then a rename.
 """
@@ -170,6 +173,14 @@ class Result:
     allow_looser: bool = False
     performer_points: np.ndarray | None = None
     performer_parents: np.ndarray | None = None
+    acceleration_limit: np.ndarray | None = None  # (J,) rad/s^2, inf: none; None: no joint
+
+    @property
+    def acceleration_limits(self) -> np.ndarray:
+        """(J,) the enforced acceleration limits, inf for a joint without one."""
+        if self.acceleration_limit is None:
+            return np.full(len(self.joint_names), np.inf)
+        return np.asarray(self.acceleration_limit, float)
 
     @classmethod
     def from_robot(cls, robot: Robot, spline: Spline, reference_time: np.ndarray,
@@ -186,7 +197,8 @@ class Result:
                    robot.armature, reference_time, reference_angles,
                    reference_hand_positions, hand_frames, collision_model, reference_mode,
                    reference_arm_directions, robot.allow_looser, performer_points,
-                   performer_parents)
+                   performer_parents, robot.acceleration_limit
+                   if np.isfinite(robot.acceleration_limit).any() else None)
 
     @classmethod
     def of_motion(cls, robot: Robot, spline: Spline, motion,
@@ -228,6 +240,8 @@ class Result:
         if self.performer_points is not None:
             arrays["performer_points"] = self.performer_points
             arrays["performer_parents"] = self.performer_parents
+        if self.acceleration_limit is not None:
+            arrays["acceleration_limit"] = self.acceleration_limit
         atomic_savez(path, **arrays)
 
     def problems(self) -> list[str]:
@@ -250,6 +264,8 @@ class Result:
         if self.performer_points is not None:
             bones = 0 if self.performer_parents is None else len(self.performer_parents)
             shapes["performer_points"] = (max(n, 0), bones, 3)
+        if self.acceleration_limit is not None:
+            shapes["acceleration_limit"] = (joints,)
         arrays = {"control_points": cp, "knot_period": np.asarray(self.spline.knot_period),
                   "start_time": np.asarray(self.spline.start_time)}
         for key, shape in shapes.items():
@@ -259,6 +275,8 @@ class Result:
             arrays[key] = value
         for key, value in arrays.items():
             value = np.asarray(value)
+            if key == "acceleration_limit" and np.issubdtype(value.dtype, np.number):
+                value = np.where(value == np.inf, 1.0, value)  # inf: the joint has none
             if not np.issubdtype(value.dtype, np.number):
                 out.append(f"{key} holds {value.dtype} values, not numbers")
             elif not np.all(np.isfinite(value)):
@@ -272,6 +290,8 @@ class Result:
                 out.append("position_lower is above position_upper")
             if np.any(self.velocity_limit <= 0) or np.any(self.torque_limit <= 0):
                 out.append("velocity_limit and torque_limit must be > 0")
+            if np.any(self.acceleration_limits <= 0):
+                out.append("acceleration_limit must be > 0 (inf: none)")
         return out
 
     @classmethod
@@ -290,7 +310,8 @@ class Result:
                                 "position_upper", "velocity_limit", "torque_limit", "armature",
                                 "locked_joint_values", "reference_time", "reference_angles",
                                 "reference_hand_positions", "reference_arm_directions",
-                                "performer_points", "performer_parents"))
+                                "performer_points", "performer_parents",
+                                "acceleration_limit"))
         check_performer(path, d.get("performer_points"), d.get("performer_parents"),
                         len(d["reference_time"]))
         for key in ("knot_period", "start_time", "limits_allow_looser"):
@@ -324,7 +345,8 @@ class Result:
                          None if hands is None else [str(n) for n in d["hand_frames"]],
                          collision, mode, d.get("reference_arm_directions"),
                          bool(d.get("limits_allow_looser", False)),
-                         d.get("performer_points"), d.get("performer_parents"))
+                         d.get("performer_points"), d.get("performer_parents"),
+                         d.get("acceleration_limit"))
         except (TypeError, ValueError) as exc:
             raise UserError(f"{path}: malformed field ({exc})") from None
         problems = result.problems()

@@ -21,6 +21,7 @@ from splinemotion import bspline
 from splinemotion.banded import WIDTH, BandMatrix, Windows
 from splinemotion.collision import Evaluator
 from splinemotion.interior import Evaluation
+from splinemotion.limits.rows import linear_rows
 from splinemotion.robot import mirror_upper_triangle
 
 if TYPE_CHECKING:
@@ -87,13 +88,11 @@ class TrajectoryWindows:
                          problem.hand_positions[:: s.hand_stride])
         self.data = robot.model.createData()
         self.groups: list[_Group] = []
-        stencils = ({"velocity": [-1.0, 1.0]} if s.velocity_mode == "guaranteed" else
-                    {"knot": [-0.5, 0.0, 0.5], "mid": [-0.125, -0.625, 0.625, 0.125]})
         # only the rows a free control point moves: a row on held ones alone is a constant
         # (and an active one, its slack pushed inside, a residual nothing could close)
-        for kind, stencil in stencils.items():
-            self.groups.append(_Velocity(kind, np.array(stencil) / T, robot.velocity_limit,
-                                         held))
+        for kind, stencil, limit in linear_rows(s.velocity_mode, robot.velocity_limit,
+                                                 robot.acceleration_limit, T):
+            self.groups.append(_Linear(kind, stencil, limit, held))
         if s.torque:
             at = self._moving(problem.torque_times(), problem)
             self.groups.append(_Torque(at, _Points.at(at, t0, T, K), robot, self.data,
@@ -178,9 +177,10 @@ class _Group(Protocol):
     def windows(self, x: np.ndarray, derivatives: bool) -> Windows: ...
 
 
-class _Velocity:
-    """Linear rows sum_c stencil[c] p[f + c] / limit (eqs. 3-4, or the derivative control
-    points), each joint in [-1, 1]."""
+class _Linear:
+    """Linear rows sum_c stencil[c] p[f + c] / limit (velocity: eqs. 3-4 or the derivative
+    control points; acceleration: the second-derivative ones), each joint in [-1, 1] (a joint
+    without a limit: a zero row)."""
 
     def __init__(self, kind: str, stencil: np.ndarray, limit: np.ndarray, held: np.ndarray):
         length, J, K = len(stencil), len(limit), len(held)

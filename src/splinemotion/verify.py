@@ -33,9 +33,11 @@ class Tolerances:
     velocity: float = 1.005  # ratio |qd| / limit, in (0, 1.5]
     torque: float = 1.01  # ratio |tau| / limit, in (0, 1.5]
     distance: float = 0.0  # m: mesh pairs must stay farther apart than this, in [0, 0.1]
+    acceleration: float = 1.005  # ratio |qdd| / limit (where a joint has one), in (0, 1.5]
 
     RANGES: ClassVar[dict[str, Range]] = {
         "angle": at_least(0.0, 0.1, "rad"), "velocity": Range(0.0, 1.5),
+        "acceleration": Range(0.0, 1.5),
         "torque": Range(0.0, 1.5), "distance": at_least(0.0, 0.1, "m")}
 
     def __post_init__(self) -> None:
@@ -56,6 +58,8 @@ class JointCheck:
     velocity_time: float
     torque_ratio: float  # max |tau| / limit
     torque_time: float
+    acceleration_ratio: float | None = None  # max |qdd| / limit (None: the joint has none)
+    acceleration_time: float | None = None
 
 
 @dataclass
@@ -95,6 +99,15 @@ class Verification:
         return {}
 
     @property
+    def checked(self) -> list[str]:
+        """The limits checked: ``LIMITS`` but the unchecked, and acceleration where a joint
+        has a limit."""
+        out = [k for k in LIMITS if k not in self.unchecked]
+        if not self.problems and any(j.acceleration_ratio is not None for j in self.joints):
+            out.insert(2, "acceleration")
+        return out
+
+    @property
     def complete(self) -> bool:
         return not self.unchecked
 
@@ -115,6 +128,9 @@ class Verification:
             if j.torque_ratio > tol.torque:
                 out.append(f"{j.name}: torque {j.torque_ratio:.3f} x limit at "
                            f"t={j.torque_time:.3f} s")
+            if j.acceleration_ratio is not None and j.acceleration_ratio > tol.acceleration:
+                out.append(f"{j.name}: acceleration {j.acceleration_ratio:.3f} x limit at "
+                           f"t={j.acceleration_time:.3f} s")
         for c in self.capsules or []:
             if c.min_clearance < -tol.distance:
                 out.append(f"capsule model: {c.pair} {-c.min_clearance:.4f} m too close at "
@@ -147,16 +163,21 @@ class Verification:
 
         out = {"rate": self.rate, "samples": self.samples, "passed": self.passed,
                "complete": self.complete,
-               "checked": [k for k in LIMITS if k not in self.unchecked],
+               "checked": self.checked,
                "not_checked": self.unchecked,
                "limits_looser_than_urdf": self.looser, "allow_looser": self.allow_looser,
                "worst_angle_excess": worst(j.angle_excess for j in self.joints),
                "worst_velocity_ratio": worst(j.velocity_ratio for j in self.joints),
                "worst_torque_ratio": worst(j.torque_ratio for j in self.joints),
+               "worst_acceleration_ratio": max(
+                   (j.acceleration_ratio for j in self.joints
+                    if j.acceleration_ratio is not None), default=None),
                "per_joint": {j.name: {"angle_min": j.angle_min, "angle_max": j.angle_max,
                                       "angle_excess": j.angle_excess,
                                       "velocity_ratio": j.velocity_ratio,
-                                      "torque_ratio": j.torque_ratio} for j in self.joints},
+                                      "torque_ratio": j.torque_ratio,
+                                      "acceleration_ratio": j.acceleration_ratio}
+                             for j in self.joints},
                "failures": self.failures()}
         if self.pairs is not None:
             out["min_mesh_distance"] = min((p.min_distance for p in self.pairs), default=None)
@@ -167,15 +188,21 @@ class Verification:
         return out
 
     def table(self) -> str:
+        accelerations = any(j.acceleration_ratio is not None for j in self.joints)
         lines = [f"{'joint':<28}{'angle min..max':>17}{'limits':>17}{'excess':>10}"
-                 f"{'|qd|/lim':>10}{'|tau|/lim':>11}  status"]
+                 f"{'|qd|/lim':>10}{'|tau|/lim':>11}"
+                 + (f"{'|qdd|/lim':>11}" if accelerations else "") + "  status"]
         tol = self.tolerances
         for j in self.joints:
+            ratio = j.acceleration_ratio
             bad = (j.angle_excess > tol.angle or j.velocity_ratio > tol.velocity
-                   or j.torque_ratio > tol.torque)
+                   or j.torque_ratio > tol.torque
+                   or (ratio is not None and ratio > tol.acceleration))
+            column = "" if not accelerations else f"{'-':>11}" if ratio is None \
+                else f"{ratio:>11.3f}"
             lines.append(f"{j.name:<28}{j.angle_min:>8.3f}..{j.angle_max:<7.3f}"
                          f"{j.lower:>8.3f}..{j.upper:<7.3f}{max(j.angle_excess, 0):>10.2e}"
-                         f"{j.velocity_ratio:>10.3f}{j.torque_ratio:>11.3f}  "
+                         f"{j.velocity_ratio:>10.3f}{j.torque_ratio:>11.3f}{column}  "
                          f"{'FAIL' if bad else 'ok'}")
         if self.capsules is not None:
             lines.append("")
@@ -195,13 +222,14 @@ class Verification:
                                                                    self.skipped_pairs) + ")")
         lines.append("")
         lines.append(f"{self.samples} samples at {self.rate:g} Hz; tolerances: angle "
-                     f"{tol.angle:g} rad, velocity {tol.velocity:g} x, torque {tol.torque:g} x")
+                     f"{tol.angle:g} rad, velocity {tol.velocity:g} x, torque {tol.torque:g} x"
+                     + (f", acceleration {tol.acceleration:g} x" if accelerations else ""))
         collision = ("capsule model" if self.capsules is not None else "") + \
             (" + meshes" if self.capsules is not None and self.pairs is not None else
              "meshes" if self.pairs is not None else "")
         lines.append("checked: " + ", ".join(
             (f"collision ({collision})" if k == "collision" else k)
-            for k in LIMITS if k not in self.unchecked)
+            for k in self.checked)
             + "".join(f"; {k}: {v}" for k, v in self.unchecked.items()))
         if self.looser and self.allow_looser:
             lines.append(f"limits looser than the URDF's, as the run asked "
@@ -221,6 +249,7 @@ def robot_of(result: Result) -> Robot:
     robot.position_upper = np.asarray(result.position_upper, float)
     robot.velocity_limit = np.asarray(result.velocity_limit, float)
     robot.torque_limit = np.asarray(result.torque_limit, float)
+    robot.acceleration_limit = result.acceleration_limits
     robot.model.armature = np.asarray(result.armature, float)
     robot.allow_looser = result.allow_looser
     return robot
@@ -259,7 +288,9 @@ def _extreme(values: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
            tolerances: Tolerances | None = None) -> Verification:
-    """Sample the curve at ``rate`` and check angle, velocity, torque (and mesh collisions)."""
+    """Sample the curve at ``rate`` and check angle, velocity, torque, acceleration where a
+    joint has a limit (the samples and every knot: the acceleration is linear between knots,
+    so its extremes are there) and collisions (capsule model, meshes)."""
     tolerances = tolerances or Tolerances()
     problems = result.problems()
     if problems:
@@ -268,7 +299,8 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
     t = sample_times(result.spline, rate)
     q, v, a = (result.spline.evaluate(t, d) for d in range(3))
     tau = torques(robot.model, q, v, a)
-    for name, values in (("angle", q), ("velocity", v), ("torque", tau)):
+    for name, values in (("angle", q), ("velocity", v), ("acceleration", a),
+                         ("torque", tau)):
         if not np.all(np.isfinite(values)):
             return Verification(rate, len(t), tolerances, [], problems=[
                 f"the curve's {name} samples are not finite (control points too large?)"])
@@ -276,10 +308,18 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
     angle_excess, angle_time = _extreme(excess, t)
     vel_ratio, vel_time = _extreme(np.abs(v) / robot.velocity_limit, t)
     tau_ratio, tau_time = _extreme(np.abs(tau) / robot.torque_limit, t)
+    spline = result.spline
+    knots = spline.start_time + spline.knot_period * np.arange(len(spline.control_points) - 2)
+    at = np.concatenate([t, knots])
+    acc_ratio, acc_time = _extreme(np.abs(np.vstack([a, spline.evaluate(knots, 2)]))
+                                   / robot.acceleration_limit, at)
+    limited = np.isfinite(robot.acceleration_limit)
     joints = [JointCheck(name, float(q[:, j].min()), float(q[:, j].max()),
                          float(robot.position_lower[j]), float(robot.position_upper[j]),
                          float(angle_excess[j]), float(angle_time[j]), float(vel_ratio[j]),
-                         float(vel_time[j]), float(tau_ratio[j]), float(tau_time[j]))
+                         float(vel_time[j]), float(tau_ratio[j]), float(tau_time[j]),
+                         float(acc_ratio[j]) if limited[j] else None,
+                         float(acc_time[j]) if limited[j] else None)
               for j, name in enumerate(robot.joint_names)]
     check = Verification(rate, len(t), tolerances, joints, looser=looser_than_urdf(robot),
                          allow_looser=result.allow_looser)

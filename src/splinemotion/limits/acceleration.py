@@ -66,6 +66,33 @@ class AccelerationLimit:
         """(K - 2, J) rad/s^2 past the limit at each second-derivative control point."""
         return np.abs(second_differences(control_points, self.knot_period)) - self.limit
 
+    def brake(self, previous: np.ndarray, point: np.ndarray) -> np.ndarray:
+        """The first point of the braking continuation after ``point`` (J,): the step
+        ``point - previous`` shortened by ``step``, not past zero."""
+        step = point - previous
+        return point + np.sign(step) * self._shortened(np.abs(step))
+
+    def _shortened(self, step: np.ndarray) -> np.ndarray:
+        """|step| (J,) shortened by the braking; what rounding leaves (< 1e-12 rad) is 0."""
+        shorter = np.maximum(step - self.step, 0.0)
+        return np.where(shorter > 1e-12, shorter, 0.0)
+
+    def braking(self, previous: np.ndarray, point: np.ndarray) -> np.ndarray:
+        """(M, J) the braking continuation after ``point``: each step shortened by ``step``
+        until every joint stands, then the standing point twice more (the curve is at rest
+        from there). Its first point is ``brake(previous, point)``; the continuation of that
+        point is the rest of this one (what makes it a safe fallback one point later)."""
+        points, last = [], point
+        step = np.abs(point - previous)
+        sign = np.sign(point - previous)
+        while True:
+            step = self._shortened(step)
+            if not step.any():
+                break
+            last = last + sign * step
+            points.append(last)
+        return np.vstack([*points, last, last])
+
     def can_stop(self, previous: np.ndarray, point: np.ndarray) -> bool:
         """Whether braking from the step ``point - previous`` stays inside the angle limits."""
         lower, upper = self._braking(previous)

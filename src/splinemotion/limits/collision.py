@@ -9,7 +9,7 @@ import numpy as np
 from splinemotion import bspline
 from splinemotion.collision import CollisionModel, Evaluator
 from splinemotion.limits.angle import AngleLimit
-from splinemotion.limits.rows import Rows, online_checks
+from splinemotion.limits.rows import Rows, continuation_windows, online_checks
 from splinemotion.robot import Robot
 
 #: Largest change (rad) of one control point per step of the collision filter (a trust region:
@@ -40,7 +40,7 @@ class CollisionLimit:
     name: str = "collision"
     holds: str = "at knots and at the checked points inside each period only"
     evaluator: Evaluator = field(init=False, repr=False)
-    _broad: tuple = field(default=(None, None), init=False, repr=False)
+    _broad: tuple = field(default=(None, None, None), init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.evaluator = Evaluator(self.robot, self.model)
@@ -114,7 +114,7 @@ class CollisionLimit:
         if self._broad[0] != key:
             clear = self.evaluator.clearances(window[2])[0]
             near = np.flatnonzero(clear < self.broad_phase)
-            self._broad = (key, (near, clear[near]))
+            self._broad = (key, (near, clear[near]), clear)
         return self._broad[1]
 
     def _rows(self, window, inside, look_ahead, activation) -> Rows:
@@ -152,20 +152,29 @@ class CollisionLimit:
             step *= min(1.0, MAX_COLLISION_STEP / max(np.abs(step).max(), 1e-12))
             window[3] = self.angle.clamp(window[3] + step)
 
-    def online_excess(self, window: np.ndarray, inside: bool = True) -> float:
+    def online_excess(self, window: np.ndarray, inside: bool = True,
+                      continuation: np.ndarray | None = None) -> float:
         """Largest clearance deficit (m, <= 0: ok) over the whole completed segment (and the
-        stopping continuation, with ``look_ahead``), for all t on revolute chains:
-        ``Evaluator.segment_floor`` (an uncertified floor is negative, a deficit); with a
-        prismatic joint at points 1/128 of a period apart. Before the first segment: at its
-        first knot and over the continuation."""
+        stopping continuation, with ``look_ahead``: the newest point repeated, or the (M, J)
+        ``continuation`` points), for all t on revolute chains: ``Evaluator.segment_floor``
+        (an uncertified floor is negative, a deficit); with a prismatic joint at points 1/128
+        of a period apart. Before the first segment: at its first knot and over the
+        continuation."""
         candidates, clear = self._broad_phase(window)
+        parts = [window[None]] if inside else []
+        if continuation is not None:
+            parts.append(continuation_windows(window, continuation))
+            if not self.evaluator.any_prismatic:  # it may travel beyond the broad phase:
+                # every pair, the lever bound below skips those it cannot bring close
+                clear = self._broad[2]
+                candidates = np.arange(len(clear))
+        elif self.look_ahead:
+            parts.append(window[np.array([(1, 2, 3, 3), (2, 3, 3, 3)])])
         if not len(candidates):
             return -self.broad_phase
-        rows = [(0, 1, 2, 3)] if inside else []
-        rows += [(1, 2, 3, 3), (2, 3, 3, 3)] if self.look_ahead else []
         floor = np.inf
-        if rows:
-            segments = window[np.array(rows)]
+        if parts:
+            segments = np.concatenate(parts)
             # the curve stays in its control points' hull, so no joint gets farther from
             # window[2] than they do: with the lever bound, pairs that cannot close that gap
             # are clear for all t without a measurement (revolute chains)

@@ -71,6 +71,32 @@ def derived_checks(count: int, stride: int) -> dict[int, int]:
     return {min((g + 1) * stride, count) - 1: g for g in range(slots)}
 
 
+def continuation_windows(window: np.ndarray, continuation: np.ndarray) -> np.ndarray:
+    """(M, 4, J) the segments after the one ``window`` (4, J) completes when the curve goes
+    on through the (M, J) ``continuation`` points (the stopping continuation that repeats
+    the newest point twice is ``continuation = [x, x]``: windows (1, 2, 3, 3), (2, 3, 3, 3))."""
+    sequence = np.vstack([window[1:], continuation])
+    return np.lib.stride_tricks.sliding_window_view(sequence, 4, axis=0)[:len(continuation)
+                                                                         ].transpose(0, 2, 1)
+
+
 def online_states(window: np.ndarray, x: np.ndarray, checks) -> np.ndarray:
     """(3, N, J) posture, velocity, acceleration at the ``checks`` of ``online_checks``."""
     return checks.fixed @ window[:3] + checks.newest[:, :, None] * x
+
+
+def linear_rows(velocity_mode: str, velocity_limit: np.ndarray,
+                acceleration_limit: np.ndarray, knot_period: float
+                ) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """The offline limits that are linear in the control points, as (kind, stencil, limit
+    (J,)): ``sum_c stencil[c] p[f + c]`` within +-limit for every f. Velocity (rad/s): the
+    derivative control points (``guaranteed``: for all t) or eqs. (3)-(4) (``knots``);
+    acceleration (rad/s^2), where a joint has a limit: the second-derivative control points
+    (for all t; inf: the joint has none)."""
+    T = knot_period
+    stencils = ({"velocity": [-1.0, 1.0]} if velocity_mode == "guaranteed" else
+                {"knot": [-0.5, 0.0, 0.5], "mid": [-0.125, -0.625, 0.625, 0.125]})
+    rows = [(kind, np.array(w) / T, velocity_limit) for kind, w in stencils.items()]
+    if np.isfinite(acceleration_limit).any():
+        rows.append(("acceleration", np.array([1.0, -2.0, 1.0]) / T**2, acceleration_limit))
+    return rows

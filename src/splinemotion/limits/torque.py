@@ -13,6 +13,7 @@ from splinemotion.limits.angle import AngleLimit
 from splinemotion.limits.rows import (
     OnlineChecks,
     Rows,
+    continuation_windows,
     derived_checks,
     online_checks,
     online_states,
@@ -163,10 +164,29 @@ class TorqueLimit:
             self._last_online = (key, tau)
         return self._last_online[1]
 
-    def online_excess(self, window: np.ndarray, inside: bool = True) -> float:
-        """Largest |tau| / limit - 1 - ``online_tolerance`` at the online checks (<= 0: ok)."""
-        return float((np.abs(self._online_torques(window, inside))
-                      / self.robot.torque_limit).max() - 1.0 - self.online_tolerance)
+    def online_excess(self, window: np.ndarray, inside: bool = True,
+                      continuation: np.ndarray | None = None) -> float:
+        """Largest |tau| / limit - 1 - ``online_tolerance`` at the online checks (<= 0: ok).
+        ``continuation`` (M, J): the stopping continuation's points (default, with
+        ``look_ahead``: the newest point twice), checked at the same parameters."""
+        tau = self._online_torques(window, inside) if continuation is None \
+            else self._continued_torques(window, inside, continuation)
+        return float((np.abs(tau) / self.robot.torque_limit).max() - 1.0
+                     - self.online_tolerance)
+
+    def _continued_torques(self, window: np.ndarray, inside: bool,
+                           continuation: np.ndarray) -> np.ndarray:
+        """tau (n, J) at the completed segment's online checks and at the same parameters
+        of every segment through ``continuation``."""
+        own = online_states(window, window[3], online_checks(inside, self.online_points, False,
+                                                             self.knot_period))
+        segments = continuation_windows(window, continuation)
+        weights = bspline.state_weights(np.arange(1, self.online_points + 1)
+                                        / self.online_points, self.knot_period)
+        later = np.einsum("dpc,mcj->dmpj", weights, segments).reshape(3, -1, own.shape[2])
+        q, v, a = np.concatenate([own, later], axis=1)
+        model, data, rnea = self.robot.model, self.robot.data, pin.rnea
+        return np.array([rnea(model, data, q[n], v[n], a[n]) for n in range(len(q))])
 
     def linearized(self, window: np.ndarray, inside: bool = True,
                    secant: bool = False) -> Rows:
