@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from splinemotion.limiter import COLLISION_SLACK_WEIGHT, TORQUE_SLACK_WEIGHT
 from splinemotion.limits import Rows
 from splinemotion.qp import nearest_point, solve
-from splinemotion.limiter import COLLISION_SLACK_WEIGHT, TORQUE_SLACK_WEIGHT
 
 
 def test_joint_limiter_qp_relaxes_the_lighter_limit_and_says_where():

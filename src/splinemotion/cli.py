@@ -84,7 +84,7 @@ def _decompose(args: argparse.Namespace, result_path: Path, report_path: Path):
     with about(args.motion):
         robot = load_robot(motion.robot, joints=motion.joint_names,
                            velocity_scale=args.velocity_scale, torque_scale=args.torque_scale,
-                           allow_looser=args.allow_looser)
+                           allow_looser=args.allow_looser, acceleration=args.acceleration)
     started = time.perf_counter()
     rate = args.rate
     if args.threshold is not None:
@@ -148,10 +148,12 @@ def _stream(args: argparse.Namespace, commands: Path | None, result_path: Path,
         with about(args.input):
             robot = load_robot(motion.robot, joints=motion.joint_names,
                                velocity_scale=args.velocity_scale,
-                               torque_scale=args.torque_scale, allow_looser=args.allow_looser)
+                               torque_scale=args.torque_scale, allow_looser=args.allow_looser,
+                               acceleration=args.acceleration)
     else:  # the clip is retargeted (per-frame IK) first, then its frames are streamed
         robot = load_robot(args.robot, velocity_scale=args.velocity_scale,
-                           torque_scale=args.torque_scale, allow_looser=args.allow_looser)
+                           torque_scale=args.torque_scale, allow_looser=args.allow_looser,
+                           acceleration=args.acceleration)
         motion = retarget(load_clip(args.input, args.start, args.duration,
                                     args.keep_first_frame), robot, mode=args.mode,
                           skeleton=skeleton_of(args))
@@ -466,6 +468,9 @@ def add_scale_arguments(sub: argparse.ArgumentParser) -> None:
                      help="multiplies the velocity limits (> 1 needs --allow-looser)")
     sub.add_argument("--torque-scale", type=SCALE, default=1.0,
                      help="multiplies the torque limits (> 1 needs --allow-looser)")
+    sub.add_argument("--acceleration", type=option(Range(0.0, 1e6, unit="rad/s^2")),
+                     help="acceleration limit (rad/s^2) of every joint the robot spec leaves "
+                          "without (default: none)")
     sub.add_argument("--allow-looser", action="store_true",
                      help="allow limits looser than the URDF's (recorded in the result)")
 

@@ -151,7 +151,7 @@ class Verification:
         if failures:
             return f"FAIL: {len(failures)} limit(s) exceeded or not checkable"
         if not self.complete:
-            return ("NOT VERIFIED: " + ", ".join(LIMITS[:3]) + " hold; "
+            return ("NOT VERIFIED: " + ", ".join(self.checked) + " hold; "
                     + "; ".join(f"{k} {v}" for k, v in self.unchecked.items()))
         return "PASS"
 

@@ -22,25 +22,31 @@ Every limit has the same small interface:
 
 Knot ``k`` is the start of segment ``k``; it is centred on control point ``k + 1``.
 
-One module per limit (``angle``, ``velocity``, ``torque``, ``collision``); ``rows`` holds
-what their online forms share. ``Limit`` below declares the common part, which the real-time
-joint limiter relies on (it stacks every soft limit's ``linearized`` rows into one QP and
-re-checks with ``online_excess`` where a limit has it). The filter forms differ by nature:
-``filter_knot`` for angle, velocity and torque (a knot's control points), ``filter_sample``
-for collision (an in-period sample).
+One module per limit (``angle``, ``velocity``, ``acceleration``, ``torque``, ``collision``);
+``rows`` holds what their online forms share (and the offline linear rows of velocity and
+acceleration that the optimization builds). ``Limit`` below declares the common part, which
+the joint limiter (``splinemotion.limiter``) relies on: it stacks every soft limit's
+``linearized`` rows into one QP and re-checks with ``online_excess`` where a limit has it.
+The filter forms differ by nature: ``filter_knot`` for angle, velocity and torque (a knot's
+control points), ``filter_sample`` for collision (an in-period sample); acceleration has
+none (the paper's filters refuse a robot with one).
 
 Adding a limit (say jerk): a module with a dataclass holding its bounds and the knot period,
 ``name`` and ``holds`` (say where it holds: for all t when it bounds control points whose
 convex hull contains the quantity, else at the checked points only), ``excess`` (per knot or
 sample, <= 0 when met), ``online`` and ``linearized`` on the 4-point window; then give it to
 the approaches that should enforce it (``filtering``, ``realtime``, ``optimization``) and
-to ``verify``, and test it against a dense re-check.
+to ``verify``, and test it against a dense re-check. The acceleration limit is the worked
+example: ``limits/acceleration.py``, its rows in ``rows.linear_rows`` (optimization), its
+bounds in ``limiter.Limiter`` (stream and sweep), its check in ``verify``, and
+``tests/test_acceleration.py``.
 """
 
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from splinemotion.limits.acceleration import AccelerationLimit
 from splinemotion.limits.angle import AngleLimit
 from splinemotion.limits.collision import MAX_COLLISION_STEP, CollisionLimit
 from splinemotion.limits.rows import OnlineChecks, Rows, online_checks, online_states
@@ -73,5 +79,5 @@ class Limit(Protocol):
         ...
 
 
-__all__ = ["MAX_COLLISION_STEP", "AngleLimit", "CollisionLimit", "Limit", "OnlineChecks",
-           "Rows", "TorqueLimit", "VelocityLimit", "online_checks", "online_states"]
+__all__ = ["MAX_COLLISION_STEP", "AccelerationLimit", "AngleLimit", "CollisionLimit", "Limit",
+           "OnlineChecks", "Rows", "TorqueLimit", "VelocityLimit", "online_checks", "online_states"]
