@@ -1,7 +1,7 @@
 """Optimization approach speed on Talos (18 joints), CMU clips of about 5, 10 and 30 s.
 
     python bench/bench_optimize.py [--clips DIR] [--torque-scale 0.5] [--durations 5 10 30]
-                                   [--no-collision] [--solvers interior ipopt]
+                                   [--no-collision] [--solvers interior ipopt sequential]
     python bench/bench_optimize.py --drake [--durations 5 10 30] [--solvers interior]
 
 The 30 s motion is CMU 05_02, 05_05, 05_10 and 05_01 retargeted and played one after the
@@ -31,7 +31,7 @@ import numpy as np
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
-from splinemotion.optimization import SOLVERS, OptimizationSettings, optimize
+from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
@@ -39,6 +39,10 @@ from splinemotion.verify import verify
 
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = ("cmu_05_02", "cmu_05_05", "cmu_05_10", "cmu_05_01")
+#: the backends compared: ``optimization.solver`` and, for ``sequential``, the interior point
+#: with ``interior_contacts: sequential``
+BACKENDS = {"ipopt": {"solver": "ipopt"}, "interior": {"solver": "interior"},
+            "sequential": {"solver": "interior", "interior_contacts": "sequential"}}
 
 
 def motion_of(robot, clips: Path, duration: float):
@@ -87,7 +91,7 @@ def drake_kinematic(robot, times, angles, control_points: int):
 def compare_with_drake(robot, clips: Path, durations, solver: str) -> None:
     print(f"{'motion s':>9}{'ours s':>9}{'status':>18}{'RMS rad':>9}{'Drake s':>9}{'ok':>4}"
           f"{'RMS rad':>9}{'ours/Drake':>11}")
-    settings = OptimizationSettings(torque=False, solver=solver)
+    settings = OptimizationSettings(torque=False, **BACKENDS[solver])
     for duration in durations:
         times, angles = motion_of(robot, clips, duration)
         started = time.perf_counter()
@@ -107,7 +111,7 @@ def main() -> None:
     parser.add_argument("--torque-scale", type=float, default=0.5)
     parser.add_argument("--durations", type=float, nargs="+", default=[5.0, 10.0, 30.0])
     parser.add_argument("--solvers", nargs="+", default=["interior", "ipopt"],
-                        choices=SOLVERS)
+                        choices=sorted(BACKENDS))
     parser.add_argument("--drake", action="store_true",
                         help="the kinematic-only problem, side by side with Drake")
     parser.add_argument("--no-collision", action="store_true",
@@ -123,7 +127,7 @@ def main() -> None:
     print(f"machine: {platform.machine()}, 2 cores; python {platform.python_version()}; "
           f"torque x {args.torque_scale}; collision {'off' if collision is None else 'on'}; "
           f"settings: {OptimizationSettings()}")
-    print(f"{'motion s':>9}{'solver':>9}{'wall s':>8}{'rounds':>7}{'iters':>6}{'f-eval s':>9}"
+    print(f"{'motion s':>9}{'solver':>11}{'wall s':>8}{'rounds':>7}{'iters':>6}{'f-eval s':>9}"
           f"{'lin-alg s':>10}{'RMS rad':>9}{'status':>26}{'vel x':>7}{'torque x':>9}"
           f"{'capsules m':>11}{'vs IPOPT':>9}")
     for duration in args.durations:
@@ -132,14 +136,14 @@ def main() -> None:
         for solver in args.solvers:
             started = time.perf_counter()
             spline, report = optimize(robot, times, angles, OptimizationSettings(
-                solver=solver), collision=collision)
+                **BACKENDS[solver]), collision=collision)
             wall = walls[solver] = time.perf_counter() - started
             s = verify(Result.from_robot(robot, spline, times, angles,
                                          collision_model=collision), 1000.0).summary()
             clearance = s.get("min_capsule_clearance")
             speedup = (f"{walls['ipopt'] / wall:.1f}x" if "ipopt" in walls
                        and solver != "ipopt" else "-")
-            print(f"{times[-1] - times[0]:>9.2f}{solver:>9}{wall:>8.2f}{len(report.rounds):>7d}"
+            print(f"{times[-1] - times[0]:>9.2f}{solver:>11}{wall:>8.2f}{len(report.rounds):>7d}"
                   f"{sum(r['iterations'] for r in report.rounds):>6d}"
                   f"{sum(r['function_evaluations_s'] for r in report.rounds):>9.2f}"
                   f"{sum(r.get('linear_algebra_s', 0.0) for r in report.rounds):>10.2f}"

@@ -8,6 +8,7 @@ from conftest import excerpt_motion, robot
 from splinemotion import bspline
 from splinemotion.collision import Evaluator, default_model
 from splinemotion.optimization import OptimizationSettings, Problem
+from splinemotion.robot import load_robot
 from splinemotion.trajectory_windows import CLEARANCE_UNIT, TrajectoryWindows
 from splinemotion.verify import torques
 
@@ -114,3 +115,36 @@ def test_rows_on_held_control_points_alone_are_left_out():
     np.testing.assert_array_equal(nlp.groups[0].at, np.arange(7, 12))
     assert (nlp.lower[problem.frozen] == nlp.upper[problem.frozen]).all()
     assert velocity.value.shape == (5, r.n_joints)
+
+
+def test_linear_contacts_are_the_exact_rows_to_first_order():
+    """``interior_contacts: sequential``: the contact rows linearized at the start equal the
+    exact ones there, change by their Jacobian elsewhere, and the exact deficit is measured
+    on the true clearances."""
+    r, motion, problem, P, exact = windows_problem()
+    linear = TrajectoryWindows(problem, P, Evaluator(r, default_model("talos")),
+                               linear_contacts=True)
+    at_start = exact.evaluate(P, True).rows[3]
+    np.testing.assert_allclose(linear.evaluate(P, False).rows[3].value, at_start.value,
+                               atol=1e-12)
+    step = np.random.default_rng(1).normal(scale=1e-2, size=P.shape)
+    moved = linear.evaluate(P + step, True).rows[3]
+    np.testing.assert_allclose(moved.value, at_start.value + at_start.apply(step), atol=1e-12)
+    true = exact.evaluate(P + step, False).rows[3].value
+    assert np.abs(true - moved.value).max() > 1e-6  # the curvature the linear rows leave out
+    deficit = max(0.0, float((linear.groups[3].bounds[0] - true).max()))
+    assert linear.contact_violation(P + step) == deficit
+
+
+def test_acceleration_rows_are_the_second_derivative_control_points():
+    r = load_robot("talos", acceleration=6.0)
+    motion = excerpt_motion("talos", 0.5)
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings())
+    P = problem.clipped_start()
+    nlp = TrajectoryWindows(problem, P, None)
+    kinds = [group.keys[0][0] for group in nlp.groups[:2]]
+    assert kinds == ["velocity", "acceleration"]
+    rows = nlp.evaluate(P, True).rows[1]
+    spline = bspline.Spline(P, problem.T, problem.start)
+    knots = problem.start + problem.T * np.arange(problem.K - 2)
+    np.testing.assert_allclose(rows.value, spline.evaluate(knots, 2) / 6.0, atol=1e-9)

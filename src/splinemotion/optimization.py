@@ -57,6 +57,11 @@ VELOCITY_MODES = ("guaranteed", "knots")
 # "interior": the banded primal-dual interior point (``interior``); "ipopt": IPOPT + MUMPS
 # on the CasADi NLP (the reference)
 SOLVERS = ("interior", "ipopt")
+INTERIOR_CONTACTS = ("exact", "sequential")
+#: ``interior_contacts: sequential``: solves with the contact rows linearized, at most, and
+#: the largest clearance deficit (cm, past the margin) that ends them
+CONTACT_PASSES = 8
+CONTACT_TOLERANCE = 1e-3
 
 
 @dataclass
@@ -106,6 +111,9 @@ class OptimizationSettings:
     # it also stops ("acceptable") once the objective falls by less than this share over
     # 10 iterations with the rows within 1e-3 of their bounds (0: only at the tolerance)
     interior_acceptable: float = 1e-4
+    # interior: the contact rows with their curvature ("exact") or linearized and re-solved
+    # from each result until the clearances hold ("sequential": each solve is smooth)
+    interior_contacts: str = "exact"
     progress: bool = False  # one updating line per iteration on stderr
 
     RANGES: ClassVar[dict[str, Range]] = {
@@ -127,6 +135,8 @@ class OptimizationSettings:
         check_ranges(self, self.RANGES, "optimization")
         for key, value, allowed in (("hessian", self.hessian, HESSIANS),
                                     ("solver", self.solver, SOLVERS),
+                                    ("interior_contacts", self.interior_contacts,
+                                     INTERIOR_CONTACTS),
                                     ("velocity_mode", self.velocity_mode, VELOCITY_MODES)):
             if value not in allowed:
                 raise UserError(f"optimization.{key} must be one of {', '.join(allowed)}, "
@@ -489,7 +499,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         contacts = (_contact_check(evaluator, spline, settings.contact_band)
                     if evaluator is not None else {})
         report.rounds.append({
-            "round": round_, "status": status,
+            "round": round_, "status": status, "solves": len(phases),
             "iterations": sum(p["iter_count"] for p in phases), "solve_s": elapsed,
             "function_evaluations_s": float(sum(p.get(f"t_wall_{k}", 0.0) for p in phases
                                                 for k in ("nlp_f", "nlp_g", "nlp_grad_f",
@@ -553,34 +563,56 @@ def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | dict | None,
 def _interior_round(problem: Problem, warm: np.ndarray, duals: dict | None,
                     settings: OptimizationSettings, evaluator: Evaluator | None):
     """One banded interior-point solve from ``warm``; ``duals``: the previous round's
-    multipliers by window key (new windows start centred). Returns as ``_ipopt_round``,
-    the statistics with the time split (evaluations, assembly, factor and solves)."""
-    nlp = TrajectoryWindows(problem, warm, evaluator)
-    keys = nlp.keys()
-    start = None
-    if duals is not None:
-        rows_lower, rows_upper = [], []
-        for group_keys, (low, _) in zip(keys, nlp.row_bounds()):
-            known = [duals["rows"].get(key) for key in group_keys]
-            zero = np.zeros(low.shape[1])
-            rows_lower.append(np.array([k[0] if k is not None else zero for k in known])
-                              .reshape(low.shape))
-            rows_upper.append(np.array([k[1] if k is not None else zero for k in known])
-                              .reshape(low.shape))
-        start = interior.Duals(duals["box"][0], duals["box"][1], rows_lower, rows_upper)
-    result = interior.solve(nlp, warm, interior.InteriorSettings(
-        tolerance=settings.interior_tolerance, max_iter=settings.max_iter,
-        acceptable_decrease=settings.interior_acceptable), start,
-        _progress_line if settings.progress else None)
-    if settings.progress:
-        print(file=sys.stderr)
-    stats = {"iter_count": result.iterations, "return_status": result.status,
-             **result.timings}
-    rows: dict = {}
-    out = {"box": (result.duals.box_lower, result.duals.box_upper), "rows": rows}
-    for group_keys, low, high in zip(keys, result.duals.rows_lower, result.duals.rows_upper):
-        rows.update(zip(group_keys, zip(low, high)))
-    return result.x, [stats], result.status, result.timings["total_s"], out
+    multipliers by window key (new windows start centred). With ``interior_contacts:
+    sequential`` the contact rows are linearized at the start and the solve repeated from
+    its result, re-linearized there, until the clearances hold within
+    ``CONTACT_TOLERANCE`` (at most ``CONTACT_PASSES``). Returns as ``_ipopt_round``, the
+    statistics of each solve with the time split (evaluations, assembly, factor and
+    solves)."""
+    sequential = settings.interior_contacts == "sequential" and bool(problem.contacts) \
+        and evaluator is not None
+    x, phases, total, status = warm, [], 0.0, ""
+    for _ in range(CONTACT_PASSES if sequential else 1):
+        nlp = TrajectoryWindows(problem, x, evaluator, linear_contacts=sequential)
+        result = interior.solve(nlp, x, interior.InteriorSettings(
+            tolerance=settings.interior_tolerance, max_iter=settings.max_iter,
+            acceptable_decrease=settings.interior_acceptable), _duals_of(nlp, duals),
+            _progress_line if settings.progress else None)
+        if settings.progress:
+            print(file=sys.stderr)
+        x, status, total = result.x, result.status, total + result.timings["total_s"]
+        phases.append({"iter_count": result.iterations, "return_status": result.status,
+                       **result.timings})
+        rows: dict = {}
+        duals = {"box": (result.duals.box_lower, result.duals.box_upper), "rows": rows}
+        for group_keys, low, high in zip(nlp.keys(), result.duals.rows_lower,
+                                         result.duals.rows_upper):
+            rows.update(zip(group_keys, zip(low, high)))
+        if not sequential or not result.success:
+            break
+        violation = nlp.contact_violation(x)
+        phases[-1]["contact_violation_cm"] = violation
+        if violation <= CONTACT_TOLERANCE:
+            break
+    else:
+        status = "contacts not converged"
+    return x, phases, status, total, duals
+
+
+def _duals_of(nlp: TrajectoryWindows, duals: dict | None) -> interior.Duals | None:
+    """``duals`` (multipliers by window key) for the windows of ``nlp``; windows it does not
+    know start at zero."""
+    if duals is None:
+        return None
+    rows_lower, rows_upper = [], []
+    for group_keys, (low, _) in zip(nlp.keys(), nlp.row_bounds()):
+        known = [duals["rows"].get(key) for key in group_keys]
+        zero = np.zeros(low.shape[1])
+        rows_lower.append(np.array([k[0] if k is not None else zero for k in known])
+                          .reshape(low.shape))
+        rows_upper.append(np.array([k[1] if k is not None else zero for k in known])
+                          .reshape(low.shape))
+    return interior.Duals(duals["box"][0], duals["box"][1], rows_lower, rows_upper)
 
 
 def _progress_line(state: interior.Progress) -> None:

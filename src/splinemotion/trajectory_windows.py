@@ -52,7 +52,8 @@ class TrajectoryWindows:
     """A ``Problem`` (its samples, limits, torque points and contacts as they stand) as a
     ``interior.BandedProblem``; ``start`` gives the held control points' values."""
 
-    def __init__(self, problem: Problem, start: np.ndarray, evaluator: Evaluator | None):
+    def __init__(self, problem: Problem, start: np.ndarray, evaluator: Evaluator | None,
+                 linear_contacts: bool = False):
         s, robot = problem.settings, problem.robot
         self.robot, self.evaluator = robot, evaluator
         K, J = self.shape = (problem.K, problem.J)
@@ -104,9 +105,11 @@ class TrajectoryWindows:
             at = np.concatenate(list(problem.contacts.values()))
             moving = self._moving(at, problem, mask=True)
             if moving.any():
-                self.groups.append(_Contacts(pairs[moving], at[moving],
-                                             _Points.at(at[moving], t0, T, K), evaluator,
-                                             s.collision_margin))
+                contacts = _Contacts(pairs[moving], at[moving],
+                                     _Points.at(at[moving], t0, T, K), evaluator,
+                                     s.collision_margin)
+                self.groups.append(_LinearContacts(contacts, start) if linear_contacts
+                                   else contacts)
 
     def _moving(self, at: np.ndarray, problem: Problem, mask: bool = False) -> np.ndarray:
         """The times among ``at`` (or, with ``mask``, which of them) whose window a free
@@ -114,6 +117,16 @@ class TrajectoryWindows:
         first, _ = bspline.locate(at, problem.start, problem.T, problem.K - 3)
         keep = ~self.held[first[:, None] + np.arange(WIDTH)].all(axis=1)
         return keep if mask else at[keep]
+
+    def contact_violation(self, x: np.ndarray) -> float:
+        """The largest deficit (cm, >= 0) of the linearized contact rows' true clearances at
+        x below their bounds (0 without such rows)."""
+        worst = 0.0
+        for group in self.groups:
+            if isinstance(group, _LinearContacts):
+                value = group.exact.windows(x, False).value
+                worst = max(worst, float((group.bounds[0] - value).max()))
+        return worst
 
     def row_bounds(self) -> list[tuple[np.ndarray, np.ndarray]]:
         return [group.bounds for group in self.groups]
@@ -271,3 +284,18 @@ class _Contacts:
         jacobian = self.points.weights[0][:, None, :, None] * gradient[:, None, None, :]
         return Windows(self.points.first, clear[:, None] / CLEARANCE_UNIT,
                        jacobian / CLEARANCE_UNIT)
+
+
+class _LinearContacts:
+    """The contact rows linearized at ``x0`` (K, J): clearance(x0) + its Jacobian times the
+    step, linear in x (a sequential convexification of the contacts, see ``optimization``)."""
+
+    def __init__(self, contacts: _Contacts, x0: np.ndarray):
+        self.keys, self.bounds, self.x0 = contacts.keys, contacts.bounds, x0.copy()
+        self.exact = contacts
+        self.at_x0 = contacts.windows(x0, True)
+
+    def windows(self, x, derivatives):
+        at = self.at_x0
+        value = at.value + at.apply(x - self.x0)
+        return Windows(at.first, value, at.jacobian if derivatives else None, linear=True)
