@@ -61,7 +61,7 @@ class Spline:
 
     @property
     def knot_times(self) -> np.ndarray:
-        """Times of the ``n_segments + 1`` knots."""
+        """Times (n_segments + 1,) of the knots, s."""
         return self.start_time + self.knot_period * np.arange(self.n_segments + 1)
 
     def evaluate(self, times: np.ndarray, derivative: int = 0) -> np.ndarray:
@@ -93,7 +93,8 @@ def state_weights(u: np.ndarray, knot_period: float = 1.0) -> np.ndarray:
 
 
 def locate(times: np.ndarray, start_time: float, knot_period: float, n_segments: int):
-    """Segment index and local parameter ``u`` of each time (times clipped to the domain)."""
+    """Segment index (N,) and local parameter ``u`` in [0, 1] (N,) of each of the (N,)
+    ``times`` (s, clipped to the domain)."""
     s = (np.clip(np.asarray(times, float), start_time, start_time + n_segments * knot_period)
          - start_time) / knot_period
     k = np.minimum(np.floor(s).astype(int), n_segments - 1)
@@ -203,7 +204,8 @@ def _grid(times: np.ndarray, rate: float) -> tuple[int, float]:
 
 
 def decompose_conventional(times: np.ndarray, angles: np.ndarray, rate: float) -> Spline:
-    """Downsampled samples used directly as control points (Fig. 3a).
+    """Downsampled samples used directly as control points (Fig. 3a): ``times`` (N,) s,
+    ``angles`` (N, J) rad, ``rate`` control points per second.
 
     Control point ``i`` is centred on the sample at ``t0 + i*T``, so the curve only spans
     ``[t0 + T, t_end - T]`` and misses the end points.
@@ -231,7 +233,8 @@ def decompose_redundant(times: np.ndarray, angles: np.ndarray, rate: float) -> S
 
 
 def fit_least_squares(times: np.ndarray, angles: np.ndarray, rate: float) -> Spline:
-    """Control points minimizing the squared error at every sample over ``[t0, t_end]``."""
+    """Control points minimizing the squared error at every sample over ``[t0, t_end]``
+    (``times`` (N,) s, ``angles`` (N, J) rad, ``rate`` control points per second)."""
     n_periods, period = _grid(times, rate)
     angles = np.asarray(angles, float).reshape(len(times), -1)
     basis = collocation_matrix(times, times[0], period, n_periods + 3)
@@ -265,8 +268,9 @@ def choose_rate(times: np.ndarray, angles: np.ndarray, threshold: float,
                 method: str = "redundant", start: float = 2.0, step: float = 1.0,
                 maximum: float | None = None, per_joint: bool = False,
                 joint_names: list[str] | None = None) -> float | np.ndarray:
-    """Raise the control-point rate until the error detector (eq. 11) finds no sample above
-    ``threshold``: the lowest such rate for all joints, or (``per_joint``) one rate per joint.
+    """Raise the control-point rate (per second) until the error detector (eq. 11) on
+    ``times`` (N,) s and ``angles`` (N, J) rad finds no sample above ``threshold`` (rad):
+    the lowest such rate for all joints, or (``per_joint``) one rate per joint.
 
     ``maximum`` defaults to half the sample rate. Raises :class:`UserError` when no rate works.
     """

@@ -87,9 +87,10 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
            settings: OptimizationSettings | None = None,
            hierarchy: HierarchySettings | None = None, **optimize_kw
            ) -> tuple[Spline, OptimizationReport, list[dict]]:
-    """Optimize, then per level: mark periods, subdivide (the same curve), re-optimize only
-    the control points of the marked periods. Returns the last spline and solve report and
-    one row per level (marked periods, control points, error, time)."""
+    """Optimize ``angles`` (N, J) rad at ``times`` (N,) s, then per level: mark periods,
+    subdivide (the same curve), re-optimize only the control points of the marked periods.
+    Returns the last spline and solve report and one row per level (marked periods, control
+    points, error, time)."""
     settings = settings or OptimizationSettings()
     hierarchy = hierarchy or HierarchySettings()
     hierarchy.check()

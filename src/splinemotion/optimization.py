@@ -429,8 +429,11 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
              hand_positions=None, collision: CollisionModel | None = None,
              initial: Spline | None = None, frozen: np.ndarray | None = None
              ) -> tuple[Spline, OptimizationReport]:
-    """Solve, re-check at 1 kHz, add the flagged torque points and contacts, re-solve (warm
-    start), until the re-check finds nothing or the rounds run out."""
+    """Track ``angles`` (N, J) rad at ``times`` (N,) s (objective 12; with ``settings.weight``
+    also ``hand_positions`` (N, H, 3) m of ``hand_frames``, objective 13) within the
+    limits: solve, re-check at 1 kHz, add the flagged torque points and contacts of
+    ``collision``, re-solve (warm start), until the re-check finds nothing or the rounds run
+    out. ``initial``: a start curve; ``frozen`` (K,): control points held at it."""
     settings = settings or OptimizationSettings()
     started = time.perf_counter()
     problem = Problem(robot, times, angles, settings, hand_frames, hand_positions, collision,

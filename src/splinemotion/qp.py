@@ -95,5 +95,6 @@ def solve(hessian: np.ndarray, linear: np.ndarray, box: Rows,
 
 def nearest_point(target: np.ndarray, box: Rows, soft: list[tuple[str, Rows, float]],
                   warm: dict[str, np.ndarray] | None = None):
-    """min |x - target|^2 within the box and the soft rows (see ``solve``)."""
+    """min |x - target|^2 (``target`` (J,)) within the box and the soft rows (see ``solve``);
+    returns x (J,), the active set and the relaxed row (or None), as ``solve``."""
     return solve(_identity(len(target)), -target, box, soft, warm)

@@ -148,7 +148,8 @@ class Stream:
         return self._start
 
     def push(self, time_s: float, angles: np.ndarray) -> Commands:
-        """One input frame; returns the commands that became final with it."""
+        """One input frame (``time_s`` s, ``angles`` (J,) rad); returns the commands that
+        became final with it."""
         if self._finished:
             raise UserError("the stream is finished: no frames after finish()")
         angles = np.asarray(angles, float)
@@ -265,7 +266,9 @@ def uniform_frame_period(times: np.ndarray) -> float | None:
 def stream_motion(robot: Robot, times: np.ndarray, angles: np.ndarray,
                   settings: StreamSettings | None = None,
                   collision: CollisionModel | None = None) -> tuple[Stream, Commands]:
-    """Feed a whole motion through a :class:`Stream` as fast as possible."""
+    """Feed a whole motion (``times`` (N,) s, ``angles`` (N, J) rad) through a
+    :class:`Stream` as fast as possible; returns the stream (``stream.spline``: the curve)
+    and every command it sent."""
     stream = Stream(robot, settings, collision, uniform_frame_period(times))
     parts = [stream.push(t, q) for t, q in zip(times, angles)]
     parts.append(stream.finish())
