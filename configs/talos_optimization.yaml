@@ -17,8 +17,9 @@ optimization:
   lazy_reach: 10            # later rounds re-solve the control points this near to what
                             # they add, the rest held (0: the whole curve every round)
   solver: ipopt             # or interior: the banded interior point (1.7-5.7x faster than
-                            # IPOPT up to 10 s without collision, the same RMS; slower at
-                            # 30 s and with collision: bench/README.md); with interior,
+                            # IPOPT up to 10 s without collision, 1.6-1.8x with it (its
+                            # contacts linearized and re-solved), the same RMS; slower at
+                            # 30 s without collision: bench/README.md); with interior,
                             # drop torque_points below (its default is 3)
   tolerance: 1.0e-4         # IPOPT tol (1e-6: 5-10x the iterations for < 0.3 % RMS)
   progress: false           # interior: iteration, objective, worst row violation, elapsed

@@ -111,9 +111,10 @@ class OptimizationSettings:
     # it also stops ("acceptable") once the objective falls by less than this share over
     # 10 iterations with the rows within 1e-3 of their bounds (0: only at the tolerance)
     interior_acceptable: float = 1e-4
-    # interior: the contact rows with their curvature ("exact") or linearized and re-solved
-    # from each result until the clearances hold ("sequential": each solve is smooth)
-    interior_contacts: str = "exact"
+    # interior: the contact rows linearized and re-solved from each result until the true
+    # clearances hold ("sequential": each solve is smooth; 1.2-1.7x faster than "exact" on
+    # the CMU motions of bench/README.md) or with their curvature ("exact")
+    interior_contacts: str = "sequential"
     progress: bool = False  # one updating line per iteration on stderr
 
     RANGES: ClassVar[dict[str, Range]] = {
