@@ -138,6 +138,7 @@ CONFIG_VALUES = {  # key path -> bad values (YAML) that must be refused naming t
     "motion.duration": (".nan", "0", "-2", ".inf"),
     "limits.velocity_scale": (".nan", "0", ".inf", "1.5", "'fast'"),
     "limits.torque_scale": (".nan", "-1", "1e300", "2"),
+    "limits.acceleration": (".nan", "-1", "0", ".inf", "'fast'"),
     "filter.rate": (".nan", "0", ".inf", "1e6"),
     "filter.threshold": (".nan", "-0.1"),
     "filter.fraction": (".nan", "2"),
@@ -156,6 +157,7 @@ CONFIG_VALUES = {  # key path -> bad values (YAML) that must be refused naming t
     "optimization.torque_tolerance": (".nan", "5"),
     "optimization.lazy_rounds": ("-1",),
     "optimization.solver": ("'cplex'",),
+    "optimization.interior_contacts": ("'maybe'",),
     "stream.rate": (".nan", "0", ".inf"),
     "stream.drive_rate": (".nan", "-200"),
     "stream.torque_points": ("0", ".nan"),
@@ -256,6 +258,13 @@ CONFIG_FILES = {  # id -> (content, substrings)
                               "output: earlier/run\n", ("limits", "upper", "looser")),
     "override-crossed": (GOOD_CONFIG + "limits: {overrides: {head_1_joint: {lower: 0.5, "
                          "upper: 0.1}}}\noutput: earlier/run\n", ("head_1_joint", "above upper")),
+    "override-acceleration-zero": (GOOD_CONFIG + "limits: {overrides: {head_1_joint: "
+                                   "{acceleration: 0}}}\noutput: earlier/run\n",
+                                   ("head_1_joint", "acceleration limit", "> 0")),
+    "acceleration-paper-filter": (GOOD_CONFIG.replace("approach: filter", "approach: filter\n"
+                                                      "filter: {mode: paper}")
+                                  + "limits: {acceleration: 5}\noutput: earlier/run\n",
+                                  ("filter.mode paper", "acceleration", "sweep")),
     "allow-looser-text": (GOOD_CONFIG + "limits: {allow_looser: maybe}\noutput: earlier/run\n",
                           ("limits.allow_looser",)),
     "collision-word": (GOOD_CONFIG.replace("collision: none", "collision: some")

@@ -73,6 +73,13 @@ class FilterSettings:
                 raise UserError(f"filter.{key} must be one of {', '.join(allowed)}, got "
                                 f"{getattr(self, key)!r}")
 
+    def check_robot(self, robot: Robot) -> None:
+        """The mode can enforce the robot's limits: only the sweep has an acceleration form."""
+        if self.mode != "sweep" and np.isfinite(robot.acceleration_limit).any():
+            joint = robot.joint_names[int(np.argmax(np.isfinite(robot.acceleration_limit)))]
+            raise UserError(f"filter.mode {self.mode} has no acceleration limit (joint "
+                            f"{joint!r} has one): use filter.mode sweep")
+
 
 @dataclass
 class FilterReport:
@@ -111,10 +118,7 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
     report = FilterReport(rate, p.shape[0])
     report.timings["decompose_s"] = time.perf_counter() - started
 
-    if settings.mode != "sweep" and np.isfinite(robot.acceleration_limit).any():
-        joint = robot.joint_names[int(np.argmax(np.isfinite(robot.acceleration_limit)))]
-        raise UserError(f"filter.mode {settings.mode} has no acceleration limit (joint "
-                        f"{joint!r} has one): use filter.mode sweep")
+    settings.check_robot(robot)
     angle = AngleLimit(robot.position_lower, robot.position_upper)
     p[:] = angle.clamp(p)  # angle wins over the fixed end
     if settings.mode == "sweep":

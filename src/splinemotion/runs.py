@@ -70,6 +70,8 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
             else default_model(robot.spec.source) if config.collision == "default" else None)
         if collision is not None:
             collision.check_frames(robot)
+        if config.approach == "filter":
+            config.filter.check_robot(robot)
     except UserError as exc:
         raise UserError(f"{config.path}: {exc}") from None
     echo(f"[1/4] {robot.spec.name}: {robot.n_joints} joints, torque x "
