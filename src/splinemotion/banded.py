@@ -56,11 +56,12 @@ class Windows:
         return np.bincount(index, spread.ravel(), minlength=shape[0] * J).reshape(shape)
 
 
-def _run_order(first: np.ndarray) -> np.ndarray:
-    """The order that sorts ``first`` (the identity when already sorted: no copies)."""
+def _run_order(first: np.ndarray) -> np.ndarray | slice:
+    """The order that sorts ``first`` (``slice(None)`` when already sorted: views, no
+    copies)."""
     first = np.asarray(first)
     if (first[1:] >= first[:-1]).all():
-        return np.arange(len(first))
+        return slice(None)
     return np.argsort(first, kind="stable")
 
 
@@ -129,11 +130,18 @@ class BandMatrix:
         together are summed first (plain += is then exact)."""
         starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
         at = first[starts]
+        unique = len(starts) == len(first)  # then nothing to sum first
+        # consecutive starts (the common case): slices instead of index arrays
+        run = len(at) and at[-1] - at[0] == len(at) - 1
         for d in range(WIDTH):
             for b in range(WIDTH - d):
-                summed = np.add.reduceat(block(d, b), starts, axis=0)
+                summed = block(d, b) if unique else np.add.reduceat(block(d, b), starts,
+                                                                   axis=0)
+                rows = slice(at[0] + b, at[-1] + b + 1) if run else at + b
                 if diagonal is None:
-                    self.blocks[at + b, d] += summed
+                    self.blocks[rows, d] += summed
+                elif run:
+                    self.blocks[rows, d, diagonal, diagonal] += summed
                 else:
                     self.blocks[(at + b)[:, None], d, diagonal, diagonal] += summed
 
