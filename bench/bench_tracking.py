@@ -2,6 +2,7 @@
 
     python bench/bench_tracking.py [--clips DIR] [--robots talos romeo g1] [--torque 1 0.5]
         [--approaches filter stream optimization] [--modes raw feasible] [--meshes]
+        [--weight 0]
     python bench/bench_tracking.py bound [--clips DIR] [--robot talos] [--rates 20 40 80]
         [--collision]
 
@@ -85,7 +86,8 @@ def lower_bound(robot, times, angles, rate: float) -> float:
 def reference_table(args: argparse.Namespace) -> None:
     """The issue-16 table (see module)."""
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; "
-          f"verify {'with meshes' if args.meshes else 'at 1 kHz'}")
+          f"verify {'with meshes' if args.meshes else 'at 1 kHz'}; optimization w = "
+          f"{args.weight:g}")
     print("| clip | robot | torque | reference | retarget ms/frame | "
           + " | ".join(f"{a}: hand cm / arm deg / joint rad / s / check" for a in args.approaches)
           + " |")
@@ -110,6 +112,7 @@ def reference_table(args: argparse.Namespace) -> None:
                                 plots=False, animation=False)
                             if approach == "stream":
                                 config.stream.collision = True
+                            config.optimization.weight = args.weight
                             tick = time.perf_counter()
                             code, report = run(config, echo=lambda *_: None)
                             elapsed = time.perf_counter() - tick
@@ -175,6 +178,8 @@ def main() -> None:
     parser.add_argument("--approaches", nargs="+", default=["filter", "stream", "optimization"])
     parser.add_argument("--modes", nargs="+", default=["raw", "feasible"])
     parser.add_argument("--meshes", action="store_true")
+    parser.add_argument("--weight", type=float, default=0.0,
+                        help="the optimization's w of objective (13) (default 0)")
     parser.set_defaults(table=reference_table)
     commands = parser.add_subparsers()
     bound = commands.add_parser("bound", help="the angle+velocity lower bound (raw reference)")
