@@ -66,7 +66,7 @@ def test_braking_stays_within_the_limits_and_its_tail_is_the_next_points_braking
     limit = AccelerationLimit(np.array([8.0, np.inf]), 0.05, angle)
     assert isinstance(limit, Limit)
     previous, point = np.array([0.30, 0.1]), np.array([0.40, 0.3])  # brakes to 0.60
-    assert limit.can_stop(previous, point)
+    assert limit.can_start(np.array([previous, point]))
     continuation = limit.braking(previous, point)
     curve = np.vstack([previous, point, continuation])
     assert np.abs(second_differences(curve, 0.05)[:, 0]).max() <= 8.0 * (1 + 1e-12)
@@ -74,8 +74,10 @@ def test_braking_stays_within_the_limits_and_its_tail_is_the_next_points_braking
     assert (continuation[:, 1] == 0.3).all()  # no limit: it stops at once
     following = limit.braking(point, limit.brake(previous, point))
     np.testing.assert_allclose(following, continuation[1:], atol=1e-15)
-    # a step it cannot brake from before the angle limit
-    assert not limit.can_stop(np.array([0.80, 0.0]), np.array([0.95, 0.0]))
+    # a step it cannot brake from before the angle limit; a start that bends too sharply
+    assert not limit.can_start(np.array([[0.80, 0.0], [0.95, 0.0]]))
+    assert not limit.can_start(np.array([[0.0, 0.0], [0.0, 0.0], [0.05, 0.0]]))
+    assert limit.can_start(np.array([[0.0, 0.0], [0.01, 0.0], [0.03, 0.0]]))
 
 
 def test_online_bounds_are_never_empty_and_stop_at_the_angle_limit():

@@ -176,3 +176,245 @@ def test_sequential_contacts_reach_the_exact_rows_optimum():
         assert solves == 1 if contacts == "exact" else solves >= 2
     assert rms(curves["sequential"], motion) == pytest.approx(rms(curves["exact"], motion),
                                                               rel=1e-3)
+
+
+def test_torque_constraint_jacobian_matches_rnea_finite_differences():
+    """The torque rows' Jacobian IPOPT gets (Pinocchio's RNEA derivatives through the
+    B-spline weights) against central differences of pinocchio.rnea along the curve."""
+    r = robot("talos")
+    motion = excerpt_motion("talos", 0.5)
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings())
+    at = problem.torque_times()
+    P = np.clip(problem.initial.control_points, r.position_lower, r.position_upper)
+    state = [ca.DM(bspline.collocation_matrix(at, problem.start, problem.T, problem.K, d)
+                   @ P).T for d in range(3)]
+    jacobian = np.array(ca.evalf(problem._torque_jacobian(at, state)))
+
+    def torques(points):  # vec(tau.T): joint-major rows
+        q, v, a = (bspline.evaluate(points, problem.T, at, problem.start, d) for d in range(3))
+        return np.array([pin.rnea(r.model, r.data, *s) for s in zip(q, v, a)]).T.ravel()
+
+    rng = np.random.default_rng(0)
+    h = 1e-6
+    for column in rng.choice(P.size, 25, replace=False):  # x is time-major: k J + j
+        step = np.zeros(P.size)
+        step[column] = h
+        step = step.reshape(P.shape)
+        numeric = (torques(P + step) - torques(P - step)) / (2 * h)
+        np.testing.assert_allclose(jacobian[:, column], numeric,
+                                   atol=1e-5 * max(1.0, np.abs(numeric).max()))
+
+
+@pytest.mark.parametrize("name", ["talos", "romeo", "g1"])
+def test_torque_structure_is_pinocchios_derivative_pattern(name):
+    """The (joint, joint) entries the torque rows keep are exactly those where Pinocchio's
+    RNEA derivatives (angle, velocity or acceleration) are nonzero at random states: an
+    arm's torque has no entry for the other arm's or the head's joints."""
+    r = robot(name)
+    structure = torque_structure(inverse_dynamics(r.model))
+    rng = np.random.default_rng(3)
+    seen = np.zeros_like(structure)
+    for _ in range(5):
+        state = [rng.uniform(r.position_lower, r.position_upper),
+                 *rng.uniform(-1.0, 1.0, (2, r.n_joints))]
+        partials = pin.computeRNEADerivatives(r.model, r.data, *state)
+        seen |= np.any([np.abs(np.asarray(p)) > 0 for p in partials], axis=0)
+    mirror = np.triu(seen) | np.triu(seen).T  # Pinocchio fills the mass matrix's upper half
+    np.testing.assert_array_equal(structure, seen | mirror)
+    assert structure.sum() < structure.size  # sparser than dense
+
+
+def test_contact_constraint_jacobian_matches_finite_differences():
+    """The contact rows IPOPT gets (a pair's CasADi clearance and its gradient in the joints
+    it moves with, through the B-spline weights) against the numpy capsule model
+    (``Evaluator.clearances``) and its central differences along the curve."""
+    from splinemotion.collision import Evaluator, default_model
+
+    r = robot("talos")
+    model = default_model("talos")
+    motion = excerpt_motion("talos", 0.5)
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(), collision=model)
+    at = problem.start + problem.T * np.arange(0.0, problem.K - 3, 0.25)  # knots and between
+    P = problem.clipped_start()
+    evaluator = Evaluator(r, model)
+
+    def clearances(points):
+        return evaluator.clearances(bspline.evaluate(points, problem.T, at, problem.start))
+
+    rng = np.random.default_rng(1)
+    reference = clearances(P)
+    q = ca.DM(bspline.collocation_matrix(at, problem.start, problem.T, problem.K) @ P).T
+    for pair in rng.choice(len(model.pairs), 4, replace=False):
+        function, joints = problem._clearance(int(pair))
+        assert 0 < len(joints) < r.n_joints  # only the joints the pair moves with
+        value, gradient = function.map(len(at))(q)
+        np.testing.assert_allclose(np.array(value).ravel(), reference[:, pair], atol=1e-9)
+        jacobian = np.array(ca.evalf(problem._chain(at, [gradient], 1, joints)))
+        h, largest = 1e-6, 0.0
+        columns = rng.integers(problem.K, size=8) * r.n_joints + rng.choice(joints, 8)
+        for column in columns:  # x is time-major: k J + j
+            step = np.zeros(P.size)
+            step[column] = h
+            step = step.reshape(P.shape)
+            numeric = (clearances(P + step)[:, pair] - clearances(P - step)[:, pair]) / (2 * h)
+            np.testing.assert_allclose(jacobian[:, column], numeric, atol=1e-6)
+            largest = max(largest, np.abs(numeric).max())
+        assert largest > 1e-3  # the columns tried move the pair
+
+
+def test_warm_started_round_reaches_the_cold_solution():
+    """A lazy round warm-started from the previous round's primal and dual solution (its
+    rows matched by kind, time and joint; the torque points the 1 kHz check flagged added at
+    zero) ends where a cold solve of the same problem ends (the same tracking error, the
+    flagged overload gone), in fewer iterations."""
+    r = load_robot("talos", torque_scale=0.3)  # the torque rows bind on this excerpt
+    motion = excerpt_motion("talos", DURATION)
+    # no margin: the peaks between the points then go over the limit
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(torque_margin=0.0))
+    x, _, _, duals = problem.solve(None, "objective")
+    worst, problem.extra_times = _torque_check(r, bspline.Spline(x, problem.T, problem.start),
+                                               1.0)
+    assert worst > 1.0 and len(problem.extra_times)  # between the first round's points
+    warm, warm_stats, _, _ = problem.solve(x, "objective", None, duals)
+    cold, cold_stats, _, _ = problem.solve(None, "objective")
+    assert warm_stats["return_status"] == cold_stats["return_status"] == "Solve_Succeeded"
+    splines = [bspline.Spline(p, problem.T, problem.start) for p in (warm, cold)]
+    assert rms(splines[0], motion) == pytest.approx(rms(splines[1], motion), rel=1e-2)
+    assert _torque_check(r, splines[0], 1.0)[0] < worst
+    assert warm_stats["iter_count"] < cold_stats["iter_count"]
+
+
+def test_a_round_out_of_iterations_resumes_warm():
+    """IPOPT stopped by max_iter in a round: the next round goes on from its primal and dual
+    point (and what the 1 kHz check flags) instead of giving up, and reaches the optimum a
+    single unbounded solve reaches."""
+    r = load_robot("talos", torque_scale=0.5)
+    motion = excerpt_motion("talos", DURATION)
+    short, report = optimize(r, motion.times, motion.angles,
+                             OptimizationSettings(hessian="objective", max_iter=8))
+    assert report.rounds[0]["status"] == "Maximum_Iterations_Exceeded"
+    assert report.success and len(report.rounds) > 1
+    full, _ = optimize(r, motion.times, motion.angles, OptimizationSettings(hessian="objective"))
+    assert rms(short, motion) == pytest.approx(rms(full, motion), rel=2e-2)
+
+
+def test_local_round_holds_the_rest_and_reaches_the_whole_re_solve():
+    """A round after a solved one re-solves only the control points within ``lazy_reach``
+    of the torque points it adds: the others stay bit-identical, the flagged overload goes,
+    and the tracking error is the one re-solving the whole curve reaches."""
+    r = load_robot("talos", torque_scale=0.3)  # the torque rows bind on this excerpt
+    motion = excerpt_motion("talos", 3.0)
+    # no margin: the peaks between the points then go over the limit
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(torque_margin=0.0))
+    x, _, _, duals = problem.solve(None, "objective")
+    worst, flagged = _torque_check(r, bspline.Spline(x, problem.T, problem.start), 1.0)
+    assert worst > 1.0 and len(flagged)
+    problem.extra_times = flagged
+    problem.frozen = _held_rows(problem, flagged, 3, None)
+    k, _ = bspline.locate(flagged, problem.start, problem.T, problem.K - 3)
+    near = np.unique((k[:, None] + np.arange(-3, 7)).clip(0, problem.K - 1))
+    assert not problem.frozen[near].any() and problem.frozen.sum() == problem.K - len(near)
+    local, stats, _, _ = problem.solve(x, "objective", None, duals)
+    problem.frozen = None
+    whole, _, _, _ = problem.solve(x, "objective", None, duals)
+    assert stats["return_status"] == "Solve_Succeeded"
+    held = _held_rows(problem, flagged, 3, None)
+    assert np.array_equal(local[held], x[held])
+    splines = [bspline.Spline(p, problem.T, problem.start) for p in (local, whole)]
+    assert _torque_check(r, splines[0], 1.0)[0] < worst
+    assert rms(splines[0], motion) == pytest.approx(rms(splines[1], motion), rel=1e-2)
+
+
+def test_feasible_start_keeps_ipopt_near_it():
+    """From the sweep filter's curve (within every limit, clear of every capsule pair) the
+    small barrier parameter of ``feasible`` reaches the optimum IPOPT's default barrier
+    reaches from the same start, in far fewer iterations (the default pushes the start
+    away from the contacts it touches, then comes back)."""
+    from splinemotion.collision import Evaluator, default_model
+    from splinemotion.filtering import FilterSettings, filter_motion
+    from splinemotion.optimization import _contact_check
+
+    r = load_robot("talos")
+    motion = excerpt_motion("talos", 3.0)
+    model = default_model("talos")
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(), collision=model)
+    clipped = bspline.Spline(problem.clipped_start(), problem.T, problem.start)
+    problem.contacts = _contact_check(Evaluator(r, model), clipped, 0.01)
+    sweep, _ = filter_motion(motion.times, motion.angles, r, model, FilterSettings(rate=20.0))
+    runs = [problem.solve(sweep.control_points, "objective", None, None, feasible=near)
+            for near in (True, False)]
+    assert [run[1]["return_status"] for run in runs] == ["Solve_Succeeded"] * 2
+    splines = [bspline.Spline(run[0], problem.T, problem.start) for run in runs]
+    assert rms(splines[0], motion) == pytest.approx(rms(splines[1], motion), rel=1e-2)
+    assert 2 * runs[0][1]["iter_count"] < runs[1][1]["iter_count"]
+
+
+def test_torque_margin_holds_at_the_constraint_points():
+    """With ``torque_margin`` m, |tau| (``pinocchio.rnea``) stays within (1 - m) x the limit
+    at the knots and mid-periods, and the bound is active there (this excerpt at half
+    torque reaches 0.96 x with no margin)."""
+    r, _, spline, report, _ = solved(torque_margin=0.2, lazy_rounds=0)
+    assert report.success, report.status
+    assert "within 0.8 x the limit" in report.holds["torque"]
+    segments = len(spline.control_points) - 3
+    at = spline.start_time + spline.knot_period * np.arange(0.0, segments + 0.25, 0.5)
+    tau = torques(r.model, *(spline.evaluate(at, d) for d in range(3)))
+    worst = (np.abs(tau) / r.torque_limit).max()
+    assert 0.79 < worst <= 0.8 + 1e-4
+
+
+def test_contact_check_takes_the_pairs_nearer_than_the_lookahead():
+    """Every capsule pair nearer than ``within`` somewhere at 1 kHz, and only those, gets
+    constraint times, one within an eighth of a period of each such sample; a look-ahead of
+    2 cm takes more pairs than the contacts alone."""
+    from splinemotion.collision import Evaluator, default_model
+
+    r = load_robot("talos")
+    motion = excerpt_motion("talos", DURATION)
+    spline = bspline.fit_least_squares(motion.times, np.clip(
+        motion.angles, r.position_lower, r.position_upper), 20.0)
+    evaluator = Evaluator(r, default_model("talos"))
+    at = sample_times(spline, 1000.0)
+    clear = evaluator.clearances(spline.evaluate(at))
+    found = {}
+    for within in (0.0, 0.02):
+        found[within] = _contact_check(evaluator, spline, np.inf, within)
+        near = clear < within
+        assert sorted(found[within]) == np.flatnonzero(near.any(axis=0)).tolist()
+        for pair, times in found[within].items():
+            gap = np.abs(at[near[:, pair], None] - times[None, :]).min(axis=1)
+            assert gap.max() <= spline.knot_period / 8 + 1e-9
+    assert len(found[0.02]) > len(found[0.0]) > 0
+
+
+def test_interior_and_ipopt_reach_the_same_optimum():
+    """The same problem (one round: the torque points fixed) solved by both backends to a
+    tight tolerance: the same objective, within the limits at the constraint points."""
+    from splinemotion.trajectory_windows import TrajectoryWindows
+
+    r = load_robot("talos", torque_scale=0.5)
+    motion = excerpt_motion("talos", DURATION)
+    objectives = {}
+    for solver, tight in (("ipopt", dict(tolerance=1e-9, hessian="exact")),
+                          ("interior", dict(interior_tolerance=1e-7,
+                                            interior_acceptable=0.0))):
+        settings = OptimizationSettings(solver=solver, lazy_rounds=0, **tight)
+        spline, report = optimize(r, motion.times, motion.angles, settings)
+        assert report.rounds[0]["status"] in ("Solve_Succeeded", "solved"), report.status
+        problem = Problem(r, motion.times, motion.angles, settings)
+        nlp = TrajectoryWindows(problem, spline.control_points, None)
+        objectives[solver] = nlp.objective(spline.control_points, False)[0]
+        _, torque, hold = nlp.evaluate(spline.control_points, False).rows
+        for rows in (torque, hold):  # (hold: the first posture's gravity torque)
+            assert np.abs(rows.value).max() <= (1 - settings.torque_margin) * (1 + 1e-4)
+    assert objectives["interior"] == pytest.approx(objectives["ipopt"], rel=1e-4)
+
+
+def test_interior_backend_passes_the_verifier():
+    r, motion, spline, report, check = solved(solver="interior")
+    assert report.success, report.status
+    summary = check.summary()
+    assert summary["worst_angle_excess"] <= 1e-6
+    assert summary["worst_velocity_ratio"] <= 1.0 + 1e-6
+    assert summary["worst_torque_ratio"] <= 1.01
+    assert report.rounds[0]["linear_algebra_s"] > 0  # the banded solver ran

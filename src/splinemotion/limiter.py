@@ -144,7 +144,7 @@ class Limiter:
             for _ in range(count):
                 seeds.insert(0, self.angle.clamp(seeds[0] + scale * slope))
             if self.acceleration is not None and scale > 0.0 \
-                    and not self.acceleration.can_stop(seeds[-2], seeds[-1]):
+                    and not self.acceleration.can_start(np.array(seeds)):
                 continue
             if not joint:
                 break

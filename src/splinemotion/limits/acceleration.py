@@ -93,10 +93,14 @@ class AccelerationLimit:
             points.append(last)
         return np.vstack([*points, last, last])
 
-    def can_stop(self, previous: np.ndarray, point: np.ndarray) -> bool:
-        """Whether braking from the step ``point - previous`` stays inside the angle limits."""
-        lower, upper = self._braking(previous)
-        return bool(np.all((point >= lower - 1e-12) & (point <= upper + 1e-12)))
+    def can_start(self, points: np.ndarray) -> bool:
+        """Whether the first (M >= 2, J) control points of a curve keep the limit and can
+        brake from their last step inside the angle limits (the stream's seed points)."""
+        points = np.asarray(points, float)
+        steady = bool(np.all(np.abs(second_differences(points, 1.0)) <= self.step + 1e-12))
+        lower, upper = self._braking(points[-2])
+        return steady and bool(np.all((points[-1] >= lower - 1e-12)
+                                      & (points[-1] <= upper + 1e-12)))
 
     def _braking(self, previous: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return (previous - stopping_reach(previous - self.angle.lower, self.step),
