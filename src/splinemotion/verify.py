@@ -306,13 +306,15 @@ def verify(result: Result, rate: float = 1000.0, meshes: bool = False,
                 f"the curve's {name} samples are not finite (control points too large?)"])
     excess = np.maximum(q - robot.position_upper, robot.position_lower - q)
     angle_excess, angle_time = _extreme(excess, t)
-    vel_ratio, vel_time = _extreme(np.abs(v) / robot.velocity_limit, t)
-    tau_ratio, tau_time = _extreme(np.abs(tau) / robot.torque_limit, t)
+    with np.errstate(over="ignore"):  # a huge finite sample's ratio is inf: a failure
+        vel_ratio, vel_time = _extreme(np.abs(v) / robot.velocity_limit, t)
+        tau_ratio, tau_time = _extreme(np.abs(tau) / robot.torque_limit, t)
     spline = result.spline
     knots = spline.start_time + spline.knot_period * np.arange(len(spline.control_points) - 2)
     at = np.concatenate([t, knots])
-    acc_ratio, acc_time = _extreme(np.abs(np.vstack([a, spline.evaluate(knots, 2)]))
-                                   / robot.acceleration_limit, at)
+    with np.errstate(over="ignore"):
+        acc_ratio, acc_time = _extreme(np.abs(np.vstack([a, spline.evaluate(knots, 2)]))
+                                       / robot.acceleration_limit, at)
     limited = np.isfinite(robot.acceleration_limit)
     joints = [JointCheck(name, float(q[:, j].min()), float(q[:, j].max()),
                          float(robot.position_lower[j]), float(robot.position_upper[j]),
