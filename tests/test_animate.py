@@ -95,6 +95,27 @@ def test_a_joint_at_its_limit_is_drawn_in_orange_and_named(tmp_path):
         assert (orange > 300) if expect_orange else (orange == 0), orange
 
 
+def test_an_acceleration_limit_counts_in_the_ratios_and_the_caption():
+    """A curve of constant acceleration c on one joint (control points c (k T)^2 / 2, which a
+    cubic B-spline reproduces exactly) against a limit of c / 0.99 there, none elsewhere."""
+    base = streamed()
+    rob = robot("talos")
+    j, c, T = base.joint_names.index("arm_left_4_joint"), 2.0, 0.1
+    points = np.tile(0.5 * (base.position_lower + base.position_upper), (8, 1))
+    points[:, j] += 0.5 * c * (T * np.arange(8)) ** 2 - 0.5
+    result = Result.from_robot(rob, Spline(points, T, 0.0), base.reference_time,
+                               base.reference_angles)
+    assert LimitRatios.of(result, rob, np.array([0.2])).acceleration is None
+    result.acceleration_limit = np.full(len(result.joint_names), np.inf)
+    result.acceleration_limit[j] = c / 0.99
+    ratios = LimitRatios.of(result, rob, np.array([0.1, 0.25, 0.4]))
+    assert ratios.acceleration is not None
+    np.testing.assert_allclose(ratios.acceleration[:, j], 0.99, atol=1e-9)
+    np.testing.assert_allclose(np.delete(ratios.acceleration, j, axis=1), 0.0)
+    assert ratios.at_limit(1)[j]
+    assert "acceleration 0.99 (arm_left_4_joint)" in ratios.caption(1, result.joint_names)
+
+
 def test_mp4_frames_read_back_with_ffmpeg(tmp_path):
     result = streamed("g1")
     path = animate(result, tmp_path / "view.mp4", fps=5.0)

@@ -65,3 +65,21 @@ def test_summary_page_states_the_hand_errors():
     assert set(errors) == set(motion.hand_frames)
     for name, error in errors.items():
         assert f"{name} {error['rms'] * 100:.1f} cm RMS" in title
+
+
+def test_an_acceleration_limit_gets_its_figure_and_bars():
+    res = result()
+    assert "acceleration" not in make_figures(res)
+    res.acceleration_limit = np.full(len(res.joint_names), np.inf)
+    res.acceleration_limit[2] = 7.5
+    figures = make_figures(res)
+    axes = figures["acceleration"].axes
+    for j, ax in enumerate(axes):
+        drawn = sorted(np.unique(line.get_ydata())[0] for line in ax.get_lines()
+                       if line.get_label().startswith("limit"))
+        assert drawn == ([-7.5, 7.5] if j == 2 else [])
+    generated = next(line for line in axes[2].get_lines() if line.get_label() == "generated")
+    t, y = generated.get_data()
+    np.testing.assert_allclose(y, res.spline.evaluate(t, 2)[:, 2], atol=1e-9)
+    legend = figures["summary"].axes[0].get_legend_handles_labels()[1]
+    assert {"velocity", "torque", "acceleration"} <= set(legend)

@@ -1,7 +1,8 @@
 """A headless 3D view for reports and CI artefacts: the performer's own BVH skeleton (scaled
 to the robot's arms, as the retargeting saw it) beside the robot executing the result, drawn
 with its URDF's visual meshes (shaded, ``splinemotion.meshes``), the links of joints at a limit
-in orange, and a caption with the time and the largest angle, velocity and torque ratios.
+in orange, and a caption with the time and the largest angle, velocity and torque (and
+acceleration, where a joint has a limit) ratios.
 
 Frames are drawn by matplotlib (Poly3DCollection) at ``WIDTH`` x ``HEIGHT`` pixels and written
 as MP4 when an ffmpeg is found (on the PATH, or the ``imageio-ffmpeg`` package of the
@@ -81,26 +82,33 @@ class LimitRatios:
     angle: np.ndarray  # (N, J) |q - middle| / half the range
     velocity: np.ndarray  # (N, J) |dq/dt| / velocity limit
     torque: np.ndarray  # (N, J) |tau| / torque limit (eq. 6, pinocchio.rnea)
+    acceleration: np.ndarray | None = None  # (N, J) |qdd| / limit (0: none); None: no joint
 
     @classmethod
     def of(cls, result: Result, robot: Robot, times: np.ndarray) -> LimitRatios:
         q, v, a = (result.spline.evaluate(times, d) for d in range(3))
         middle = 0.5 * (result.position_upper + result.position_lower)
         half = np.maximum(0.5 * (result.position_upper - result.position_lower), 1e-12)
+        limited = np.isfinite(result.acceleration_limits).any()
         return cls(np.abs(q - middle) / half, np.abs(v) / result.velocity_limit,
-                   np.abs(torques(robot.model, q, v, a)) / result.torque_limit)
+                   np.abs(torques(robot.model, q, v, a)) / result.torque_limit,
+                   np.abs(a) / result.acceleration_limits if limited else None)
+
+    def _kinds(self) -> list[tuple[str, np.ndarray]]:
+        kinds = [("angle", self.angle), ("velocity", self.velocity), ("torque", self.torque)]
+        return kinds + ([("acceleration", self.acceleration)]
+                        if self.acceleration is not None else [])
 
     def caption(self, n: int, names: list[str]) -> str:
         parts = []
-        for label, ratio in (("angle", self.angle), ("velocity", self.velocity),
-                             ("torque", self.torque)):
+        for label, ratio in self._kinds():
             j = int(ratio[n].argmax())
             parts.append(f"{label} {ratio[n, j]:.2f} ({names[j]})")
         return "largest ratio to its limit: " + ",  ".join(parts)
 
     def at_limit(self, n: int) -> np.ndarray:
         """(J,) True where any ratio reaches ``AT_LIMIT``."""
-        return np.maximum.reduce([self.angle[n], self.velocity[n], self.torque[n]]) >= AT_LIMIT
+        return np.maximum.reduce([ratio[n] for _, ratio in self._kinds()]) >= AT_LIMIT
 
 
 def _shading(triangles: np.ndarray) -> np.ndarray:

@@ -1,5 +1,6 @@
-"""Figures like the paper's Figs. 3-14: per joint, angle, velocity and torque over time, the
-reference in red, the generated curve in blue, the limits in black; plus a summary page.
+"""Figures like the paper's Figs. 3-14: per joint, angle, velocity and torque (and, where a
+joint has an acceleration limit, acceleration) over time, the reference in red, the generated
+curve in blue, the limits in black; plus a summary page.
 
 The reference's velocity and torque come from its own least-squares B-spline fit at the
 result's knot period (raw samples are too noisy to differentiate twice).
@@ -20,7 +21,8 @@ from splinemotion import verify as check  # noqa: E402
 from splinemotion.output import atomic_file  # noqa: E402
 from splinemotion.result import Result  # noqa: E402
 
-QUANTITIES = (("angle", "rad"), ("velocity", "rad/s"), ("torque", "N m"))
+QUANTITIES = (("angle", "rad"), ("velocity", "rad/s"), ("torque", "N m"),
+              ("acceleration", "rad/s^2"))
 
 
 def _save(figure, path: Path) -> None:
@@ -30,15 +32,19 @@ def _save(figure, path: Path) -> None:
 
 
 def curves(result: Result, rate: float = 200.0):
-    """Times and (angle, velocity, torque) of the generated curve and of the reference."""
+    """Times (N,) and, per quantity of ``QUANTITIES``, the generated curve's and the
+    reference's (N, J) values."""
     robot = check.robot_of(result)
     t = check.sample_times(result.spline, rate)
     generated = [result.spline.evaluate(t, d) for d in range(3)]
     reference_fit = bspline.fit_least_squares(result.reference_time, result.reference_angles,
                                               1.0 / result.spline.knot_period)
     reference = [reference_fit.evaluate(t, d) for d in range(3)]
-    return t, (generated[0], generated[1], check.torques(robot.model, *generated)), \
-        (reference[0], reference[1], check.torques(robot.model, *reference))
+    values = {}
+    for name, (q, v, a) in (("generated", generated), ("reference", reference)):
+        values[name] = {"angle": q, "velocity": v, "acceleration": a,
+                        "torque": check.torques(robot.model, q, v, a)}
+    return t, values["generated"], values["reference"]
 
 
 def plot_result(result: Result, folder: str | Path, formats: tuple[str, ...] = ("png",)
@@ -54,16 +60,22 @@ def plot_result(result: Result, folder: str | Path, formats: tuple[str, ...] = (
 
 
 def make_figures(result: Result) -> dict:
-    """One figure per quantity (one axis per joint, in joint order) and a summary page."""
+    """One figure per quantity (one axis per joint, in joint order; acceleration only where
+    a joint has a limit, its lines on those joints) and a summary page."""
     t, generated, reference = curves(result)
+    accelerations = result.acceleration_limits
     limits = {"angle": (result.position_lower, result.position_upper),
               "velocity": (-result.velocity_limit, result.velocity_limit),
-              "torque": (-result.torque_limit, result.torque_limit)}
+              "torque": (-result.torque_limit, result.torque_limit),
+              "acceleration": (-accelerations, accelerations)}
     names = result.joint_names
     columns = 3
     rows = int(np.ceil(len(names) / columns))
     out = {}
-    for (quantity, unit), gen, ref in zip(QUANTITIES, generated, reference):
+    for quantity, unit in QUANTITIES:
+        if quantity == "acceleration" and not np.isfinite(accelerations).any():
+            continue
+        gen, ref = generated[quantity], reference[quantity]
         figure, axes = plt.subplots(rows, columns, figsize=(4.2 * columns, 2.3 * rows),
                                     sharex=True, squeeze=False)
         low, high = limits[quantity]
@@ -71,8 +83,10 @@ def make_figures(result: Result) -> dict:
             ax = axes.flat[j]
             ax.plot(t, ref[:, j], color="red", lw=0.8, label="original")
             ax.plot(t, gen[:, j], color="blue", lw=1.0, label="generated")
-            ax.axhline(low[j], color="black", lw=0.8, label=f"limit {low[j]:.3g}")
-            ax.axhline(high[j], color="black", lw=0.8, ls="--", label=f"limit {high[j]:.3g}")
+            if np.isfinite(high[j]):
+                ax.axhline(low[j], color="black", lw=0.8, label=f"limit {low[j]:.3g}")
+                ax.axhline(high[j], color="black", lw=0.8, ls="--",
+                           label=f"limit {high[j]:.3g}")
             ax.set_title(name, fontsize=9)
             ax.set_ylabel(f"{quantity} [{unit}]", fontsize=8)
             ax.tick_params(labelsize=7)
@@ -96,12 +110,16 @@ def _summary(result: Result):
     names = [j.name for j in verification.joints]
     figure, axes = plt.subplots(1, 2, figsize=(13, 0.32 * len(names) + 1.5))
     y = np.arange(len(names))
-    for offset, (label, values) in enumerate((
-            ("velocity", [j.velocity_ratio for j in verification.joints]),
-            ("torque", [j.torque_ratio for j in verification.joints]))):
-        axes[0].barh(y + 0.4 * offset, values, height=0.4, label=label)
+    bars = [("velocity", [j.velocity_ratio for j in verification.joints]),
+            ("torque", [j.torque_ratio for j in verification.joints])]
+    if any(j.acceleration_ratio is not None for j in verification.joints):
+        bars.append(("acceleration", [j.acceleration_ratio or 0.0
+                                      for j in verification.joints]))
+    height = 0.8 / len(bars)
+    for offset, (label, values) in enumerate(bars):
+        axes[0].barh(y + height * offset, values, height=height, label=label)
     axes[0].axvline(1.0, color="black", lw=1.0, label="limit")
-    axes[0].set_yticks(y + 0.2, names, fontsize=7)
+    axes[0].set_yticks(y + 0.4 - height / 2, names, fontsize=7)
     axes[0].set_xlabel("worst |value| / limit at 1 kHz")
     axes[0].legend(fontsize=8)
     axes[1].barh(y, np.sqrt((error**2).mean(axis=0)), color="gray")
