@@ -9,15 +9,12 @@ import pytest
 from scipy.interpolate import BSpline
 
 from conftest import excerpt_motion
+from splinemotion.bspline import knot_accelerations as second_differences
 from splinemotion.collision import default_model
 from splinemotion.errors import UserError
 from splinemotion.filtering import FilterSettings, filter_motion
 from splinemotion.limits import AngleLimit, Limit
-from splinemotion.limits.acceleration import (
-    AccelerationLimit,
-    second_differences,
-    stopping_reach,
-)
+from splinemotion.limits.acceleration import AccelerationLimit, stopping_reach
 from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.realtime import StreamSettings, stream_motion
 from splinemotion.result import Result

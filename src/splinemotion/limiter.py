@@ -273,9 +273,9 @@ class Limiter:
             window[3] = hold
             # repeating the previous point passes when its continuation was checked; a
             # braking hold point is checked here
-            cached = self._hold_excess is not None and np.array_equal(hold, window[2])
-            held = self._hold_excess if cached and self._hold_excess is not None \
-                else self._excesses(soft, window, inside)
+            held = self._hold_excess
+            if held is None or not np.array_equal(hold, window[2]):
+                held = self._excesses(soft, window, inside)
             if held.max() <= 0.0:
                 window[3], excesses = self._back_off(soft, window, inside, hold, held,
                                                      solution, excesses)

@@ -1,7 +1,8 @@
 """The acceleration limit (beyond the paper) on the control points.
 
 The acceleration of a uniform cubic B-spline is a degree-1 B-spline: linear on every period,
-its values at the knots the second-derivative control points (p[k] - 2 p[k+1] + p[k+2]) / T^2.
+its values at the knots the second-derivative control points (p[k] - 2 p[k+1] + p[k+2]) / T^2
+(``bspline.knot_accelerations``).
 Bounding those bounds the acceleration for all t, exactly.
 
 Online (one newest point at a time) the bound alone is not enough: a joint moving towards its
@@ -18,14 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from splinemotion import bspline
 from splinemotion.limits.angle import AngleLimit
 from splinemotion.limits.rows import Rows
-
-
-def second_differences(control_points: np.ndarray, knot_period: float) -> np.ndarray:
-    """(K - 2, J) second-derivative control points (rad/s^2) of a (K, J) curve."""
-    p = control_points
-    return (p[:-2] - 2.0 * p[1:-1] + p[2:]) / knot_period**2
 
 
 def stopping_reach(room: np.ndarray, step: np.ndarray) -> np.ndarray:
@@ -64,7 +60,7 @@ class AccelerationLimit:
 
     def excess(self, control_points: np.ndarray) -> np.ndarray:
         """(K - 2, J) rad/s^2 past the limit at each second-derivative control point."""
-        return np.abs(second_differences(control_points, self.knot_period)) - self.limit
+        return np.abs(bspline.knot_accelerations(control_points, self.knot_period)) - self.limit
 
     def brake(self, previous: np.ndarray, point: np.ndarray) -> np.ndarray:
         """The first point of the braking continuation after ``point`` (J,): the step
@@ -97,7 +93,7 @@ class AccelerationLimit:
         """Whether the first (M >= 2, J) control points of a curve keep the limit and can
         brake from their last step inside the angle limits (the stream's seed points)."""
         points = np.asarray(points, float)
-        steady = bool(np.all(np.abs(second_differences(points, 1.0)) <= self.step + 1e-12))
+        steady = bool(np.all(np.abs(bspline.knot_accelerations(points, 1.0)) <= self.step + 1e-12))
         lower, upper = self._braking(points[-2])
         return steady and bool(np.all((points[-1] >= lower - 1e-12)
                                       & (points[-1] <= upper + 1e-12)))

@@ -156,12 +156,8 @@ class TorqueLimit:
         re-checks a point, then updates its rows there)."""
         key = (window.tobytes(), inside)
         if self._last_online[0] != key:
-            q, v, a = online_states(window, window[3], self._checks(inside))
-            model, data, rnea = self.robot.model, self.robot.data, pin.rnea
-            tau = np.empty(q.shape)
-            for n in range(len(q)):
-                tau[n] = rnea(model, data, q[n], v[n], a[n])
-            self._last_online = (key, tau)
+            self._last_online = (key, self._rnea(*online_states(window, window[3],
+                                                                 self._checks(inside))))
         return self._last_online[1]
 
     def online_excess(self, window: np.ndarray, inside: bool = True,
@@ -184,9 +180,15 @@ class TorqueLimit:
         weights = bspline.state_weights(np.arange(1, self.online_points + 1)
                                         / self.online_points, self.knot_period)
         later = np.einsum("dpc,mcj->dmpj", weights, segments).reshape(3, -1, own.shape[2])
-        q, v, a = np.concatenate([own, later], axis=1)
+        return self._rnea(*np.concatenate([own, later], axis=1))
+
+    def _rnea(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """tau (n, J) by ``pinocchio.rnea`` (armature included) at n states (n, J) each."""
         model, data, rnea = self.robot.model, self.robot.data, pin.rnea
-        return np.array([rnea(model, data, q[n], v[n], a[n]) for n in range(len(q))])
+        tau = np.empty(q.shape)
+        for n in range(len(q)):
+            tau[n] = rnea(model, data, q[n], v[n], a[n])
+        return tau
 
     def linearized(self, window: np.ndarray, inside: bool = True,
                    secant: bool = False) -> Rows:
