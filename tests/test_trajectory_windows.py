@@ -133,7 +133,9 @@ def test_linear_contacts_are_the_exact_rows_to_first_order():
     true = exact.evaluate(P + step, False).rows[3].value
     assert np.abs(true - moved.value).max() > 1e-6  # the curvature the linear rows leave out
     deficit = max(0.0, float((linear.groups[3].bounds[0] - true).max()))
-    assert linear.contact_violation(P + step) == deficit
+    assert linear.relinearize(P + step) == deficit
+    np.testing.assert_allclose(linear.evaluate(P + step, False).rows[3].value, true,
+                               atol=1e-12)  # now linearized there
 
 
 def test_acceleration_rows_are_the_second_derivative_control_points():

@@ -575,32 +575,32 @@ def _interior_round(problem: Problem, warm: np.ndarray, duals: dict | None,
     solves)."""
     sequential = settings.interior_contacts == "sequential" and bool(problem.contacts) \
         and evaluator is not None
-    x, phases, total, status = warm, [], 0.0, ""
+    nlp = TrajectoryWindows(problem, warm, evaluator, linear_contacts=sequential)
+    x, start, phases, total, status = warm, _duals_of(nlp, duals), [], 0.0, ""
     for _ in range(CONTACT_PASSES if sequential else 1):
-        nlp = TrajectoryWindows(problem, x, evaluator, linear_contacts=sequential)
         result = interior.solve(nlp, x, interior.InteriorSettings(
             tolerance=settings.interior_tolerance, max_iter=settings.max_iter,
-            acceptable_decrease=settings.interior_acceptable), _duals_of(nlp, duals),
+            acceptable_decrease=settings.interior_acceptable), start,
             _progress_line if settings.progress else None)
         if settings.progress:
             print(file=sys.stderr)
-        x, status, total = result.x, result.status, total + result.timings["total_s"]
+        x, start, status = result.x, result.duals, result.status
+        total += result.timings["total_s"]
         phases.append({"iter_count": result.iterations, "return_status": result.status,
                        **result.timings})
-        rows: dict = {}
-        duals = {"box": (result.duals.box_lower, result.duals.box_upper), "rows": rows}
-        for group_keys, low, high in zip(nlp.keys(), result.duals.rows_lower,
-                                         result.duals.rows_upper):
-            rows.update(zip(group_keys, zip(low, high)))
         if not sequential or not result.success:
             break
-        violation = nlp.contact_violation(x)
+        violation = nlp.relinearize(x)
         phases[-1]["contact_violation_cm"] = violation
         if violation <= CONTACT_TOLERANCE:
             break
     else:
         status = "contacts not converged"
-    return x, phases, status, total, duals
+    last = result.duals  # (the loop runs at least once)
+    rows: dict = {}
+    for group_keys, low, high in zip(nlp.keys(), last.rows_lower, last.rows_upper):
+        rows.update(zip(group_keys, zip(low, high)))
+    return x, phases, status, total, {"box": (last.box_lower, last.box_upper), "rows": rows}
 
 
 def _duals_of(nlp: TrajectoryWindows, duals: dict | None) -> interior.Duals | None:

@@ -118,15 +118,11 @@ class TrajectoryWindows:
         keep = ~self.held[first[:, None] + np.arange(WIDTH)].all(axis=1)
         return keep if mask else at[keep]
 
-    def contact_violation(self, x: np.ndarray) -> float:
-        """The largest deficit (cm, >= 0) of the linearized contact rows' true clearances at
-        x below their bounds (0 without such rows)."""
-        worst = 0.0
-        for group in self.groups:
-            if isinstance(group, _LinearContacts):
-                value = group.exact.windows(x, False).value
-                worst = max(worst, float((group.bounds[0] - value).max()))
-        return worst
+    def relinearize(self, x: np.ndarray) -> float:
+        """Move the linearized contact rows' point to x (K, J); returns the largest deficit
+        (cm, >= 0) of the true clearances there below their bounds (0 without such rows)."""
+        return max([group.move_to(x) for group in self.groups
+                    if isinstance(group, _LinearContacts)], default=0.0)
 
     def row_bounds(self) -> list[tuple[np.ndarray, np.ndarray]]:
         return [group.bounds for group in self.groups]
@@ -287,13 +283,18 @@ class _Contacts:
 
 
 class _LinearContacts:
-    """The contact rows linearized at ``x0`` (K, J): clearance(x0) + its Jacobian times the
-    step, linear in x (a sequential convexification of the contacts, see ``optimization``)."""
+    """The contact rows linearized at a point x0 (K, J): clearance(x0) + its Jacobian times
+    the step, linear in x (a sequential convexification of the contacts, see
+    ``optimization``)."""
 
     def __init__(self, contacts: _Contacts, x0: np.ndarray):
-        self.keys, self.bounds, self.x0 = contacts.keys, contacts.bounds, x0.copy()
-        self.exact = contacts
-        self.at_x0 = contacts.windows(x0, True)
+        self.keys, self.bounds, self.exact = contacts.keys, contacts.bounds, contacts
+        self.move_to(x0)
+
+    def move_to(self, x0: np.ndarray) -> float:
+        """Linearize at x0; returns the true clearances' largest deficit there (cm, >= 0)."""
+        self.x0, self.at_x0 = x0.copy(), self.exact.windows(x0, True)
+        return max(0.0, float((self.bounds[0] - self.at_x0.value).max()))
 
     def windows(self, x, derivatives):
         at = self.at_x0
