@@ -264,8 +264,6 @@ class Result:
         if self.performer_points is not None:
             bones = 0 if self.performer_parents is None else len(self.performer_parents)
             shapes["performer_points"] = (max(n, 0), bones, 3)
-        if self.acceleration_limit is not None:
-            shapes["acceleration_limit"] = (joints,)
         arrays = {"control_points": cp, "knot_period": np.asarray(self.spline.knot_period),
                   "start_time": np.asarray(self.spline.start_time)}
         for key, shape in shapes.items():
@@ -275,8 +273,6 @@ class Result:
             arrays[key] = value
         for key, value in arrays.items():
             value = np.asarray(value)
-            if key == "acceleration_limit" and np.issubdtype(value.dtype, np.number):
-                value = np.where(value == np.inf, 1.0, value)  # inf: the joint has none
             if not np.issubdtype(value.dtype, np.number):
                 out.append(f"{key} holds {value.dtype} values, not numbers")
             elif not np.all(np.isfinite(value)):
@@ -290,9 +286,20 @@ class Result:
                 out.append("position_lower is above position_upper")
             if np.any(self.velocity_limit <= 0) or np.any(self.torque_limit <= 0):
                 out.append("velocity_limit and torque_limit must be > 0")
-            if np.any(self.acceleration_limits <= 0):
-                out.append("acceleration_limit must be > 0 (inf: none)")
-        return out
+        return out + self._acceleration_problems(joints)
+
+    def _acceleration_problems(self, joints: int) -> list[str]:
+        """The acceleration limits' breaches: (J,) numbers > 0, inf allowed (no limit)."""
+        if self.acceleration_limit is None:
+            return []
+        value = np.asarray(self.acceleration_limit)
+        if value.shape != (joints,):
+            return [f"acceleration_limit has shape {value.shape}, expected ({joints},)"]
+        if not np.issubdtype(value.dtype, np.number):
+            return [f"acceleration_limit holds {value.dtype} values, not numbers"]
+        bad = value[~(value > 0)]  # NaN, -inf and <= 0 (inf is fine: no limit)
+        return [f"acceleration_limit must be > 0 (inf: the joint has none), got {bad[0]}"] \
+            if bad.size else []
 
     @classmethod
     def load(cls, path: str | Path) -> Result:

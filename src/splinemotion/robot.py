@@ -325,9 +325,9 @@ def load_robot(name: str, joints: Sequence[str] | None = None,
     to every joint the spec and overrides leave without); the scale factors then multiply the
     velocity and torque limits (e.g. ``torque_scale=0.5`` as in the paper's Fig. 6).
     ``locked_values`` replaces the rest posture of locked joints (e.g. the values a result
-    file recorded). Limits looser
-    than the URDF's (a scale > 1, a widening override, a smaller armature) raise
-    :class:`UserError` unless ``allow_looser`` (then recorded in ``Robot.allow_looser``).
+    file recorded). Limits looser than the URDF's (a scale > 1, a widening override, a
+    smaller armature) raise :class:`UserError` unless ``allow_looser`` (then recorded in
+    ``Robot.allow_looser``).
     """
     spec = load_spec(name)
     name = spec.name
