@@ -112,7 +112,7 @@ def _summary(result: Result):
     y = np.arange(len(names))
     bars = [("velocity", [j.velocity_ratio for j in verification.joints]),
             ("torque", [j.torque_ratio for j in verification.joints])]
-    if any(j.acceleration_ratio is not None for j in verification.joints):
+    if verification.acceleration_checked:
         bars.append(("acceleration", [j.acceleration_ratio or 0.0
                                       for j in verification.joints]))
     height = 0.8 / len(bars)

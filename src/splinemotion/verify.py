@@ -99,11 +99,16 @@ class Verification:
         return {}
 
     @property
+    def acceleration_checked(self) -> bool:
+        """Whether a joint has an acceleration limit (then checked, like the others)."""
+        return any(j.acceleration_ratio is not None for j in self.joints)
+
+    @property
     def checked(self) -> list[str]:
         """The limits checked: ``LIMITS`` but the unchecked, and acceleration where a joint
         has a limit."""
         out = [k for k in LIMITS if k not in self.unchecked]
-        if not self.problems and any(j.acceleration_ratio is not None for j in self.joints):
+        if not self.problems and self.acceleration_checked:
             out.insert(2, "acceleration")
         return out
 
@@ -188,7 +193,7 @@ class Verification:
         return out
 
     def table(self) -> str:
-        accelerations = any(j.acceleration_ratio is not None for j in self.joints)
+        accelerations = self.acceleration_checked
         lines = [f"{'joint':<28}{'angle min..max':>17}{'limits':>17}{'excess':>10}"
                  f"{'|qd|/lim':>10}{'|tau|/lim':>11}"
                  + (f"{'|qdd|/lim':>11}" if accelerations else "") + "  status"]
