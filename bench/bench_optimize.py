@@ -1,7 +1,7 @@
 """Optimization approach speed on Talos (18 joints), CMU clips of about 5, 10 and 30 s.
 
     python bench/bench_optimize.py [--clips DIR] [--torque-scale 0.5] [--durations 5 10 30]
-                                   [--no-collision] [--solvers interior ipopt sequential]
+                                   [--no-collision] [--solvers ipopt interior coarse]
     python bench/bench_optimize.py --drake [--durations 5 10 30] [--solvers interior]
 
 The 30 s motion is CMU 05_02, 05_05, 05_10 and 05_01 retargeted and played one after the
@@ -10,7 +10,8 @@ default capsule model's contacts (``--no-collision``: without the contacts). Eac
 (``optimization.solver``) side by side on the same motion: wall time, iterations, time in
 function evaluations and (interior point) in linear algebra, re-check rounds, RMS tracking
 error, the 1 kHz verifier's worst ratios (capsules: the least clearance) and the speed-up
-over IPOPT.
+over IPOPT. Each runs through ``hierarchy.refine`` as ``splinemotion run`` does (one row per
+backend: the solves' rounds, iterations and times summed).
 
 With ``--drake`` (pip ``drake``, the bench extra): the kinematic-only problem (objective 12,
 angle bounds, velocity bounds for all t, no torque, no collision) solved by ``optimize`` with
@@ -31,6 +32,7 @@ import numpy as np
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
+from splinemotion.hierarchy import HierarchySettings, refine
 from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
 from splinemotion.retarget import retarget
@@ -39,10 +41,12 @@ from splinemotion.verify import verify
 
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = ("cmu_05_02", "cmu_05_05", "cmu_05_10", "cmu_05_01")
-#: the backends compared: ``optimization.solver`` and, for ``sequential``, the interior point
-#: with ``interior_contacts: sequential``
-BACKENDS = {"ipopt": {"solver": "ipopt"}, "interior": {"solver": "interior"},
-            "sequential": {"solver": "interior", "interior_contacts": "sequential"}}
+#: the backends compared: ``optimization`` and ``hierarchy`` settings (``interior``: one solve
+#: at the rate; ``coarse``: the interior point's default, a solve at half the rate first)
+BACKENDS = {"ipopt": ({"solver": "ipopt"}, {}),
+            "interior": ({"solver": "interior"}, {"coarse_levels": 0}),
+            "exact": ({"solver": "interior", "interior_contacts": "exact"}, {"coarse_levels": 0}),
+            "coarse": ({"solver": "interior"}, {"coarse_levels": 1})}
 
 
 def motion_of(robot, clips: Path, duration: float):
@@ -91,7 +95,7 @@ def drake_kinematic(robot, times, angles, control_points: int):
 def compare_with_drake(robot, clips: Path, durations, solver: str) -> None:
     print(f"{'motion s':>9}{'ours s':>9}{'status':>18}{'RMS rad':>9}{'Drake s':>9}{'ok':>4}"
           f"{'RMS rad':>9}{'ours/Drake':>11}")
-    settings = OptimizationSettings(torque=False, **BACKENDS[solver])
+    settings = OptimizationSettings(torque=False, **BACKENDS[solver][0])
     for duration in durations:
         times, angles = motion_of(robot, clips, duration)
         started = time.perf_counter()
@@ -110,7 +114,7 @@ def main() -> None:
     parser.add_argument("--clips", default=str(ROOT / "data/mocap"))
     parser.add_argument("--torque-scale", type=float, default=0.5)
     parser.add_argument("--durations", type=float, nargs="+", default=[5.0, 10.0, 30.0])
-    parser.add_argument("--solvers", nargs="+", default=["interior", "ipopt"],
+    parser.add_argument("--solvers", nargs="+", default=["ipopt", "interior", "coarse"],
                         choices=sorted(BACKENDS))
     parser.add_argument("--drake", action="store_true",
                         help="the kinematic-only problem, side by side with Drake")
@@ -135,18 +139,21 @@ def main() -> None:
         walls = {}
         for solver in args.solvers:
             started = time.perf_counter()
-            spline, report = optimize(robot, times, angles, OptimizationSettings(
-                **BACKENDS[solver]), collision=collision)
+            optimization, hierarchy = BACKENDS[solver]
+            spline, report, solves = refine(robot, times, angles,
+                                            OptimizationSettings(**optimization),
+                                            HierarchySettings(**hierarchy), collision=collision)
             wall = walls[solver] = time.perf_counter() - started
             s = verify(Result.from_robot(robot, spline, times, angles,
                                          collision_model=collision), 1000.0).summary()
             clearance = s.get("min_capsule_clearance")
             speedup = (f"{walls['ipopt'] / wall:.1f}x" if "ipopt" in walls
                        and solver != "ipopt" else "-")
-            print(f"{times[-1] - times[0]:>9.2f}{solver:>11}{wall:>8.2f}{len(report.rounds):>7d}"
-                  f"{sum(r['iterations'] for r in report.rounds):>6d}"
-                  f"{sum(r['function_evaluations_s'] for r in report.rounds):>9.2f}"
-                  f"{sum(r.get('linear_algebra_s', 0.0) for r in report.rounds):>10.2f}"
+            print(f"{times[-1] - times[0]:>9.2f}{solver:>11}{wall:>8.2f}"
+                  f"{sum(r['rounds'] for r in solves):>7d}"
+                  f"{sum(r['iterations'] for r in solves):>6d}"
+                  f"{sum(r['function_evaluations_s'] for r in solves):>9.2f}"
+                  f"{sum(r['linear_algebra_s'] for r in solves):>10.2f}"
                   f"{bspline.rms_error(spline, times, angles):>9.4f}"
                   f"{report.status[:25]:>26}{s['worst_velocity_ratio']:>7.3f}"
                   f"{s['worst_torque_ratio']:>9.3f}"

@@ -1,14 +1,17 @@
-"""Hierarchical refinement: the FIR knot-density detector, the error detector, refinement."""
+"""Hierarchical refinement: the FIR knot-density detector, the error detector, the
+representation gate, refinement and the coarse start."""
 
 import numpy as np
 
 from conftest import excerpt_motion
 from splinemotion import bspline
 from splinemotion.hierarchy import (
+    MIN_COARSE_PERIODS,
     HierarchySettings,
     density_marks,
     error_marks,
     refine,
+    representation_marks,
     velocity_zero_crossings,
 )
 from splinemotion.optimization import OptimizationSettings
@@ -60,3 +63,55 @@ def test_refine_doubles_the_control_points_of_marked_periods():
     assert levels[1]["rms_error"] <= levels[0]["rms_error"] + 1e-9
     assert verify(Result.from_robot(r, spline, motion.times, motion.angles),
                   1000.0).summary()["worst_torque_ratio"] <= 1.01
+
+
+def test_representation_marks_the_fast_burst_not_what_the_limits_clip():
+    t = np.arange(0, 2.5, 1 / 120)
+    burst = (t >= 1.2) & (t < 1.5)
+    # joint 0: a slow swing and an 8 Hz burst in [1.2, 1.5) s that 10 knots/s cannot follow;
+    # joint 1: the same burst far beyond an upper limit of 1 rad (clipped: a constant)
+    joint0 = 0.5 * np.sin(2 * np.pi * 0.4 * t) + np.where(burst, 0.3 * np.sin(
+        2 * np.pi * 8 * (t - 1.2)), 0.0)
+    joint1 = np.where(t < 0.8, 2.0 + 0.3 * np.sin(2 * np.pi * 8 * t), 1.5)
+    reachable = np.clip(np.column_stack([joint0, joint1]), -1.0, 1.0)
+    spline = bspline.Spline(np.zeros((28, 2)), 0.1)  # 25 periods over [0, 2.5] s
+    marks = representation_marks(spline, t, reachable, 0.05)
+    marked = np.flatnonzero(marks)
+    assert {12, 13, 14} <= set(marked.tolist())  # the burst's periods
+    assert marked.min() >= 11 and marked.max() <= 15  # and at most one either side
+    # the burst of joint 1 alone, within the limits, is marked where it is
+    alone = np.column_stack([np.zeros_like(t), np.where(t < 0.8, 0.3 * np.sin(
+        2 * np.pi * 8 * t), 0.0)])
+    assert np.flatnonzero(representation_marks(spline, t, alone, 0.05)).max() <= 8
+
+
+def test_coarse_levels_default_per_solver_and_shrink_on_short_clips():
+    interior, ipopt = OptimizationSettings(solver="interior"), OptimizationSettings()
+    assert HierarchySettings().coarse_for(interior, 10.0) == 1
+    assert HierarchySettings().coarse_for(ipopt, 10.0) == 0
+    assert HierarchySettings(coarse_levels=3).coarse_for(ipopt, 10.0) == 3  # 25 periods
+    # 20 / s over 0.6 s: 6 periods at half the rate, fewer than the minimum
+    assert round(0.6 * 20 / 2) < MIN_COARSE_PERIODS
+    assert HierarchySettings(coarse_levels=2).coarse_for(interior, 0.6) == 0
+    assert HierarchySettings(coarse_levels=2).coarse_for(interior, 1.0) == 1  # 10, then 5
+
+
+def test_coarse_start_reaches_the_direct_solve_optimum():
+    r = load_robot("talos", torque_scale=0.5)
+    motion = excerpt_motion("talos", 1.5)
+    settings = OptimizationSettings(solver="interior", rate=20.0)
+    direct, direct_report, _ = refine(r, motion.times, motion.angles, settings,
+                                      HierarchySettings(coarse_levels=0))
+    spline, report, levels = refine(r, motion.times, motion.angles, settings,
+                                    HierarchySettings(coarse_levels=1))
+    assert direct_report.success and report.success, (direct_report.status, report.status)
+    assert [row["kind"] for row in levels] == ["coarse", "marked"]
+    assert levels[0]["control_points"] == 15 + 3  # 1.5 s at 10 / s
+    assert spline.control_points.shape == direct.control_points.shape
+    assert spline.knot_period == direct.knot_period
+    rms = bspline.rms_error(spline, motion.times, motion.angles)
+    assert rms <= 1.01 * bspline.rms_error(direct, motion.times, motion.angles)
+    assert levels[-1]["rms_error"] == rms
+    summary = verify(Result.from_robot(r, spline, motion.times, motion.angles),
+                     1000.0).summary()
+    assert summary["passed"], summary

@@ -163,6 +163,7 @@ CONFIG_VALUES = {  # key path -> bad values (YAML) that must be refused naming t
     "stream.torque_points": ("0", ".nan"),
     "stream.limiter": ("'none'",),
     "hierarchy.levels": ("-1", "100"),
+    "hierarchy.coarse_levels": ("-1", "5", "two"),
     "hierarchy.fir_taps": ("8", "0"),
     "hierarchy.fir_cutoff": (".nan", "0"),
     "retarget.margin": (".nan", "-0.01", "5"),

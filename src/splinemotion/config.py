@@ -28,7 +28,7 @@ the config file's folder. The layout::
     filter: {...}                     # FilterSettings fields
     optimization: {...}               # OptimizationSettings fields
     stream: {...}                     # StreamSettings fields (the real-time approach)
-    hierarchy: {levels: 0, ...}       # HierarchySettings: refinement of the optimization
+    hierarchy: {levels: 0, ...}       # HierarchySettings: refinement, coarse start
     output: out/run                   # folder for trajectory.npz, report.json, figures/
     plots: true
     animation: true                   # animation.mp4 (.gif without ffmpeg): performer, robot

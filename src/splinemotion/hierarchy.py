@@ -1,13 +1,22 @@
 """Hierarchical refinement (Section 4.2): find the periods a solution cannot represent, double
-the control points there (eqs. 17-18) and re-optimize only those.
+the control points there (eqs. 17-18) and re-optimize only those; and a coarse start, the
+same ladder climbed from below: solve at a half (quarter, ...) of the control-point rate,
+subdivide every period, re-solve the whole curve from there.
 
-Two detectors mark a period:
+A period is marked where the knots, not the limits, hold the error (``representation_marks``:
+the least-squares fit of the reference within the angle limits at this knot period misses a
+sample by more than ``threshold`` beyond the fit at half the period) and one of the paper's
+two detectors fires:
 
 - knot density (eqs. 14-15): the reference velocity, smoothed by a low-order linear-phase FIR
   filter, crosses zero twice within less than one knot period (a swing the B-spline cannot
   follow); the crossing times are corrected by the filter's constant group delay;
 - error (eq. 11): a reference sample more than ``threshold`` from the curve; the reference is
   clipped to the angle limits first, since no refinement can follow it beyond them.
+
+Without the first condition every period of a dance the velocity and torque limits hold back
+is marked (both detectors fire everywhere on the CMU clips at 10-20 control points per
+second), and refining them buys nothing.
 """
 
 from __future__ import annotations
@@ -26,16 +35,24 @@ from splinemotion.optimization import OptimizationReport, OptimizationSettings, 
 from splinemotion.robot import Robot
 from splinemotion.validation import Range, at_least, check_ranges
 
+MIN_COARSE_PERIODS = 8  # knot periods of the coarsest grid (fewer: fewer coarse solves)
+
 
 @dataclass
 class HierarchySettings:
-    levels: int = 0  # refinements after the first solve (0: none)
+    levels: int = 0  # refinements of the marked periods after the first solve (0: none)
+    # solves at rate / 2, rate / 4, ... before the one at the rate, each from the previous
+    # one's curve subdivided (all periods free): None, the solver's own (interior 1: faster
+    # to the same optimum on the CMU motions of bench/README.md; ipopt 0: its barrier
+    # restart gains nothing from a good start)
+    coarse_levels: int | None = None
     error_threshold: float = 0.05  # thErr of eq. (11), rad
     fir_taps: int = 9  # odd: a type-I linear-phase FIR
     fir_cutoff: float = 6.0  # Hz
 
     RANGES: ClassVar[dict[str, Range]] = {
-        "levels": at_least(0, 10), "error_threshold": Range(0.0, 10.0, unit="rad"),
+        "levels": at_least(0, 10), "coarse_levels": at_least(0, 4),
+        "error_threshold": Range(0.0, 10.0, unit="rad"),
         "fir_taps": at_least(1, 1001), "fir_cutoff": Range(0.0, 1000.0, unit="Hz")}
 
     def check(self) -> None:
@@ -43,6 +60,17 @@ class HierarchySettings:
         if self.fir_taps % 2 == 0:
             raise UserError(f"hierarchy.fir_taps must be odd (a type-I FIR), got "
                             f"{self.fir_taps}")
+
+
+    def coarse_for(self, settings: OptimizationSettings, duration: float) -> int:
+        """The coarse solves a run makes: ``coarse_levels`` (the solver's own if None),
+        fewer if the coarsest grid would have less than ``MIN_COARSE_PERIODS`` periods."""
+        wanted = self.coarse_levels
+        if wanted is None:
+            wanted = 1 if settings.solver == "interior" else 0
+        while wanted and round(duration * settings.rate / 2**wanted) < MIN_COARSE_PERIODS:
+            wanted -= 1
+        return wanted
 
 
 def velocity_zero_crossings(times: np.ndarray, angles: np.ndarray, taps: int = 9,
@@ -83,36 +111,75 @@ def error_marks(spline: Spline, times: np.ndarray, angles: np.ndarray,
     return marks
 
 
+def representation_marks(spline: Spline, times: np.ndarray, reachable: np.ndarray,
+                         threshold: float) -> np.ndarray:
+    """Periods where the knots, not the limits, hold the error: a sample whose error
+    (eq. 11) under the least-squares fit of ``reachable`` (N, J) rad (the reference within
+    the angle limits) at the spline's knot period exceeds that at half the period by more
+    than ``threshold`` rad."""
+    rate = 1.0 / spline.knot_period
+    coarse = bspline.tracking_error(bspline.fit_least_squares(times, reachable, rate), times,
+                                    reachable)
+    fine = bspline.tracking_error(bspline.fit_least_squares(times, reachable, 2.0 * rate),
+                                  times, reachable)
+    bad = (coarse - fine).max(axis=1) > threshold
+    k, _ = bspline.locate(times[bad], spline.start_time, spline.knot_period, spline.n_segments)
+    marks = np.zeros(spline.n_segments, dtype=bool)
+    marks[k] = True
+    return marks
+
+
 def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
            settings: OptimizationSettings | None = None,
            hierarchy: HierarchySettings | None = None, **optimize_kw
            ) -> tuple[Spline, OptimizationReport, list[dict]]:
-    """Optimize ``angles`` (N, J) rad at ``times`` (N,) s, then per level: mark periods,
+    """Optimize ``angles`` (N, J) rad at ``times`` (N,) s: first at ``settings.rate`` /
+    2^c (c = ``hierarchy.coarse_levels``), subdividing every period and re-optimizing the
+    whole curve from there c times (the rate again), then per level: mark periods,
     subdivide (the same curve), re-optimize only the control points of the marked periods.
-    Returns the last spline and solve report and one row per level (marked periods, control
-    points, error, time)."""
+    Returns the last spline and solve report and one row per solve (marked periods,
+    control points, the solve's rounds, iterations and time split, error, time since the
+    start)."""
     settings = settings or OptimizationSettings()
     hierarchy = hierarchy or HierarchySettings()
     hierarchy.check()
     started = time.perf_counter()
-    spline, report = optimize(robot, times, angles, settings, **optimize_kw)
+    coarse = hierarchy.coarse_for(settings, float(times[-1] - times[0]))
+    spline, report = optimize(robot, times, angles,
+                              replace(settings, rate=settings.rate / 2**coarse), **optimize_kw)
     crossings = velocity_zero_crossings(times, angles, hierarchy.fir_taps, hierarchy.fir_cutoff)
     levels = []
 
-    def row(level, marked):
+    def row(level, kind, marked):
         error = bspline.tracking_error(spline, times, angles)
-        levels.append({"level": level, "marked_periods": int(marked),
+        rounds = report.rounds
+        levels.append({"level": level, "kind": kind, "marked_periods": int(marked),
                        "control_points": int(spline.control_points.shape[0]),
                        "knot_period": spline.knot_period, "status": report.status,
+                       "rounds": len(rounds),
+                       "iterations": sum(r["iterations"] for r in rounds),
+                       "function_evaluations_s": sum(r["function_evaluations_s"]
+                                                     for r in rounds),
+                       "linear_algebra_s": sum(r["linear_algebra_s"] for r in rounds),
                        "rms_error": float(np.sqrt((error**2).mean())),
                        "max_error": float(error.max()),
                        "elapsed_s": time.perf_counter() - started})
 
+    for level in range(coarse):
+        row(level, "coarse", spline.n_segments)
+        if not report.success:  # from scratch at the rate
+            spline, report = optimize(robot, times, angles, settings, **optimize_kw)
+            break
+        fine = bspline.subdivide(spline)
+        spline, report = optimize(robot, times, angles,
+                                  replace(settings, rate=1.0 / fine.knot_period),
+                                  initial=fine, **optimize_kw)
     reachable = np.clip(angles, robot.position_lower, robot.position_upper)
     for level in range(hierarchy.levels + 1):
-        marks = (density_marks(spline, crossings)
-                 | error_marks(spline, times, reachable, hierarchy.error_threshold))
-        row(level, marks.sum())
+        marks = representation_marks(spline, times, reachable, hierarchy.error_threshold) & (
+            density_marks(spline, crossings)
+            | error_marks(spline, times, reachable, hierarchy.error_threshold))
+        row(coarse + level, "marked", marks.sum())
         if level == hierarchy.levels or not marks.any() or not report.success:
             break
         fine = bspline.subdivide(spline)
