@@ -17,10 +17,10 @@ optimization:
   lazy_reach: 10            # later rounds re-solve the control points this near to what
                             # they add, the rest held (0: the whole curve every round)
   solver: ipopt             # or interior: the banded interior point (1.7-5.7x faster than
-                            # IPOPT up to 10 s without collision, 1.6-1.8x with it (its
-                            # contacts linearized and re-solved), the same RMS; slower at
-                            # 30 s without collision: bench/README.md); with interior,
-                            # drop torque_points below (its default is 3)
+                            # IPOPT up to 10 s without collision, 2.0-2.6x with it (its
+                            # contacts linearized and re-solved, a coarse start), the same
+                            # RMS: bench/README.md); with interior, drop torque_points
+                            # below (its default is 3)
   tolerance: 1.0e-4         # IPOPT tol (1e-6: 5-10x the iterations for < 0.3 % RMS)
   progress: false           # interior: iteration, objective, worst row violation, elapsed
                             # on one updating line (stderr)
@@ -31,9 +31,11 @@ optimization:
                             # constrained from the first round
 output: ../out/talos_optimization
 hierarchy:
-  levels: 0                 # 1: marked periods get twice the control points and are
-                            # re-solved (here every period is marked: the limits, not the
-                            # knot density, hold the error; 3x the time for 0.2 % RMS)
+  levels: 0                 # 1: the periods where the knots, not the limits, hold the
+                            # error get twice the control points and are re-solved
+  coarse_levels: null       # solves at rate / 2, / 4 ... first, each re-solved whole at
+                            # the next rate from its curve; null: the solver's own
+                            # (interior 1: 1.6x faster at 10 s; ipopt 0: bench/README.md)
   error_threshold: 0.05     # eq. (11) on the reference clipped to the angle limits, rad
   fir_taps: 9               # linear-phase FIR of the knot-density detector (eqs. 14-15)
   fir_cutoff: 6.0           # Hz

@@ -123,11 +123,15 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
                    "rounds": solved.rounds, "levels": levels,
                    "control_points": int(spline.control_points.shape[0])}
         for level in levels:
+            marked = ("coarse start, every period re-solved at twice the rate"
+                      if level["kind"] == "coarse"
+                      else f"{level['marked_periods']} periods marked")
             echo(f"      level {level['level']}: {level['control_points']} control points, "
-                 f"{level['marked_periods']} periods marked, RMS error "
-                 f"{level['rms_error']:.4f} rad, {level['elapsed_s']:.1f} s")
-        summary = (f"IPOPT {solved.status}, {len(solved.rounds)} round(s), "
-                   f"{sum(r['iterations'] for r in solved.rounds)} iterations")
+                 f"{marked}, RMS error {level['rms_error']:.4f} rad, "
+                 f"{level['iterations']} iterations, {level['elapsed_s']:.1f} s")
+        summary = (f"{config.optimization.solver} {solved.status}, {len(levels)} solve(s), "
+                   f"{sum(level['rounds'] for level in levels)} round(s), "
+                   f"{sum(level['iterations'] for level in levels)} iterations")
         settings = {**vars(config.optimization), "hierarchy": vars(config.hierarchy)}
         holds, timings = solved.holds, solved.timings
     approach_s = time.perf_counter() - tick
