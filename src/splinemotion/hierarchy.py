@@ -42,9 +42,9 @@ MIN_COARSE_PERIODS = 8  # knot periods of the coarsest grid (fewer: fewer coarse
 class HierarchySettings:
     levels: int = 0  # refinements of the marked periods after the first solve (0: none)
     # solves at rate / 2, rate / 4, ... before the one at the rate, each from the previous
-    # one's curve subdivided (all periods free): None, the solver's own (interior 1: faster
-    # to the same optimum on the CMU motions of bench/README.md; ipopt 0: its barrier
-    # restart gains nothing from a good start)
+    # one's curve subdivided (all periods free): None, the solver's own (interior 1: 1.1-3.6x
+    # faster to the same optimum on the CMU motions of bench/README.md, and it converges
+    # where one solve at the rate stalls; ipopt 0: its barrier restart gains nothing)
     coarse_levels: int | None = None
     error_threshold: float = 0.05  # thErr of eq. (11), rad
     fir_taps: int = 9  # odd: a type-I linear-phase FIR
