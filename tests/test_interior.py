@@ -1,6 +1,8 @@
 """The banded interior point against independent solvers: DAQP on a convex QP, IPOPT (through
 CasADi, dense) on a problem with a curved row."""
 
+import warnings
+
 import casadi as ca
 import daqp
 import numpy as np
@@ -125,3 +127,13 @@ def test_an_iteration_cap_is_not_success():
     problem = WindowedProblem(5)
     result = solve(problem, np.zeros(problem.shape), InteriorSettings(max_iter=2))
     assert result.status == "max_iter" and not result.success
+
+
+def test_an_overflowing_newton_matrix_stops_as_diverged_without_warnings():
+    problem = WindowedProblem(5)
+    problem.step_jacobian *= 1e160  # the rows' Gram overflows float64 (1e320)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow warning reaches the user
+        result = solve(problem, np.zeros(problem.shape))
+    assert result.status == "diverged" and not result.success
+    assert result.iterations == 1

@@ -115,7 +115,7 @@ class Progress:
 @dataclass
 class InteriorResult:
     x: np.ndarray
-    status: str  # "solved", "acceptable", "max_iter" or "stalled"
+    status: str  # "solved", "acceptable", "max_iter", "stalled" or "diverged"
     iterations: int
     objective: float
     duals: Duals
@@ -308,11 +308,15 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
                 mu = max(0.1 * s.complementarity, min(0.2 * mu, mu**1.5))
         tick = time.perf_counter()
         matrix = evaluation.hessian.copy()
-        sigma_rows = z[0] / sides[0] + z[1] / sides[1]
-        for w, part in zip(evaluation.rows, split(sigma_rows)):
-            matrix.add_gram(w, part)
-        box_sigma = np.where(fixed, 0.0, z[2] / sides[2] + z[3] / sides[3])
-        matrix.add_diagonal(box_sigma)
+        with np.errstate(over="ignore", invalid="ignore"):  # checked below
+            sigma_rows = z[0] / sides[0] + z[1] / sides[1]
+            for w, part in zip(evaluation.rows, split(sigma_rows)):
+                matrix.add_gram(w, part)
+            box_sigma = np.where(fixed, 0.0, z[2] / sides[2] + z[3] / sides[3])
+            matrix.add_diagonal(box_sigma)
+        if not (np.isfinite(matrix.blocks).all() and np.isfinite(residual).all()):
+            status = "diverged"  # a multiplier or a row's curvature overflowed
+            break
         scale = max(float(np.abs(matrix.blocks[:, 0]).max(initial=1.0)), 1.0)
         matrix.add_diagonal(np.where(fixed, 1e12 * scale, 0.0))
         timings["assembly_s"] += time.perf_counter() - tick

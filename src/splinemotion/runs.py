@@ -173,7 +173,8 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
         animation = animate(result, output / default_name()).name
     failures = check.failures()
     if solved is not None and not solved.success:
-        failures.insert(0, f"IPOPT did not solve the problem: {solved.status} (the "
+        failures.insert(0, f"the {config.optimization.solver} solver did not solve the "
+                           f"problem: {solved.status} (the "
                            "limits may be infeasible; see the worst limits below)")
     echo(f"[4/4] wrote {Path(config.output) / 'trajectory.npz'}, report.json"
          f"{', figures/' if config.plots else ''}"
