@@ -61,7 +61,6 @@ class HierarchySettings:
             raise UserError(f"hierarchy.fir_taps must be odd (a type-I FIR), got "
                             f"{self.fir_taps}")
 
-
     def coarse_for(self, settings: OptimizationSettings, duration: float) -> int:
         """The coarse solves a run makes: ``coarse_levels`` (the solver's own if None),
         fewer if the coarsest grid would have less than ``MIN_COARSE_PERIODS`` periods."""
@@ -104,8 +103,13 @@ def density_marks(spline: Spline, crossings: list[np.ndarray]) -> np.ndarray:
 def error_marks(spline: Spline, times: np.ndarray, angles: np.ndarray,
                 threshold: float) -> np.ndarray:
     """Periods holding a sample whose error (eq. 11) exceeds ``threshold``."""
-    bad = bspline.tracking_error(spline, times, angles).max(axis=1) > threshold
-    k, _ = bspline.locate(times[bad], spline.start_time, spline.knot_period, spline.n_segments)
+    return _periods_holding(spline, times[
+        bspline.tracking_error(spline, times, angles).max(axis=1) > threshold])
+
+
+def _periods_holding(spline: Spline, times: np.ndarray) -> np.ndarray:
+    """(n_segments,) True for the periods that hold one of ``times``."""
+    k, _ = bspline.locate(times, spline.start_time, spline.knot_period, spline.n_segments)
     marks = np.zeros(spline.n_segments, dtype=bool)
     marks[k] = True
     return marks
@@ -122,11 +126,7 @@ def representation_marks(spline: Spline, times: np.ndarray, reachable: np.ndarra
                                     reachable)
     fine = bspline.tracking_error(bspline.fit_least_squares(times, reachable, 2.0 * rate),
                                   times, reachable)
-    bad = (coarse - fine).max(axis=1) > threshold
-    k, _ = bspline.locate(times[bad], spline.start_time, spline.knot_period, spline.n_segments)
-    marks = np.zeros(spline.n_segments, dtype=bool)
-    marks[k] = True
-    return marks
+    return _periods_holding(spline, times[(coarse - fine).max(axis=1) > threshold])
 
 
 def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
