@@ -5,6 +5,8 @@
         [--weight 0]
     python bench/bench_tracking.py bound [--clips DIR] [--robot talos] [--rates 20 40 80]
         [--collision]
+    python bench/bench_tracking.py reference [--clips DIR] [--robots talos romeo g1]
+        [--torque 1 0.5] [--modes raw feasible]
 
 The default table (issue 16): for every clip, robot, torque scale and reference mode, the
 reference's own retargeting time (ms per frame, median) and, per approach run through
@@ -13,6 +15,13 @@ scaled hand positions), the worst arm-direction RMS (deg, against the performer'
 directions), the joint RMS against the reference the approach tracked, the time, and whether
 the 1 kHz re-check (``--meshes``: and the collision meshes) passes. Then, per approach and
 mode, the largest hand RMS over the grid and how many runs passed.
+
+``reference``: the reference on its own, per clip, robot, torque scale (the gravity rows)
+and mode: retargeting time per frame (median and 99th percentile, the first frame left
+out), the worst hand's RMS and largest distance (cm) from Pos(n), the worst arm segment's
+RMS direction error (deg), the largest joint step over the performer's largest step, the
+least capsule clearance over the frames (mm, the robot's default model) and the largest
+excursion past an angle limit (rad).
 
 ``bound``: how close can any curve within the angle and velocity limits track a clip?
 
@@ -40,10 +49,11 @@ from pathlib import Path
 
 import casadi as ca
 import numpy as np
+import pinocchio as pin
 
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
-from splinemotion.collision import default_model
+from splinemotion.collision import Evaluator, default_model
 from splinemotion.config import LimitSettings, MotionSource, RunConfig
 from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
@@ -140,6 +150,40 @@ def reference_table(args: argparse.Namespace) -> None:
               f"{sum(passed[approach, mode])}/{len(hands)} |")
 
 
+def retarget_table(args: argparse.Namespace) -> None:
+    """The reference on its own (see module)."""
+    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    print("| clip | robot | torque | reference | ms/frame median / p99 | hand RMS / max cm | "
+          "arm RMS deg | step / performer's | least clearance mm | past angle limit rad |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for path in sorted(Path(args.clips).glob("*.bvh")):
+        clip = load_clip(str(path))
+        for robot_name in args.robots:
+            model = default_model(robot_name)
+            for scale in args.torque:
+                robot = load_robot(robot_name, torque_scale=scale)
+                evaluator = Evaluator(robot, model)
+                for mode in args.modes:
+                    motion = retarget(clip, robot, mode=mode)
+                    hands = [robot.frame_id(f) for f in motion.hand_frames]
+                    where = np.zeros_like(motion.hand_positions)
+                    for n, q in enumerate(motion.angles):
+                        pin.framesForwardKinematics(robot.model, robot.data, q)
+                        where[n] = [robot.data.oMf[f].translation for f in hands]
+                    distance = np.linalg.norm(where - motion.hand_positions, axis=2)
+                    past = np.maximum(motion.angles - robot.position_upper,
+                                      robot.position_lower - motion.angles).max()
+                    stats = motion.stats
+                    print(f"| {path.stem} | {robot_name} | {scale:g} | {mode} | "
+                          f"{stats['frame_ms_median']:.2f} / {stats['frame_ms_p99']:.2f} | "
+                          f"{100 * np.sqrt((distance ** 2).mean(axis=0)).max():.1f} / "
+                          f"{100 * distance.max():.1f} | "
+                          f"{stats['arm_direction_error_rms_deg']:.1f} | "
+                          f"{stats['max_joint_step'] / stats['max_human_step']:.2f} | "
+                          f"{1e3 * evaluator.clearances(motion.angles).min():.1f} | "
+                          f"{max(past, 0.0):.3f} |", flush=True)
+
+
 def bound_table(args: argparse.Namespace) -> None:
     """How close can any curve within the angle and velocity limits track a clip?"""
     robot = load_robot(args.robot)
@@ -189,6 +233,12 @@ def main() -> None:
     bound.add_argument("--collision", action="store_true",
                        help="also optimize within angle, velocity and collision (no torque)")
     bound.set_defaults(table=bound_table)
+    reference = commands.add_parser("reference", help="the reference on its own")
+    reference.add_argument("--clips", default=str(ROOT / "data/mocap"))
+    reference.add_argument("--robots", nargs="+", default=["talos", "romeo", "g1"])
+    reference.add_argument("--torque", type=float, nargs="+", default=[1.0, 0.5])
+    reference.add_argument("--modes", nargs="+", default=["raw", "feasible"])
+    reference.set_defaults(table=retarget_table)
     args = parser.parse_args()
     args.table(args)
 

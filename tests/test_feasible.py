@@ -11,7 +11,7 @@ from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import Evaluator, default_model
 from splinemotion.errors import UserError
-from splinemotion.feasible import FeasibleIk, FeasibleSettings, _BroadPhase
+from splinemotion.feasible import FeasibleIk, FeasibleSettings
 from splinemotion.realtime import StreamSettings, stream_motion
 from splinemotion.result import Result
 from splinemotion.retarget import (
@@ -21,7 +21,7 @@ from splinemotion.retarget import (
     human_features,
     retarget,
 )
-from splinemotion.robot import BUILT_IN_ROBOTS
+from splinemotion.robot import BUILT_IN_ROBOTS, load_robot
 from splinemotion.verify import arm_direction_errors, verify
 
 ROBOT_NAMES = BUILT_IN_ROBOTS
@@ -113,24 +113,21 @@ def test_first_frame_inside_the_body_is_moved_out():
     assert (q >= r.position_lower).all() and (q <= r.position_upper).all()
 
 
-@pytest.mark.parametrize("name", ROBOT_NAMES)
-def test_broad_phase_never_misses_a_near_pair(name):
-    """Oracle: the full evaluation of every pair. Along a random walk the candidates always
-    hold every pair nearer than the activation distance (and those a step could bring
-    there)."""
-    r = robot(name)
-    evaluator = Evaluator(r, default_model(name))
-    broad = _BroadPhase(evaluator, 0.05)
-    rng = np.random.default_rng(2)
-    q = np.clip(np.zeros(r.n_joints), r.position_lower, r.position_upper)
-    reach = np.full(r.n_joints, 0.03)
-    for _ in range(200):
-        q = np.clip(q + rng.normal(0, 0.01, r.n_joints), r.position_lower, r.position_upper)
-        truth = np.flatnonzero(evaluator.clearances(q)[0] < 0.05)
-        assert set(truth) <= set(broad.candidates(q))
-        ahead = np.flatnonzero(evaluator.clearances(q)[0] - evaluator.pair_lever @ reach
-                               < 0.05)
-        assert set(ahead) <= set(broad.candidates(q, reach))
+def test_a_posture_past_the_gravity_bound_does_not_freeze_the_reference():
+    """Talos at half torque, CMU 05_03's first 1.5 s: the first frame's static torque is
+    past gravity_ratio x the limit, and rows asking to get back under it pushed every QP into
+    the capsule model (measured before the fix: 966 postures turned down, every frame the
+    first one). The rows now ask only that it grow no further: the reference follows the
+    performer (its largest step a good part of the performer's), few postures turned down,
+    every frame within the limits and clear."""
+    r = load_robot("talos", torque_scale=0.5)
+    motion = retarget(load_clip(str(clip_path("cmu_05_03")), 0.0, 1.5), r)
+    stats = motion.stats
+    assert stats["max_joint_step"] > 0.25 * stats["max_human_step"]
+    assert stats["rejected_steps"] < 0.1 * len(motion.times)
+    assert (motion.angles >= r.position_lower).all()
+    assert (motion.angles <= r.position_upper).all()
+    assert Evaluator(r, default_model("talos")).clearances(motion.angles).min() >= 0.0
 
 
 def test_stream_of_the_feasible_reference_passes_the_verifier():

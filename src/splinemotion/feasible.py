@@ -36,6 +36,7 @@ from splinemotion import qp
 from splinemotion.collision import CollisionModel, Evaluator
 from splinemotion.errors import InfeasibleError, UserError
 from splinemotion.limits import Rows
+from splinemotion.posture_clearance import BroadPhase, Frames, PostureClearance
 from splinemotion.robot import Robot
 from splinemotion.validation import Range, at_least, check_ranges
 
@@ -43,6 +44,8 @@ from splinemotion.validation import Range, at_least, check_ranges
 #: against the task's squared residuals: the limits first.
 COLLISION_WEIGHT = 1e8
 GRAVITY_WEIGHT = 1e6
+#: QP postures the nonlinear re-check may turn down per frame (each halves the trust region)
+REJECTIONS = 4
 
 
 @dataclass
@@ -57,9 +60,9 @@ class FeasibleSettings:
     activation: float = 0.05  # m: pairs nearer than this get a row
     gravity: bool = True  # the posture's gravity torque within gravity_ratio x the limit
     gravity_ratio: float = 0.9
-    iterations: int = 3  # QPs per frame, each linearized afresh
+    iterations: int = 1  # accepted QPs per frame, each linearized afresh
     first_iterations: int = 60  # QPs for the first frame (from the raw IK's posture)
-    trust_region: float = 0.05  # rad: largest joint change of one QP (halved on rejection)
+    trust_region: float = 0.2  # rad: largest joint change of one QP (halved on rejection)
     damping: float = 1e-3  # Levenberg-Marquardt damping (per squared rad)
     #: pull (per squared rad) towards the guide: the same IK within the angle limits alone,
     #: run alongside. Where the task is degenerate (a straight arm leaves the humeral
@@ -80,29 +83,6 @@ class FeasibleSettings:
             raise UserError("retarget.activation must be larger than retarget.margin")
 
 
-class _BroadPhase:
-    """Which capsule pairs could be nearer than ``activation`` at a posture, or anywhere
-    within ``reach`` (J,) rad of it: all pairs measured at a reference posture, each pair's
-    clearance since lowered by the most the joints' changes can take from it
-    (``Evaluator.pair_lever``, m per rad: a bound for revolute chains; with a prismatic joint
-    every pair is measured every time)."""
-
-    def __init__(self, evaluator: Evaluator, activation: float, refresh: float = 0.05):
-        self.evaluator, self.activation, self.refresh = evaluator, activation, refresh
-        self.reference: np.ndarray | None = None
-        self.clearance = np.zeros(0)
-
-    def candidates(self, q: np.ndarray, reach: np.ndarray | None = None) -> np.ndarray:
-        ev = self.evaluator
-        ahead = 0.0 if reach is None else ev.pair_lever @ reach
-        if self.reference is not None and not ev.any_prismatic:
-            drop = ev.pair_lever @ np.abs(q - self.reference)
-            if drop.max(initial=0.0) <= self.refresh:
-                return np.flatnonzero(self.clearance - drop - ahead < self.activation)
-        self.reference, self.clearance = q.copy(), ev.clearances(q)[0]
-        return np.flatnonzero(self.clearance - ahead < self.activation)
-
-
 class FeasibleIk:
     """The per-frame QP IK of the module docstring, for one robot and capsule model."""
 
@@ -111,7 +91,9 @@ class FeasibleIk:
         self.ik, self.settings = ik, settings
         self.robot: Robot = ik.robot
         self.evaluator = Evaluator(self.robot, collision)
-        self.broad = _BroadPhase(self.evaluator, settings.activation)
+        self.clearance = PostureClearance(self.evaluator)
+        self.broad = BroadPhase(self.clearance, settings.activation)
+        self._placed: tuple[np.ndarray, Frames] | None = None  # (posture, model there)
         self.gravity_data = self.robot.model.createData()
         self.rejected = 0  # QP postures the nonlinear re-check turned down
         self.relaxed: list[dict] = []
@@ -136,39 +118,64 @@ class FeasibleIk:
 
     # --- one QP -------------------------------------------------------------------------
 
+    def _frames(self, q: np.ndarray) -> Frames:
+        """The capsule model placed at ``q``, with Jacobians, from the IK's data (placed
+        there once: the re-check of a posture and the next QP from it share it)."""
+        if self._placed is None or not np.array_equal(self._placed[0], q):
+            self.ik.place(q)
+            self._placed = (q.copy(), self.clearance.frames(self.ik.data, jacobians=True))
+        return self._placed[1]
+
     def _collision_rows(self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Rows:
         """clearance >= margin, linearized at ``q``, for every pair nearer than
-        ``activation`` at ``q`` or that a posture within [lower, upper] could bring there."""
+        ``activation`` at ``q`` whose linearization can reach the margin within [lower,
+        upper] (the others cannot be active: the QP is the same without them). A pair
+        farther away that the step brings into contact is caught by the nonlinear re-check
+        (``deficit``)."""
         ev, s = self.evaluator, self.settings
-        reach = np.maximum(upper - q, q - lower)
-        candidates = self.broad.candidates(q, reach)
-        if not len(candidates):
+        if not len(ev.pair_point):
             return Rows(np.zeros((0, len(q))), np.zeros(0), np.zeros(0), [])
-        bodies = ev.bodies(q, jacobians=True)
-        near = candidates[ev.pair_clearances(bodies, candidates)[0]
-                          - ev.pair_lever[candidates] @ reach < s.activation]
-        clear, gradient = ev.pair_gradients(bodies, np.zeros(len(near), int), near)
-        return Rows(gradient, gradient @ q - clear + s.margin, np.full(len(near), np.inf),
-                    ev.pair_names[near])
+        frames = self._frames(q)
+        candidates = self.broad.candidates(q, frames=frames)
+        near = candidates[self.clearance.clearances(frames, candidates) < s.activation]
+        clear, gradient = self.clearance.gradients(frames, near)
+        least = clear + np.minimum(gradient * (lower - q), gradient * (upper - q)).sum(axis=1)
+        keep = least < s.margin
+        clear, gradient = clear[keep], gradient[keep]
+        return Rows(gradient, gradient @ q - clear + s.margin, np.full(len(clear), np.inf),
+                    ev.pair_names[near[keep]])
 
-    def _gravity_rows(self, q: np.ndarray) -> Rows:
+    def _gravity_rows(self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Rows:
+        """|gravity torque| <= gravity_ratio x the torque limit, linearized at ``q``, for the
+        joints whose linearization can reach the bound within [lower, upper]. Where ``q``
+        is past the bound already the row asks only that it grow no further: it never
+        pushes the posture (into the capsule model, where the task would not go) to get
+        back, the task's motion brings it back and the bound follows it down."""
         model, data = self.robot.model, self.gravity_data
-        bound = self.settings.gravity_ratio * self.robot.torque_limit
         gravity = pin.computeGeneralizedGravity(model, data, q)
+        bound = np.maximum(self.settings.gravity_ratio * self.robot.torque_limit,
+                           np.abs(gravity))
         slope = pin.computeGeneralizedGravityDerivatives(model, data, q)
-        offset = gravity - slope @ q
-        return Rows(slope, -bound - offset, bound - offset, list(self.robot.joint_names))
+        low, high = slope * (lower - q), slope * (upper - q)
+        keep = ((gravity + np.maximum(low, high).sum(axis=1) > bound)
+                | (gravity + np.minimum(low, high).sum(axis=1) < -bound))
+        slope, offset = slope[keep], (gravity - slope @ q)[keep]
+        return Rows(slope, -bound[keep] - offset, bound[keep] - offset,
+                    [name for name, k in zip(self.robot.joint_names, keep) if k])
 
     def _solve(self, q: np.ndarray, targets: dict, lower: np.ndarray, upper: np.ndarray,
                previous_weight: float | None = None) -> np.ndarray:
         """One Gauss-Newton QP from ``q``: min |r + J (x - q)|^2 + damping |x - q|^2 within
         [lower, upper] and the soft limit rows linearized at ``q``."""
-        r, jac = self.ik.residual(q, targets, previous_weight=previous_weight)
-        hessian = jac.T @ jac + self.settings.damping * np.eye(len(q))
-        linear = jac.T @ (r - jac @ q) - self.settings.damping * q
+        normal = self.ik.residual(q, targets, previous_weight=previous_weight)
+        hessian = normal.hessian
+        hessian.flat[:: len(q) + 1] += self.settings.damping  # the diagonal
+        linear = normal.gradient - hessian @ q
         soft = [("collision", self._collision_rows(q, lower, upper), COLLISION_WEIGHT)]
         if self.settings.gravity:
-            soft.append(("gravity", self._gravity_rows(q), GRAVITY_WEIGHT))
+            gravity = self._gravity_rows(q, lower, upper)
+            if len(gravity.lower):
+                soft.append(("gravity", gravity, GRAVITY_WEIGHT))
         x, _, relaxed = qp.solve(hessian, linear, Rows(None, lower, upper, []), soft)
         if relaxed is not None:
             self.relaxed.append(relaxed)
@@ -179,10 +186,13 @@ class FeasibleIk:
     def deficit(self, q: np.ndarray) -> float:
         """Largest capsule-model overlap (m, <= 0: every pair clear) at posture ``q``: the
         nonlinear re-check (the pairs the broad phase cannot rule out, measured exactly)."""
-        candidates = self.broad.candidates(q)
+        if not len(self.evaluator.pair_point):
+            return -self.settings.activation
+        frames = self._frames(q)
+        candidates = self.broad.candidates(q, frames=frames)
         if not len(candidates):
             return -self.settings.activation
-        return float(-self.evaluator.clearances(q, candidates).min())
+        return float(-self.clearance.clearances(frames, candidates).min())
 
     def track(self, previous: np.ndarray, targets: dict, bound: float) -> np.ndarray:
         """The frame after ``previous`` (a feasible posture): each joint within ``bound`` rad
@@ -198,8 +208,8 @@ class FeasibleIk:
         posture is accepted only when it passes the nonlinear re-check (``deficit``), else
         the trust region halves. Every accepted posture is feasible, so the result is.
         ``recentre``: the pull towards the previous frame follows the iterate (first frame)."""
-        radius = self.settings.trust_region
-        for _ in range(iterations):
+        radius, accepted, rejected = self.settings.trust_region, 0, 0
+        while accepted < iterations and rejected <= REJECTIONS:
             if recentre:
                 targets = {**targets, "previous": q}
             try:
@@ -208,11 +218,13 @@ class FeasibleIk:
             except qp.QpError:  # (DAQP cycling on near-duplicate rows): a smaller step
                 trial = None
             if trial is not None and self.deficit(trial) <= 0.0:
+                accepted += 1
                 if np.abs(trial - q).max() < 1e-6:
                     return trial
                 q = trial
             else:
                 self.rejected += 1
+                rejected += 1
                 radius *= 0.5
         return q
 
@@ -232,9 +244,9 @@ class FeasibleIk:
                 continue
             q = self._descend(q, targets, robot.position_lower, robot.position_upper,
                               s.first_iterations, recentre=True)
-            r = self.ik.residual(q, {**targets, "previous": q}, with_jacobian=False)
-            if r @ r < best_cost:
-                best, best_cost = q, r @ r
+            cost = self.ik.residual(q, {**targets, "previous": q}, with_jacobian=False).cost
+            if cost < best_cost:
+                best, best_cost = q, cost
         if best is None:
             raise InfeasibleError(f"{robot.spec.name}: no posture within the angle limits "
                                   "found that clears the capsule model at the first frame "
@@ -252,7 +264,8 @@ class FeasibleIk:
             upper = np.minimum(robot.position_upper, q + s.trust_region)
             try:
                 q, _, _ = qp.nearest_point(q, Rows(None, lower, upper, []), [
-                    ("collision", self._collision_rows(q, lower, upper), COLLISION_WEIGHT)])
+                    ("collision", self._collision_rows(q, lower, upper),
+                     COLLISION_WEIGHT)])
             except qp.QpError:
                 break  # this start is left (first() tries the others)
         return q

@@ -217,12 +217,23 @@ class RetargetedMotion:
                    performer_parents=data.get("performer_parents"))
 
 
+@dataclass
+class Normal:
+    """A least-squares cost |r(q)|^2 at one posture and its Gauss-Newton model: the half
+    gradient J' r (J,) and J' J (J, J) (None when only the cost was asked for)."""
+
+    cost: float
+    gradient: np.ndarray | None = None
+    hessian: np.ndarray | None = None
+
+
 class _Ik:
     """Levenberg-Marquardt on stacked weighted residuals, with Pinocchio's Jacobians."""
 
     def __init__(self, robot: Robot, settings: IkSettings):
         self.robot, self.s = robot, settings
-        self.model, self.data = robot.model, robot.data
+        self.model, self.data = robot.model, robot.model.createData()
+        self._placed: tuple[np.ndarray, bool] | None = None  # see ``place``
         spec = robot.spec
         self.torso = robot.frame_id(spec.torso_frame)
         self.head = robot.frame_id(spec.head_frame) if spec.head_frame else None
@@ -238,6 +249,25 @@ class _Ik:
                                               - self.data.oMf[a].translation)
                                for a, b in zip(ids, ids[1:])] for side, ids in self.arms.items()}
         self.elbows = {arm.side: self._elbow(arm) for arm in spec.arms}
+        # the arm rows are linear in the arm frames' positions (shoulder, elbow, wrist, hand
+        # of each arm, stacked): per arm its three segment vectors per their length (against
+        # the performer's unit directions) and, with hand_position, the shoulder-to-wrist
+        # vector per the arm's length (against the performer's, scaled)
+        self.arm_frames = [f for ids in self.arms.values() for f in ids]
+        rows, weights = [], []
+        for k, lengths in enumerate(self.lengths.values()):
+            goal = [settings.arm, settings.arm, settings.hand]  # per unit direction
+            block = np.zeros((3 + (settings.hand_position > 0), len(self.arm_frames)))
+            for segment, length in enumerate(lengths):
+                block[segment, 4 * k + segment + np.array([1, 0])] = np.array(
+                    [1.0, -1.0]) * goal[segment] / length
+            if settings.hand_position > 0:
+                goal.append(settings.hand_position / float(lengths[0] + lengths[1]))  # per metre
+                block[3, 4 * k + np.array([2, 0])] = np.array([1.0, -1.0]) * goal[3]
+            rows.append(block)
+            weights += goal
+        self.goal_weights = np.array(weights)  # (rows,): of the performer's vectors
+        self.arm_map = np.vstack(rows)  # (rows, arm frames)
 
     def arm_scale(self, side: str, human: HumanFeatures) -> float:
         """Robot arm length (upper arm + forearm) over the performer's."""
@@ -261,14 +291,26 @@ class _Ik:
         flexion = np.cross(e - s, w - e)
         return joint, axis, float(np.sign(flexion @ data.oMi[joint].rotation @ axis))
 
-    def residual(self, q, targets, with_jacobian=True, previous_weight=None):
-        model, data, s = self.model, self.data, self.s
-        pull = np.sqrt(s.previous if previous_weight is None else previous_weight)
-        if with_jacobian:
-            pin.computeJointJacobians(model, data, q)
+    def place(self, q: np.ndarray, jacobians: bool = True) -> None:
+        """``data`` at posture ``q``: joint and frame placements and, with ``jacobians``,
+        the joint Jacobians; nothing done when it is there already."""
+        if self._placed is not None and self._placed[1] >= jacobians \
+                and np.array_equal(self._placed[0], q):
+            return
+        if jacobians:
+            pin.computeJointJacobians(self.model, self.data, q)
         else:
-            pin.forwardKinematics(model, data, q)
-        pin.updateFramePlacements(model, data)
+            pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        self._placed = (q.copy(), jacobians)
+
+    def residual(self, q: np.ndarray, targets: dict, with_jacobian: bool = True,
+                 previous_weight: float | None = None) -> Normal:
+        """The IK's weighted least squares at posture ``q`` (J,) rad, as :class:`Normal`:
+        the task rows (orientations, arm segments, hand vector, elbow axes; Pinocchio's
+        Jacobians) plus the diagonal pulls (previous frame, rest, past a limit, guide)."""
+        model, data, s = self.model, self.data, self.s
+        self.place(q, with_jacobian)
         rows, jacs = [], []
 
         def orientation(frame, target, weight):
@@ -281,44 +323,40 @@ class _Ik:
         orientation(self.torso, targets["torso"], s.torso)
         if self.head is not None:
             orientation(self.head, targets["head"], s.head)
-        for side, ids in self.arms.items():
-            world = [data.oMf[f].translation for f in ids]
-            if with_jacobian:
-                jac = [pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)[:3]
-                       for f in ids]
-            for k, segment in enumerate(("upper_arm", "forearm", "hand")):
-                weight = (s.hand if segment == "hand" else s.arm) / self.lengths[side][k]
-                rows.append(weight * (world[k + 1] - world[k])
-                            - (s.hand if segment == "hand" else s.arm)
-                            * targets[f"{side}_{segment}"])
-                if with_jacobian:
-                    jacs.append(weight * (jac[k + 1] - jac[k]))
-            if s.hand_position > 0.0:
-                length = self.lengths[side][0] + self.lengths[side][1]
-                rows.append(s.hand_position / length * (world[2] - world[0]
-                                                        - targets[f"{side}_hand_vector"]))
-                if with_jacobian:
-                    jacs.append(s.hand_position / length * (jac[2] - jac[0]))
-            joint, axis, sign = self.elbows[side]
+        world = np.array([data.oMf[f].translation for f in self.arm_frames])  # (F, 3)
+        rows.append((self.arm_map @ world - targets["arm_goal"]).ravel())
+        if with_jacobian:
+            frames = np.array([pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)
+                               [:3] for f in self.arm_frames])  # (F, 3, J)
+            jacs.append((self.arm_map @ frames.reshape(len(frames), -1)).reshape(-1, len(q)))
+        for side, (joint, axis, sign) in self.elbows.items():
             flexion_axis = sign * data.oMi[joint].rotation @ axis
             rows.append(s.elbow * (flexion_axis - targets[f"{side}_elbow_axis"]))
             if with_jacobian:
                 omega = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)[3:]
                 jacs.append(-s.elbow * pin.skew(flexion_axis) @ omega)
-        eye = np.eye(len(q))
-        beyond = (np.maximum(q - self.robot.position_upper, 0.0)
-                  + np.minimum(q - self.robot.position_lower, 0.0))
-        rows += [pull * (q - targets["previous"]), np.sqrt(s.rest) * (q - self.q_init),
-                 np.sqrt(s.limits) * beyond]
-        if with_jacobian:
-            jacs += [pull * eye, np.sqrt(s.rest) * eye,
-                     np.sqrt(s.limits) * np.diag((beyond != 0.0).astype(float))]
+        task = np.concatenate(rows)
+        # the diagonal rows d_k (q - c_k): their sum of squares, its half-gradient and the
+        # Gauss-Newton Hessian's diagonal, without forming the rows
+        clipped = np.minimum(np.maximum(q, self.robot.position_lower), self.robot.position_upper)
+        pulls = [(s.previous if previous_weight is None else previous_weight,
+                  targets["previous"]), (s.rest, self.q_init)]
         if "guide" in targets and s.guide > 0.0:
-            rows.append(np.sqrt(s.guide) * (q - targets["guide"]))
-            if with_jacobian:
-                jacs.append(np.sqrt(s.guide) * eye)
-        r = np.concatenate(rows)
-        return (r, np.vstack(jacs)) if with_jacobian else r
+            pulls.append((s.guide, targets["guide"]))
+        weight, pull_gradient = np.full(len(q), s.limits), s.limits * (q - clipped)
+        weight[clipped == q] = 0.0  # past a limit only
+        cost = task @ task + s.limits * ((q - clipped) @ (q - clipped))
+        for w, centre in pulls:
+            offset = q - centre
+            weight += w
+            pull_gradient += w * offset
+            cost += w * (offset @ offset)
+        if not with_jacobian:
+            return Normal(float(cost))
+        jacobian = np.concatenate(jacs)
+        hessian = jacobian.T @ jacobian
+        hessian.flat[:: len(q) + 1] += weight  # the diagonal
+        return Normal(float(cost), jacobian.T @ task + pull_gradient, hessian)
 
     def starts(self) -> list[np.ndarray]:
         """The first frame's starting postures: q_init, then random postures in the limits
@@ -338,9 +376,9 @@ class _Ik:
                 targets["previous"] = q0
                 q = self.solve(q0, targets, self.s.first_iterations)
                 q0 = q
-            r = self.residual(q, targets, with_jacobian=False)
-            if r @ r < best_cost:
-                best, best_cost = q, r @ r
+            cost = self.residual(q, targets, with_jacobian=False).cost
+            if cost < best_cost:
+                best, best_cost = q, cost
         return best
 
     def track(self, previous, targets, bound):
@@ -357,19 +395,17 @@ class _Ik:
 
     def solve(self, q, targets, iterations, previous_weight=None):
         damping = 1e-4
-        r, jac = self.residual(q, targets, previous_weight=previous_weight)
-        cost = r @ r
+        normal = self.residual(q, targets, previous_weight=previous_weight)
         for _ in range(iterations):
-            hessian = jac.T @ jac
+            hessian = normal.hessian
             step = -np.linalg.solve(hessian + damping * np.diag(np.diag(hessian) + 1e-9),
-                                    jac.T @ r)
+                                    normal.gradient)
             trial = q + step
-            r_trial = self.residual(trial, targets, False, previous_weight)
-            if r_trial @ r_trial < cost:
+            if self.residual(trial, targets, False, previous_weight).cost < normal.cost:
                 q, damping = trial, max(damping / 3.0, 1e-7)
-                r, jac = self.residual(q, targets, previous_weight=previous_weight)
-                improvement, cost = cost - r @ r, r @ r
-                if np.abs(step).max() < self.s.tolerance or improvement < 1e-14:
+                cost = normal.cost
+                normal = self.residual(q, targets, previous_weight=previous_weight)
+                if np.abs(step).max() < self.s.tolerance or cost - normal.cost < 1e-14:
                     break
             else:
                 damping *= 4.0
@@ -444,11 +480,15 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
 
 def _frame_targets(ik: _Ik, human: HumanFeatures, i: int, previous: np.ndarray) -> dict:
     """What frame ``i``'s IK matches (see ``_Ik.residual``), pulled towards ``previous``."""
-    targets = {key: value[i] for key, value in human.directions.items()}
-    targets.update({f"{side}_elbow_axis": axes[i] for side, axes in human.elbow_axes.items()})
+    goal = []
     for side in ik.arms:
-        targets[f"{side}_hand_vector"] = (ik.arm_scale(side, human)
-                                          * human.shoulder_to_wrist[side][i])
+        goal += [human.directions[f"{side}_{segment}"][i]
+                 for segment in ("upper_arm", "forearm", "hand")]
+        if ik.s.hand_position > 0:
+            goal.append(ik.arm_scale(side, human) * human.shoulder_to_wrist[side][i])
+    # the arm rows' goals, weighted as ``_Ik.arm_map`` weighs the robot's
+    targets = {"arm_goal": ik.goal_weights[:, None] * np.array(goal)}
+    targets.update({f"{side}_elbow_axis": axes[i] for side, axes in human.elbow_axes.items()})
     targets["torso"] = human.torso[i] @ ik.rest_rotation[ik.torso]
     if ik.head is not None:
         targets["head"] = human.head[i] @ ik.rest_rotation[ik.head]

@@ -1,0 +1,143 @@
+"""Capsule clearances at one posture at a time: the per-frame IK's evaluation.
+
+:class:`~splinemotion.collision.Evaluator` is built for many postures at once (the verifier's
+1 kHz samples, a trajectory's knots); at one posture its per-call overhead dominates (a few
+hundred microseconds for numbers a few microseconds of arithmetic give). Here the same
+clearances (eq. 2: distance minus the critical distance) and their gradients are computed
+for one posture from Pinocchio data already placed there, for the pairs asked for only, in a
+fixed handful of array operations. A broad phase keeps those pairs few: every pair measured
+at a reference posture, each pair's clearance since lowered by the most the joints' changes
+can take from it (``Evaluator.pair_lever``, m per rad: a bound for revolute chains; with a
+prismatic joint every pair is measured every time).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from splinemotion.collision import Evaluator
+
+
+@dataclass
+class Frames:
+    """The collision model placed at one posture: ``world`` (F * 3 * E,) holds every element
+    (check point or capsule end) as placed by every frame, flattened (only each element's
+    own frame is read), m; and the joint Jacobians at the world origin (6, J; linear then
+    angular) when placed with them."""
+
+    world: np.ndarray
+    jacobian: np.ndarray | None = None
+
+
+#: u x v = u[ROLL] * v[TURN] - u[TURN] * v[ROLL] along a coordinate axis of length 3
+ROLL, TURN = [1, 2, 0], [2, 0, 1]
+
+
+class PostureClearance:
+    """Clearances and gradients of ``evaluator``'s pairs at one posture. Arrays are
+    coordinate-major, (3, M): numpy reduces and gathers along short rows slowly."""
+
+    def __init__(self, evaluator: Evaluator):
+        ev = self.evaluator = evaluator
+        self.data = ev.robot.model.createData()
+        self._homogeneous = np.empty((len(ev.frame_ids), 4, 4))
+        # every element (points, then capsule ends a, then b) in homogeneous coordinates,
+        # (4, E): one product places them in every frame
+        frame = np.concatenate([ev.point_frame, ev.a_frame, ev.b_frame])
+        offset = np.concatenate([ev.point_offset, ev.a_offset, ev.b_offset])
+        self._offset = np.vstack([offset.T, np.ones(len(frame))])
+        # where each pair's point, capsule end a and end b (3 elements x 3 coordinates) sit
+        # in the flattened (F, 3, E) product: element e's coordinate c as placed by its frame
+        count, points, capsules = len(frame), len(ev.point_frame), len(ev.a_frame)
+        element = np.stack([ev.pair_point, points + ev.pair_capsule,
+                            points + capsules + ev.pair_capsule])  # (3, pairs)
+        coordinate = np.arange(3)[None, :, None]
+        self._index = (frame[element][:, None] * 3 + coordinate) * count + element[:, None]
+        self.moves = np.stack([ev.moves[ev.point_frame[ev.pair_point]],
+                               ev.moves[ev.a_frame[ev.pair_capsule]],
+                               ev.moves[ev.b_frame[ev.pair_capsule]]])  # (3, pairs, J)
+
+    def frames(self, data: pin.Data | None = None, q: np.ndarray | None = None,
+               jacobians: bool = False) -> Frames:
+        """The model placed from ``data`` already at a posture (its frame placements
+        updated; with ``jacobians`` its joint Jacobians computed), or placed here at posture
+        ``q`` (J,) rad."""
+        model = self.evaluator.robot.model
+        if data is None:
+            data = self.data
+            if jacobians:
+                pin.computeJointJacobians(model, data, q)
+            else:
+                pin.forwardKinematics(model, data, q)
+            pin.updateFramePlacements(model, data)
+        for k, frame in enumerate(self.evaluator.frame_ids):
+            self._homogeneous[k] = data.oMf[frame].homogeneous
+        world = (self._homogeneous[:, :3].reshape(-1, 4) @ self._offset).ravel()
+        return Frames(world, data.J.copy() if jacobians else None)
+
+    def _witnesses(self, frames: Frames, pairs: np.ndarray):
+        """Each pair's point p and capsule ends a, b stacked (3, 3, M), the segment a -> b
+        (3, M) and the closest point's segment parameter s (M,)."""
+        x = frames.world.take(self._index[:, :, pairs])
+        p, a, b = x
+        ab = b - a
+        s = np.minimum(np.maximum(((p - a) * ab).sum(axis=0)
+                                  / np.maximum((ab * ab).sum(axis=0), 1e-18), 0.0), 1.0)
+        return x, ab, s
+
+    def clearances(self, frames: Frames, pairs: np.ndarray) -> np.ndarray:
+        """Clearances (M,) m of ``pairs`` (indices into the evaluator's pairs)."""
+        x, ab, s = self._witnesses(frames, pairs)
+        gap = x[0] - x[1] - s * ab
+        return np.sqrt((gap * gap).sum(axis=0)) - self.evaluator.critical[pairs]
+
+    def gradients(self, frames: Frames, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Clearances (M,) m and their gradients (M, J) m/rad (``frames`` placed with
+        Jacobians). Along the unit normal n between the witness points (s held: its
+        derivative does not change the distance) a point x that joint j moves goes
+        n . v_j + (x x n) . w_j per unit of q_j, (v_j, w_j) the joint's twist at the world
+        origin; the segment's point moves as (1 - s) a + s b."""
+        if frames.jacobian is None:
+            raise ValueError("gradients need frames placed with jacobians=True")
+        x, ab, s = self._witnesses(frames, pairs)
+        gap = x[0] - x[1] - s * ab
+        distance = np.sqrt((gap * gap).sum(axis=0))
+        n = gap / np.maximum(distance, 1e-12)
+        # x x n for the three moving points (point, a, b), then per joint: (3, M, J)
+        turn = x[:, ROLL] * n[TURN] - x[:, TURN] * n[ROLL]
+        spin = turn.transpose(0, 2, 1) @ frames.jacobian[3:]
+        spin += n.T @ frames.jacobian[:3]  # n . v_j, the same for every point
+        share = np.empty((3, len(s), 1))
+        share[0], share[1, :, 0], share[2, :, 0] = 1.0, s - 1.0, -s
+        spin *= self.moves[:, pairs]
+        spin *= share
+        return distance - self.evaluator.critical[pairs], spin.sum(axis=0)
+
+
+class BroadPhase:
+    """Which pairs could be nearer than ``activation`` at a posture, or anywhere within
+    ``reach`` (J,) rad of it (module docstring); the reference posture is re-measured once
+    the joints' changes could have taken more than ``refresh`` m from some pair."""
+
+    def __init__(self, clearance: PostureClearance, activation: float, refresh: float = 0.1):
+        self.clearance, self.activation, self.refresh = clearance, activation, refresh
+        self.all_pairs = np.arange(len(clearance.evaluator.pair_point))
+        self.reference: np.ndarray | None = None
+        self.measured = np.zeros(0)
+
+    def candidates(self, q: np.ndarray, reach: np.ndarray | None = None,
+                   frames: Frames | None = None) -> np.ndarray:
+        """Indices of the pairs that could be near (``frames``: ``q``'s, when placed)."""
+        ev = self.clearance.evaluator
+        ahead = 0.0 if reach is None else ev.pair_lever @ reach
+        if self.reference is not None and not ev.any_prismatic:
+            drop = ev.pair_lever @ np.abs(q - self.reference)
+            if drop.max(initial=0.0) <= self.refresh:
+                return np.flatnonzero(self.measured - drop - ahead < self.activation)
+        frames = frames or self.clearance.frames(q=q)
+        self.reference = q.copy()
+        self.measured = self.clearance.clearances(frames, self.all_pairs)
+        return np.flatnonzero(self.measured - ahead < self.activation)
