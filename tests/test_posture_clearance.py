@@ -86,3 +86,18 @@ def test_broad_phase_never_misses_a_near_pair(name):
                                < 0.05)
         assert set(ahead) <= set(broad.candidates(q, reach))
     assert 1 < refreshed < 200  # both branches ran: re-measured, and bounded from before
+
+
+@pytest.mark.parametrize("name", BUILT_IN_ROBOTS)
+def test_group_bounds_never_exceed_a_clearance(name):
+    """Each pair's point-group bound is at most its exact clearance, and not vacuous: it
+    rules out most pairs beyond 10 cm at some posture."""
+    r = robot(name)
+    evaluator = Evaluator(r, default_model(name))
+    clearance = PostureClearance(evaluator)
+    for q in random_postures(r, 5, 3):
+        frames = clearance.frames(q=q)
+        bound = clearance.lower_bounds(frames)
+        exact = evaluator.clearances(q)[0]
+        assert (bound <= exact + 1e-12).all()
+        assert (bound > 0.1).sum() > 0.5 * (exact > 0.2).sum()

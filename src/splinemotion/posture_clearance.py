@@ -44,18 +44,31 @@ class PostureClearance:
         ev = self.evaluator = evaluator
         self.data = ev.robot.model.createData()
         self._homogeneous = np.empty((len(ev.frame_ids), 4, 4))
-        # every element (points, then capsule ends a, then b) in homogeneous coordinates,
-        # (4, E): one product places them in every frame
-        frame = np.concatenate([ev.point_frame, ev.a_frame, ev.b_frame])
-        offset = np.concatenate([ev.point_offset, ev.a_offset, ev.b_offset])
+        group_frame, group_offset, self.group_radius, point_group = _point_groups(ev)
+        # every element (points, capsule ends a, ends b, then the point groups' centres) in
+        # homogeneous coordinates, (4, E): one product places them in every frame
+        frame = np.concatenate([ev.point_frame, ev.a_frame, ev.b_frame, group_frame])
+        offset = np.concatenate([ev.point_offset, ev.a_offset, ev.b_offset, group_offset])
         self._offset = np.vstack([offset.T, np.ones(len(frame))])
         # where each pair's point, capsule end a and end b (3 elements x 3 coordinates) sit
         # in the flattened (F, 3, E) product: element e's coordinate c as placed by its frame
         count, points, capsules = len(frame), len(ev.point_frame), len(ev.a_frame)
-        element = np.stack([ev.pair_point, points + ev.pair_capsule,
-                            points + capsules + ev.pair_capsule])  # (3, pairs)
         coordinate = np.arange(3)[None, :, None]
-        self._index = (frame[element][:, None] * 3 + coordinate) * count + element[:, None]
+
+        def index(first: np.ndarray, capsule: np.ndarray) -> np.ndarray:
+            element = np.stack([first, points + capsule, points + capsules + capsule])
+            return (frame[element][:, None] * 3 + coordinate) * count + element[:, None]
+
+        self._index = index(ev.pair_point, ev.pair_capsule)
+        # the (point group, capsule) combinations of the pairs: a lower bound on each of
+        # their pairs' clearances, from the group's bounding sphere
+        combos, self.pair_combo = np.unique(
+            np.stack([point_group[ev.pair_point], ev.pair_capsule], axis=1), axis=0,
+            return_inverse=True)
+        self.pair_combo = self.pair_combo.ravel()
+        self._combo_index = index(points + 2 * capsules + combos[:, 0], combos[:, 1])
+        self._combo_critical = (self.group_radius[combos[:, 0]]
+                                + np.array([c.radius for c in ev.model.capsules])[combos[:, 1]])
         self.moves = np.stack([ev.moves[ev.point_frame[ev.pair_point]],
                                ev.moves[ev.a_frame[ev.pair_capsule]],
                                ev.moves[ev.b_frame[ev.pair_capsule]]])  # (3, pairs, J)
@@ -94,6 +107,17 @@ class PostureClearance:
         gap = x[0] - x[1] - s * ab
         return np.sqrt((gap * gap).sum(axis=0)) - self.evaluator.critical[pairs]
 
+    def lower_bounds(self, frames: Frames) -> np.ndarray:
+        """A lower bound (pairs,) m on every pair's clearance: its point group's bounding
+        sphere against its capsule (the group's centre to the segment, minus the group's
+        and the capsule's radius)."""
+        p, a, b = frames.world.take(self._combo_index)
+        ab = b - a
+        s = np.minimum(np.maximum(((p - a) * ab).sum(axis=0)
+                                  / np.maximum((ab * ab).sum(axis=0), 1e-18), 0.0), 1.0)
+        gap = p - a - s * ab
+        return (np.sqrt((gap * gap).sum(axis=0)) - self._combo_critical)[self.pair_combo]
+
     def gradients(self, frames: Frames, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Clearances (M,) m and their gradients (M, J) m/rad (``frames`` placed with
         Jacobians). Along the unit normal n between the witness points (s held: its
@@ -115,6 +139,37 @@ class PostureClearance:
         spin *= self.moves[:, pairs]
         spin *= share
         return distance - self.evaluator.critical[pairs], spin.sum(axis=0)
+
+
+def _point_groups(evaluator: Evaluator, size: int = 12):
+    """The check points of each frame split (along the longest extent, at the median) into
+    groups of at most ``size``: each group's frame (G,), centre offset in it (G, 3) and
+    radius (G,) m (its farthest point's distance from the centre plus that point's radius),
+    and each point's group (P,)."""
+    ev = evaluator
+    radius = np.array([p.radius for p in ev.model.points])
+    frames: list[int] = []
+    centres: list[np.ndarray] = []
+    radii: list[float] = []
+    group = np.zeros(len(ev.point_frame), int)
+
+    def split(members: np.ndarray) -> None:
+        offsets = ev.point_offset[members]
+        if len(members) > size:
+            axis = int(np.argmax(np.ptp(offsets, axis=0)))
+            order = members[np.argsort(offsets[:, axis], kind="stable")]
+            split(order[: len(order) // 2])
+            split(order[len(order) // 2:])
+            return
+        centre = 0.5 * (offsets.min(axis=0) + offsets.max(axis=0))
+        group[members] = len(frames)
+        frames.append(ev.point_frame[members[0]])
+        centres.append(centre)
+        radii.append(float((np.linalg.norm(offsets - centre, axis=1) + radius[members]).max()))
+
+    for frame in np.unique(ev.point_frame):
+        split(np.flatnonzero(ev.point_frame == frame))
+    return (np.array(frames, int), np.array(centres).reshape(-1, 3), np.array(radii), group)
 
 
 class BroadPhase:
@@ -139,5 +194,9 @@ class BroadPhase:
                 return np.flatnonzero(self.measured - drop - ahead < self.activation)
         frames = frames or self.clearance.frames(q=q)
         self.reference = q.copy()
-        self.measured = self.clearance.clearances(frames, self.all_pairs)
+        # exact where it matters until the next refresh, the group bound elsewhere (a lower
+        # bound serves as well: the candidates only grow)
+        self.measured = self.clearance.lower_bounds(frames)
+        near = np.flatnonzero(self.measured - ahead < self.activation + self.refresh)
+        self.measured[near] = self.clearance.clearances(frames, near)
         return np.flatnonzero(self.measured - ahead < self.activation)

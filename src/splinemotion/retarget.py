@@ -24,7 +24,9 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
+import casadi as ca
 import numpy as np
 import pinocchio as pin
 import scipy.ndimage
@@ -34,6 +36,7 @@ from splinemotion.collision import CollisionModel, default_model
 from splinemotion.dynamics import joint_axis
 from splinemotion.errors import UserError
 from splinemotion.feasible import FeasibleIk, FeasibleSettings, feasible_settings
+from splinemotion.ik_function import IkRows, elbow_frame, frame_names, normal_equations
 from splinemotion.output import atomic_savez
 from splinemotion.result import check_names, check_numeric, check_performer, load_npz
 from splinemotion.robot import Robot, load_spec
@@ -268,6 +271,36 @@ class _Ik:
             weights += goal
         self.goal_weights = np.array(weights)  # (rows,): of the performer's vectors
         self.arm_map = np.vstack(rows)  # (rows, arm frames)
+        self._build_residual()
+
+    def _build_residual(self) -> None:
+        """The CasADi normal equations (``ik_function``), evaluated in place: one input
+        vector (its slots by argument name), one dense output [r; J' r; vec(J' J)]."""
+        model, s = self.model, self.s
+        orientation = [self.torso] + ([self.head] if self.head is not None else [])
+        rows = IkRows(frame_names(model, orientation), (s.torso, s.head)[:len(orientation)],
+                      frame_names(model, self.arm_frames), self.arm_map,
+                      tuple(elbow_frame(model, joint) for joint, _, _ in self.elbows.values()),
+                      np.array([sign * axis for _, axis, sign in self.elbows.values()]),
+                      s.elbow, s.rest, self.q_init, s.limits, self.robot.position_lower,
+                      self.robot.position_upper)
+        function = normal_equations(model, rows)
+        self._rows = function.size1_out(0)
+        sizes = [function.numel_in(k) for k in range(function.n_in())]
+        edges = np.cumsum([0, *sizes])
+        self._slots = {function.name_in(k): slice(edges[k], edges[k + 1])
+                       for k in range(function.n_in())}
+        inputs = [ca.SX.sym(function.name_in(k), function.sparsity_in(k))
+                  for k in range(function.n_in())]
+        packed = ca.Function("ik_packed", [ca.vertcat(*[ca.vec(x) for x in inputs])],
+                             [ca.densify(ca.vertcat(*[ca.vec(y) for y in function(*inputs)]))])
+        self._input, self._output = np.zeros(edges[-1]), np.zeros(packed.numel_out(0))
+        buffer, self._evaluate = packed.buffer()
+        # (casadi's stubs ask for a byte size its binding does not take)
+        bind: Any = buffer
+        bind.set_arg(0, self._input.data)
+        bind.set_res(0, self._output.data)
+        self._buffer = buffer  # kept alive with the arrays it points to
 
     def arm_scale(self, side: str, human: HumanFeatures) -> float:
         """Robot arm length (upper arm + forearm) over the performer's."""
@@ -307,56 +340,25 @@ class _Ik:
     def residual(self, q: np.ndarray, targets: dict, with_jacobian: bool = True,
                  previous_weight: float | None = None) -> Normal:
         """The IK's weighted least squares at posture ``q`` (J,) rad, as :class:`Normal`:
-        the task rows (orientations, arm segments, hand vector, elbow axes; Pinocchio's
-        Jacobians) plus the diagonal pulls (previous frame, rest, past a limit, guide)."""
-        model, data, s = self.model, self.data, self.s
-        self.place(q, with_jacobian)
-        rows, jacs = [], []
-
-        def orientation(frame, target, weight):
-            difference = target.T @ data.oMf[frame].rotation
-            rows.append(weight * pin.log3(difference))
-            if with_jacobian:
-                local = pin.getFrameJacobian(model, data, frame, pin.LOCAL)[3:]
-                jacs.append(weight * pin.Jlog3(difference) @ local)
-
-        orientation(self.torso, targets["torso"], s.torso)
-        if self.head is not None:
-            orientation(self.head, targets["head"], s.head)
-        world = np.array([data.oMf[f].translation for f in self.arm_frames])  # (F, 3)
-        rows.append((self.arm_map @ world - targets["arm_goal"]).ravel())
-        if with_jacobian:
-            frames = np.array([pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)
-                               [:3] for f in self.arm_frames])  # (F, 3, J)
-            jacs.append((self.arm_map @ frames.reshape(len(frames), -1)).reshape(-1, len(q)))
-        for side, (joint, axis, sign) in self.elbows.items():
-            flexion_axis = sign * data.oMi[joint].rotation @ axis
-            rows.append(s.elbow * (flexion_axis - targets[f"{side}_elbow_axis"]))
-            if with_jacobian:
-                omega = pin.getJointJacobian(model, data, joint, pin.LOCAL_WORLD_ALIGNED)[3:]
-                jacs.append(-s.elbow * pin.skew(flexion_axis) @ omega)
-        task = np.concatenate(rows)
-        # the diagonal rows d_k (q - c_k): their sum of squares, its half-gradient and the
-        # Gauss-Newton Hessian's diagonal, without forming the rows
-        clipped = np.minimum(np.maximum(q, self.robot.position_lower), self.robot.position_upper)
-        pulls = [(s.previous if previous_weight is None else previous_weight,
-                  targets["previous"]), (s.rest, self.q_init)]
-        if "guide" in targets and s.guide > 0.0:
-            pulls.append((s.guide, targets["guide"]))
-        weight, pull_gradient = np.full(len(q), s.limits), s.limits * (q - clipped)
-        weight[clipped == q] = 0.0  # past a limit only
-        cost = task @ task + s.limits * ((q - clipped) @ (q - clipped))
-        for w, centre in pulls:
-            offset = q - centre
-            weight += w
-            pull_gradient += w * offset
-            cost += w * (offset @ offset)
+        the task rows (orientations, arm segments, hand vector, elbow axes) plus the
+        diagonal pulls (previous frame, rest, past a limit, guide), one evaluation of
+        ``ik_function.normal_equations``."""
+        s, buffer, at = self.s, self._input, self._slots
+        buffer[at["q"]] = q
+        for key in ("orientation_targets", "arm_goal", "elbow_targets", "previous"):
+            buffer[at[key]] = targets[key]
+        guided = "guide" in targets and s.guide > 0.0
+        buffer[at["guide"]] = targets["guide"] if guided else q
+        buffer[at["pull_weights"]] = (s.previous if previous_weight is None
+                                      else previous_weight, s.guide if guided else 0.0)
+        self._evaluate()
+        r = self._output[: self._rows]
+        cost = float(r @ r)
         if not with_jacobian:
-            return Normal(float(cost))
-        jacobian = np.concatenate(jacs)
-        hessian = jacobian.T @ jacobian
-        hessian.flat[:: len(q) + 1] += weight  # the diagonal
-        return Normal(float(cost), jacobian.T @ task + pull_gradient, hessian)
+            return Normal(cost)
+        n = len(q)
+        return Normal(cost, self._output[self._rows:self._rows + n].copy(),
+                      self._output[self._rows + n:].reshape(n, n).copy())
 
     def starts(self) -> list[np.ndarray]:
         """The first frame's starting postures: q_init, then random postures in the limits
@@ -442,10 +444,11 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
     angles = np.zeros((n, robot.n_joints))
     bounds = step_bounds(human, settings)
     frame_seconds = np.zeros(n)
+    frame_targets = FrameTargets(ik, human)
     q = ik.q_init.copy()
     for i in range(n):
         tick = time.perf_counter()
-        targets = _frame_targets(ik, human, i, q)
+        targets = frame_targets.at(i, q)
         if i == 0:
             q = ik.first_frame(targets)
             if solver is not None:
@@ -478,22 +481,36 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
                             human.body_parents)
 
 
+class FrameTargets:
+    """What each frame's IK matches (see ``_Ik.residual``), for every frame at once, laid
+    out as ``ik_function.normal_equations`` takes them (matrices column by column)."""
+
+    def __init__(self, ik: _Ik, human: HumanFeatures):
+        goal = []
+        for side in ik.arms:
+            goal += [human.directions[f"{side}_{segment}"]
+                     for segment in ("upper_arm", "forearm", "hand")]
+            if ik.s.hand_position > 0:
+                goal.append(ik.arm_scale(side, human) * human.shoulder_to_wrist[side])
+        # (N, rows, 3), weighted as ``_Ik.arm_map`` weighs the robot's; stored per column
+        weighted = ik.goal_weights[None, :, None] * np.stack(goal, axis=1)
+        self.arm_goal = weighted.transpose(0, 2, 1).reshape(len(human.times), -1)
+        rotations = [human.torso @ ik.rest_rotation[ik.torso]]
+        if ik.head is not None:
+            rotations.append(human.head @ ik.rest_rotation[ik.head])
+        self.orientation = np.concatenate([r.transpose(0, 2, 1).reshape(len(r), -1)
+                                           for r in rotations], axis=1)
+        self.elbow = np.concatenate([human.elbow_axes[side] for side in ik.elbows], axis=1)
+
+    def at(self, i: int, previous: np.ndarray) -> dict:
+        """Frame ``i``'s targets, pulled towards ``previous``."""
+        return {"orientation_targets": self.orientation[i], "arm_goal": self.arm_goal[i],
+                "elbow_targets": self.elbow[i], "previous": previous}
+
+
 def _frame_targets(ik: _Ik, human: HumanFeatures, i: int, previous: np.ndarray) -> dict:
-    """What frame ``i``'s IK matches (see ``_Ik.residual``), pulled towards ``previous``."""
-    goal = []
-    for side in ik.arms:
-        goal += [human.directions[f"{side}_{segment}"][i]
-                 for segment in ("upper_arm", "forearm", "hand")]
-        if ik.s.hand_position > 0:
-            goal.append(ik.arm_scale(side, human) * human.shoulder_to_wrist[side][i])
-    # the arm rows' goals, weighted as ``_Ik.arm_map`` weighs the robot's
-    targets = {"arm_goal": ik.goal_weights[:, None] * np.array(goal)}
-    targets.update({f"{side}_elbow_axis": axes[i] for side, axes in human.elbow_axes.items()})
-    targets["torso"] = human.torso[i] @ ik.rest_rotation[ik.torso]
-    if ik.head is not None:
-        targets["head"] = human.head[i] @ ik.rest_rotation[ik.head]
-    targets["previous"] = previous
-    return targets
+    """Frame ``i``'s targets (see :class:`FrameTargets`), pulled towards ``previous``."""
+    return FrameTargets(ik, human).at(i, previous)
 
 
 def _arm_directions(human: HumanFeatures) -> np.ndarray:
