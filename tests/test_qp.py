@@ -44,3 +44,15 @@ def test_solve_with_a_hessian_matches_the_closed_form_least_squares():
     # the bound binds: x0 = cap, the rest is the least squares of the other two columns
     rest = np.linalg.lstsq(M[:, 1:], b - M[:, 0] * cap, rcond=None)[0]
     np.testing.assert_allclose(x, [cap, *rest], atol=1e-8)
+
+
+def test_the_box_alone_is_the_clipped_target():
+    """No soft row (the guide's QPs): the nearest point is the target clipped to the box,
+    the active set says which bound holds each clipped coordinate."""
+    box = Rows(None, np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 0.5]), [])
+    empty = Rows(np.zeros((0, 3)), np.zeros(0), np.zeros(0), [])
+    x, active, relaxed = nearest_point(np.array([2.0, -3.0, 0.2]), box,
+                                       [("collision", empty, COLLISION_SLACK_WEIGHT)])
+    np.testing.assert_allclose(x, [1.0, -1.0, 0.2], atol=1e-9)
+    np.testing.assert_array_equal(active["box"], [1, -1, 0])
+    assert relaxed is None and len(active["collision"]) == 0

@@ -4,9 +4,9 @@ The raw IK of ``retarget`` (the paper's Theta(n)) matches the performer's torso,
 directions and elbow axis with no regard for the robot's range: on CMU 05_01 Talos' arm
 joints sit up to 1.4 rad past their limits, and every approach then tracks those angles
 joint by joint, the shoulder held at its limit while elbow and wrist replay the raw angles and
-point the forearm elsewhere. Here each frame is instead a small sequence of QPs (Gauss-Newton
-on the same weighted residuals plus the scaled shoulder-to-wrist vector, mink-style
-velocity IK) subject to
+point the forearm elsewhere. Here each frame is instead one small QP (a Gauss-Newton step on
+the same weighted residuals plus the scaled shoulder-to-wrist vector within a trust region,
+mink-style velocity IK; ``iterations`` for more) subject to
 
 - the angle limits (hard bounds), and a step from the previous frame of at most the
   performer's own step (``retarget.step_bounds``: hard bounds), so the reference is as
@@ -14,7 +14,8 @@ velocity IK) subject to
 - the capsule model (``collision``): every pair nearer than ``activation`` gets the row
   clearance >= ``margin``, linearized at the iterate (soft, weighted far above the task);
 - optionally the posture's static gravity torque within ``gravity_ratio`` x the torque limit
-  (soft), so the robot could hold every frame of the reference.
+  (soft), so the robot could hold every frame of the reference; a posture past it already
+  is only kept from going further (see ``_gravity_rows``).
 
 Where it holds: at every frame, angle limits exactly and capsule clearance >= 0 exactly (a
 QP's posture is accepted only after a nonlinear re-check of every pair that could be near;
