@@ -25,7 +25,12 @@ def summary_figure(rows: list[dict], path: Path) -> Path:
     for axis, (key, label) in zip(axes, PANELS):
         values = np.array([r[key] for r in rows if isinstance(r.get(key), (int, float))])
         if len(values):
-            axis.hist(values, bins=min(30, max(5, len(values))), color="tab:blue")
+            low, high = float(values.min()), float(values.max())
+            pad = 1e-6 * max(abs(high), abs(low), 1.0)
+            if high - low < pad:  # tasks alike to rounding: numpy cannot split the range
+                axis.hist(values, bins=1, range=(low - pad, high + pad), color="tab:blue")
+            else:
+                axis.hist(values, bins=min(30, max(5, len(values))), color="tab:blue")
         axis.set_xlabel(label)
         axis.set_ylabel("tasks")
     worst = sorted((r for r in rows if isinstance(r.get("rms"), (int, float))),
