@@ -51,7 +51,9 @@ class FilterSettings:
     velocity: bool = True
     torque: bool = True
     samples_per_period: int = 4  # collision checks inside each period
-    torque_points: int = 4  # sweep: torque checks per period (the stream's default is 3)
+    #: sweep: torque checks per period (4 let G1's waist reach 1.011 x the limit between
+    #: them, CMU 05_03 at half torque; the stream's default is 5)
+    torque_points: int = 6
     collision_rounds: int = 4  # critical-distance raises for periods that still collide
     dense_rate: float = 1000.0  # Hz of the collision re-check that drives the raises
 

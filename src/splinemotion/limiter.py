@@ -65,7 +65,9 @@ class LimiterSettings:
     limiter: str = "joint"  # paper | eq19 | joint
     velocity_check: str = "hull"  # hull (for all t) | knots (eq. 3, at knots only)
     torque: bool = True  # the joint limiter's torque rows
-    torque_points: int = 3  # parameters per segment where the joint limiter bounds torque
+    #: parameters per segment where the joint limiter bounds torque (3 let it reach 1.011 x
+    #: the limit between them on CMU 05_05 Talos, past the verifier's 1.01)
+    torque_points: int = 5
     collision_samples: int = 2  # parameters per segment of the linearized collision rows
     look_ahead: bool = True  # joint limiter: keep the stopping continuation feasible too
     relinearizations: int = 1  # joint limiter: QP solves per point (later ones: secant rows)
