@@ -15,8 +15,8 @@ from splinemotion.feasible import FeasibleIk, FeasibleSettings
 from splinemotion.realtime import StreamSettings, stream_motion
 from splinemotion.result import Result
 from splinemotion.retarget import (
+    FrameTargets,
     IkSettings,
-    _frame_targets,
     _Ik,
     human_features,
     retarget,
@@ -108,7 +108,7 @@ def test_first_frame_inside_the_body_is_moved_out():
     ik = _Ik(r, IkSettings(hand_position=10.0))
     human = human_features(load_clip(None, 0.0, 0.5))
     solver = FeasibleIk(ik, model, FeasibleSettings())
-    q = solver.first(_frame_targets(ik, human, 0, inside), [inside])
+    q = solver.first(FrameTargets(ik, human).at(0, inside), [inside])
     assert evaluator.clearances(q).min() >= 0.0
     assert (q >= r.position_lower).all() and (q <= r.position_upper).all()
 

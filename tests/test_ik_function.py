@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 from conftest import robot
 from splinemotion.bvh import load_clip
 from splinemotion.ik_function import _log3
-from splinemotion.retarget import IkSettings, _frame_targets, _Ik, human_features
+from splinemotion.retarget import FrameTargets, IkSettings, _Ik, human_features
 from splinemotion.robot import BUILT_IN_ROBOTS
 
 
@@ -43,7 +43,7 @@ def test_normal_equations_match_pinocchio_and_finite_differences(name):
     rng = np.random.default_rng(4)
     for frame in (0, 30):
         q = rng.uniform(r.position_lower - 0.2, r.position_upper + 0.2)  # some past a limit
-        targets = _frame_targets(ik, human, frame, ik.q_init)
+        targets = FrameTargets(ik, human).at(frame, ik.q_init)
         residual = pinocchio_residual(ik, q, targets)
         normal = ik.residual(q, targets)
         assert normal.cost == pytest.approx(residual @ residual, rel=1e-12)

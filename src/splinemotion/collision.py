@@ -448,7 +448,7 @@ def _bounding_spheres(vertices: np.ndarray, max_radius: float = 0.04, depth: int
             + _bounding_spheres(high, max_radius, depth - 1))
 
 
-def _frame_name(model: pin.Model, joint: int) -> str:
+def joint_frame(model: pin.Model, joint: int) -> str:
     """A frame attached to ``joint`` with the joint's placement (the joint's own frame)."""
     for f, frame in enumerate(model.frames):
         if frame.parentJoint == joint and frame.type in (pin.FrameType.JOINT,
@@ -490,7 +490,7 @@ def default_model(robot_name: str) -> CollisionModel:
         side = next((arm.side for arm, joints in zip(robot.spec.arms, arm_joints)
                      if obj.parentJoint in joints), None)
         if side is None:
-            frame = _frame_name(model, obj.parentJoint)
+            frame = joint_frame(model, obj.parentJoint)
             for k, (centre, radius) in enumerate(_bounding_spheres(in_joint)):
                 points.append((CheckPoint(f"{obj.name}_{k}", frame, tuple(centre), radius),
                                {obj.name}, None))
@@ -531,7 +531,7 @@ def _arm_capsules(robot: Robot, data: pin.Data, arm, meshes: list[tuple[str, np.
     # elbow joint's parent): the shoulder housing overlaps the torso by construction
     segments = [(p[0] + SHOULDER_SKIP * (p[1] - p[0]), p[1]), (p[1], p[2]), (p[2], tip)]
     upper = model.parents[model.getJointId(arm.elbow_joint)]
-    anchors = [((_frame_name(model, upper), data.oMi[upper]),) * 2,
+    anchors = [((joint_frame(model, upper), data.oMi[upper]),) * 2,
                ((arm.elbow, ends[1]), (arm.wrist, ends[2])),
                ((arm.wrist, ends[2]), (arm.hand, ends[3]))]
     owner = [int(np.argmin([np.median(segment_clearance(v, a, b)) for a, b in segments]))

@@ -120,11 +120,10 @@ class FeasibleIk:
     # --- one QP -------------------------------------------------------------------------
 
     def _frames(self, q: np.ndarray) -> Frames:
-        """The capsule model placed at ``q``, with Jacobians, from the IK's data (placed
-        there once: the re-check of a posture and the next QP from it share it)."""
+        """The capsule model placed at ``q``, with Jacobians, once per posture: the
+        re-check of a posture and the next QP from it share it."""
         if self._placed is None or not np.array_equal(self._placed[0], q):
-            self.ik.place(q)
-            self._placed = (q.copy(), self.clearance.frames(self.ik.data, jacobians=True))
+            self._placed = (q.copy(), self.clearance.frames(q=q, jacobians=True))
         return self._placed[1]
 
     def _collision_rows(self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Rows:
@@ -245,7 +244,7 @@ class FeasibleIk:
                 continue
             q = self._descend(q, targets, robot.position_lower, robot.position_upper,
                               s.first_iterations, recentre=True)
-            cost = self.ik.residual(q, {**targets, "previous": q}, with_jacobian=False).cost
+            cost = self.ik.residual(q, {**targets, "previous": q}).cost
             if cost < best_cost:
                 best, best_cost = q, cost
         if best is None:

@@ -15,7 +15,6 @@ one call. The rows, all dimensionless (see ``retarget._Ik``):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -97,16 +96,3 @@ def normal_equations(model: pin.Model, rows: IkRows) -> ca.Function:
                        [r, jacobian.T @ r, jacobian.T @ jacobian],
                        ["q", "orientation_targets", "arm_goal", "elbow_targets", "previous",
                         "guide", "pull_weights"], ["r", "gradient", "hessian"])
-
-
-def elbow_frame(model: pin.Model, joint: int) -> str:
-    """A frame of ``joint`` with the joint's own placement (its rotation is the joint's)."""
-    for frame in model.frames:
-        if frame.parentJoint == joint and frame.placement.isIdentity() \
-                and frame.type == pin.FrameType.JOINT:
-            return frame.name
-    raise ValueError(f"no frame for joint {model.names[joint]}")
-
-
-def frame_names(model: pin.Model, ids: Sequence[int]) -> tuple[str, ...]:
-    return tuple(model.frames[f].name for f in ids)

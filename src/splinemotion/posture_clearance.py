@@ -91,31 +91,16 @@ class PostureClearance:
         world = (self._homogeneous[:, :3].reshape(-1, 4) @ self._offset).ravel()
         return Frames(world, data.J.copy() if jacobians else None)
 
-    def _witnesses(self, frames: Frames, pairs: np.ndarray):
-        """Each pair's point p and capsule ends a, b stacked (3, 3, M), the segment a -> b
-        (3, M) and the closest point's segment parameter s (M,)."""
-        x = frames.world.take(self._index[:, :, pairs])
-        p, a, b = x
-        ab = b - a
-        s = np.minimum(np.maximum(((p - a) * ab).sum(axis=0)
-                                  / np.maximum((ab * ab).sum(axis=0), 1e-18), 0.0), 1.0)
-        return x, ab, s
-
     def clearances(self, frames: Frames, pairs: np.ndarray) -> np.ndarray:
         """Clearances (M,) m of ``pairs`` (indices into the evaluator's pairs)."""
-        x, ab, s = self._witnesses(frames, pairs)
-        gap = x[0] - x[1] - s * ab
+        gap, _ = _segment_gap(frames.world.take(self._index[:, :, pairs]))
         return np.sqrt((gap * gap).sum(axis=0)) - self.evaluator.critical[pairs]
 
     def lower_bounds(self, frames: Frames) -> np.ndarray:
         """A lower bound (pairs,) m on every pair's clearance: its point group's bounding
         sphere against its capsule (the group's centre to the segment, minus the group's
         and the capsule's radius)."""
-        p, a, b = frames.world.take(self._combo_index)
-        ab = b - a
-        s = np.minimum(np.maximum(((p - a) * ab).sum(axis=0)
-                                  / np.maximum((ab * ab).sum(axis=0), 1e-18), 0.0), 1.0)
-        gap = p - a - s * ab
+        gap, _ = _segment_gap(frames.world.take(self._combo_index))
         return (np.sqrt((gap * gap).sum(axis=0)) - self._combo_critical)[self.pair_combo]
 
     def gradients(self, frames: Frames, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -126,8 +111,8 @@ class PostureClearance:
         origin; the segment's point moves as (1 - s) a + s b."""
         if frames.jacobian is None:
             raise ValueError("gradients need frames placed with jacobians=True")
-        x, ab, s = self._witnesses(frames, pairs)
-        gap = x[0] - x[1] - s * ab
+        x = frames.world.take(self._index[:, :, pairs])
+        gap, s = _segment_gap(x)
         distance = np.sqrt((gap * gap).sum(axis=0))
         n = gap / np.maximum(distance, 1e-12)
         # x x n for the three moving points (point, a, b), then per joint: (3, M, J)
@@ -139,6 +124,17 @@ class PostureClearance:
         spin *= self.moves[:, pairs]
         spin *= share
         return distance - self.evaluator.critical[pairs], spin.sum(axis=0)
+
+
+def _segment_gap(x: np.ndarray):
+    """``x`` (3, 3, M): points p and segment ends a, b, coordinate-major. Returns the vector
+    from each segment's closest point to p (3, M) and that point's parameter s (M,)
+    (``collision.segment_clearance``'s arithmetic, laid out for one posture)."""
+    p, a, b = x
+    ab = b - a
+    s = np.minimum(np.maximum(((p - a) * ab).sum(axis=0)
+                              / np.maximum((ab * ab).sum(axis=0), 1e-18), 0.0), 1.0)
+    return p - a - s * ab, s
 
 
 def _point_groups(evaluator: Evaluator, size: int = 12):
@@ -179,7 +175,6 @@ class BroadPhase:
 
     def __init__(self, clearance: PostureClearance, activation: float, refresh: float = 0.1):
         self.clearance, self.activation, self.refresh = clearance, activation, refresh
-        self.all_pairs = np.arange(len(clearance.evaluator.pair_point))
         self.reference: np.ndarray | None = None
         self.measured = np.zeros(0)
 

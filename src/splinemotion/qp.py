@@ -37,11 +37,6 @@ def _identity(size: int) -> np.ndarray:
     return np.eye(size)
 
 
-@functools.cache
-def _no_rows(size: int) -> np.ndarray:
-    return np.zeros((0, size))
-
-
 def solve(hessian: np.ndarray, linear: np.ndarray, box: Rows,
           soft: list[tuple[str, Rows, float]], warm: dict[str, np.ndarray] | None = None):
     """The QP above (``hessian`` (J, J) positive definite, ``linear`` (J,)). ``warm``: the
@@ -49,14 +44,6 @@ def solve(hessian: np.ndarray, linear: np.ndarray, box: Rows,
     from. Returns x (J,), the active set, and, when a row had to give, which limit gave
     most, where and by how much (else None)."""
     J = len(linear)
-    if not any(len(rows.lower) for _, rows, _ in soft) and not warm:  # the box alone
-        x, _, flag, info = daqp.solve(hessian, linear, _no_rows(J), np.minimum(box.upper, 1e30),
-                                      np.maximum(box.lower, -1e30), iter_limit=ITERATION_LIMIT)
-        if flag <= 0:
-            raise QpError(f"DAQP failed on the QP (exit flag {flag})")
-        x = np.minimum(np.maximum(x, box.lower), box.upper)
-        side = np.sign(info["lam"]).astype(np.int8)
-        return x, {"box": side, **{name: np.zeros(0, np.int8) for name, _, _ in soft}}, None
     if len(soft) == 1:
         A = soft[0][1].A
     else:

@@ -32,11 +32,11 @@ import pinocchio as pin
 import scipy.ndimage
 
 from splinemotion import bvh
-from splinemotion.collision import CollisionModel, default_model
+from splinemotion.collision import CollisionModel, default_model, joint_frame
 from splinemotion.dynamics import joint_axis
 from splinemotion.errors import UserError
 from splinemotion.feasible import FeasibleIk, FeasibleSettings, feasible_settings
-from splinemotion.ik_function import IkRows, elbow_frame, frame_names, normal_equations
+from splinemotion.ik_function import IkRows, normal_equations
 from splinemotion.output import atomic_savez
 from splinemotion.result import check_names, check_numeric, check_performer, load_npz
 from splinemotion.robot import Robot, load_spec
@@ -223,11 +223,11 @@ class RetargetedMotion:
 @dataclass
 class Normal:
     """A least-squares cost |r(q)|^2 at one posture and its Gauss-Newton model: the half
-    gradient J' r (J,) and J' J (J, J) (None when only the cost was asked for)."""
+    gradient J' r (J,) and J' J (J, J)."""
 
     cost: float
-    gradient: np.ndarray | None = None
-    hessian: np.ndarray | None = None
+    gradient: np.ndarray
+    hessian: np.ndarray
 
 
 class _Ik:
@@ -236,7 +236,6 @@ class _Ik:
     def __init__(self, robot: Robot, settings: IkSettings):
         self.robot, self.s = robot, settings
         self.model, self.data = robot.model, robot.model.createData()
-        self._placed: tuple[np.ndarray, bool] | None = None  # see ``place``
         spec = robot.spec
         self.torso = robot.frame_id(spec.torso_frame)
         self.head = robot.frame_id(spec.head_frame) if spec.head_frame else None
@@ -278,9 +277,10 @@ class _Ik:
         vector (its slots by argument name), one dense output [r; J' r; vec(J' J)]."""
         model, s = self.model, self.s
         orientation = [self.torso] + ([self.head] if self.head is not None else [])
-        rows = IkRows(frame_names(model, orientation), (s.torso, s.head)[:len(orientation)],
-                      frame_names(model, self.arm_frames), self.arm_map,
-                      tuple(elbow_frame(model, joint) for joint, _, _ in self.elbows.values()),
+        names = [model.frames[f].name for f in (*orientation, *self.arm_frames)]
+        rows = IkRows(tuple(names[:len(orientation)]), (s.torso, s.head)[:len(orientation)],
+                      tuple(names[len(orientation):]), self.arm_map,
+                      tuple(joint_frame(model, joint) for joint, _, _ in self.elbows.values()),
                       np.array([sign * axis for _, axis, sign in self.elbows.values()]),
                       s.elbow, s.rest, self.q_init, s.limits, self.robot.position_lower,
                       self.robot.position_upper)
@@ -324,25 +324,12 @@ class _Ik:
         flexion = np.cross(e - s, w - e)
         return joint, axis, float(np.sign(flexion @ data.oMi[joint].rotation @ axis))
 
-    def place(self, q: np.ndarray, jacobians: bool = True) -> None:
-        """``data`` at posture ``q``: joint and frame placements and, with ``jacobians``,
-        the joint Jacobians; nothing done when it is there already."""
-        if self._placed is not None and self._placed[1] >= jacobians \
-                and np.array_equal(self._placed[0], q):
-            return
-        if jacobians:
-            pin.computeJointJacobians(self.model, self.data, q)
-        else:
-            pin.forwardKinematics(self.model, self.data, q)
-        pin.updateFramePlacements(self.model, self.data)
-        self._placed = (q.copy(), jacobians)
-
-    def residual(self, q: np.ndarray, targets: dict, with_jacobian: bool = True,
+    def residual(self, q: np.ndarray, targets: dict,
                  previous_weight: float | None = None) -> Normal:
         """The IK's weighted least squares at posture ``q`` (J,) rad, as :class:`Normal`:
         the task rows (orientations, arm segments, hand vector, elbow axes) plus the
         diagonal pulls (previous frame, rest, past a limit, guide), one evaluation of
-        ``ik_function.normal_equations``."""
+        ``ik_function.normal_equations`` (the derivatives come with the cost: one call)."""
         s, buffer, at = self.s, self._input, self._slots
         buffer[at["q"]] = q
         for key in ("orientation_targets", "arm_goal", "elbow_targets", "previous"):
@@ -353,11 +340,8 @@ class _Ik:
                                       else previous_weight, s.guide if guided else 0.0)
         self._evaluate()
         r = self._output[: self._rows]
-        cost = float(r @ r)
-        if not with_jacobian:
-            return Normal(cost)
         n = len(q)
-        return Normal(cost, self._output[self._rows:self._rows + n].copy(),
+        return Normal(float(r @ r), self._output[self._rows:self._rows + n].copy(),
                       self._output[self._rows + n:].reshape(n, n).copy())
 
     def starts(self) -> list[np.ndarray]:
@@ -378,7 +362,7 @@ class _Ik:
                 targets["previous"] = q0
                 q = self.solve(q0, targets, self.s.first_iterations)
                 q0 = q
-            cost = self.residual(q, targets, with_jacobian=False).cost
+            cost = self.residual(q, targets).cost
             if cost < best_cost:
                 best, best_cost = q, cost
         return best
@@ -403,11 +387,11 @@ class _Ik:
             step = -np.linalg.solve(hessian + damping * np.diag(np.diag(hessian) + 1e-9),
                                     normal.gradient)
             trial = q + step
-            if self.residual(trial, targets, False, previous_weight).cost < normal.cost:
+            tried = self.residual(trial, targets, previous_weight)  # J'r and J'J with it
+            if tried.cost < normal.cost:
                 q, damping = trial, max(damping / 3.0, 1e-7)
-                cost = normal.cost
-                normal = self.residual(q, targets, previous_weight=previous_weight)
-                if np.abs(step).max() < self.s.tolerance or cost - normal.cost < 1e-14:
+                improvement, normal = normal.cost - tried.cost, tried
+                if np.abs(step).max() < self.s.tolerance or improvement < 1e-14:
                     break
             else:
                 damping *= 4.0
@@ -506,11 +490,6 @@ class FrameTargets:
         """Frame ``i``'s targets, pulled towards ``previous``."""
         return {"orientation_targets": self.orientation[i], "arm_goal": self.arm_goal[i],
                 "elbow_targets": self.elbow[i], "previous": previous}
-
-
-def _frame_targets(ik: _Ik, human: HumanFeatures, i: int, previous: np.ndarray) -> dict:
-    """Frame ``i``'s targets (see :class:`FrameTargets`), pulled towards ``previous``."""
-    return FrameTargets(ik, human).at(i, previous)
 
 
 def _arm_directions(human: HumanFeatures) -> np.ndarray:
