@@ -28,12 +28,17 @@ import numpy as np
 
 from splinemotion import bspline
 from splinemotion.bspline import Spline
-from splinemotion.collision import CollisionModel
+from splinemotion.collision import CollisionModel, Evaluator
 from splinemotion.errors import UserError
 from splinemotion.limiter import Limiter, LimiterSettings, limit_curve
 from splinemotion.limits import AngleLimit, CollisionLimit, TorqueLimit, VelocityLimit
+from splinemotion.preview import Preview, PreviewReport, PreviewSettings, Rebend
 from splinemotion.robot import Robot
 from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, check_ranges
+
+#: QP solves per point of the sweep's limiter without the stopping continuation (later ones
+#: with secant rows): where the first misses, a point it fails sends the sweep back
+QUICK_SOLVES = 3
 
 
 @dataclass
@@ -54,6 +59,11 @@ class FilterSettings:
     #: sweep: torque checks per period (4 let G1's waist reach 1.011 x the limit between
     #: them, CMU 05_03 at half torque; the stream's default is 5)
     torque_points: int = 6
+    #: sweep: bend the reference ahead of time into a curve within the torque, velocity and
+    #: capsule rows (``splinemotion.preview``) and sweep that, ready to stop only where it
+    #: must (``limiter.limit_curve``'s careful steps); false: the reference itself, every
+    #: point ready to stop within two periods
+    preview: bool = True
     collision_rounds: int = 4  # critical-distance raises for periods that still collide
     dense_rate: float = 1000.0  # Hz of the collision re-check that drives the raises
 
@@ -93,6 +103,8 @@ class FilterReport:
     timings: dict = field(default_factory=dict)
     holds: dict = field(default_factory=dict)
     relaxed: list = field(default_factory=list)  # sweep: points where a limit had to give
+    preview: PreviewReport | None = None  # sweep with ``preview``
+    repairs: int = 0  # sweep with ``preview``: how often it was bent again
 
 
 def decompose(times, angles, settings: FilterSettings) -> tuple[Spline, float]:
@@ -124,13 +136,8 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
     angle = AngleLimit(robot.position_lower, robot.position_upper)
     p[:] = angle.clamp(p)  # angle wins over the fixed end
     if settings.mode == "sweep":
-        limiter = Limiter(robot, T, LimiterSettings(torque=settings.torque,
-                                                    torque_points=settings.torque_points),
-                          collision_model if settings.collision else None)
-        tick = time.perf_counter()
-        p = limit_curve(limiter, p, settings.fixed_end, spline.start_time)
-        report.timings["sweep_s"] = time.perf_counter() - tick
-        report.holds, report.relaxed = limiter.guarantees(), limiter.relaxed
+        p = _sweep(p, T, spline.start_time, robot,
+                   collision_model if settings.collision else None, settings, report)
         report.timings["total_s"] = time.perf_counter() - started
         return Spline(p, T, spline.start_time), report
 
@@ -174,6 +181,41 @@ def filter_motion(times: np.ndarray, angles: np.ndarray, robot: Robot,
         margin[colliding] += 0.01  # raise the critical distance of those periods
     report.timings["total_s"] = time.perf_counter() - started
     return Spline(p, T, spline.start_time), report
+
+
+def _sweep(p: np.ndarray, knot_period: float, start_time: float, robot: Robot,
+           collision: CollisionModel | None, settings: FilterSettings,
+           report: FilterReport) -> np.ndarray:
+    """The ``sweep`` mode on the decomposed control points p (K, J): with ``preview``, the
+    preview swept without the stopping continuation, bent again where a point fails (see
+    ``limiter.limit_curve``); else p itself, every point ready to stop."""
+    limits = LimiterSettings(torque=settings.torque, torque_points=settings.torque_points)
+    careful = Limiter(robot, knot_period, limits, collision)
+    report.holds = careful.guarantees()
+    if not settings.preview:
+        tick = time.perf_counter()
+        p = limit_curve(careful, p, settings.fixed_end, start_time)
+        report.timings["sweep_s"] = time.perf_counter() - tick
+        report.relaxed = careful.relaxed
+        return p
+    tick = time.perf_counter()
+    held = np.zeros(len(p), bool)
+    if settings.fixed_end:
+        held[:3] = held[-3:] = True
+    evaluator = Evaluator(robot, collision) if collision is not None else None
+    bend = PreviewSettings(torque=settings.torque)
+    curve, report.preview = Preview(robot, knot_period, len(p), bend, evaluator,
+                                    held).bend(p)
+    report.timings["preview_s"] = time.perf_counter() - tick
+    tick = time.perf_counter()
+    quick = Limiter(robot, knot_period, replace(limits, torque_look_ahead=False,
+                                                relinearizations=QUICK_SOLVES), collision)
+    repair = Rebend(robot, knot_period, bend, p, curve, evaluator, held)
+    limited = limit_curve(quick, curve, settings.fixed_end, start_time, careful, repair)
+    report.timings["sweep_s"] = time.perf_counter() - tick
+    report.relaxed = quick.relaxed + careful.relaxed
+    report.repairs = len(repair.repairs)
+    return limited
 
 
 def pollard_baseline(times: np.ndarray, angles: np.ndarray, robot: Robot) -> np.ndarray:

@@ -21,6 +21,7 @@ which the limiter alone may alter (the earlier ones are final). Kinds (``LIMITER
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -70,6 +71,10 @@ class LimiterSettings:
     torque_points: int = 5
     collision_samples: int = 2  # parameters per segment of the linearized collision rows
     look_ahead: bool = True  # joint limiter: keep the stopping continuation feasible too
+    #: the torque rows too keep the stopping continuation (false, offline: the curve may go
+    #: faster than it could stop within two periods; the sweep's quick steps, see
+    #: ``limit_curve``)
+    torque_look_ahead: bool = True
     relinearizations: int = 1  # joint limiter: QP solves per point (later ones: secant rows)
 
     RANGES: ClassVar[dict[str, Range]] = {
@@ -107,7 +112,7 @@ class Limiter:
             raise UserError("velocity_check knots cannot keep a braking continuation within "
                             "the velocity limit: with acceleration limits use hull")
         self.torque = TorqueLimit(robot, T, self.angle, online_points=s.torque_points,
-                                  look_ahead=s.look_ahead)
+                                  look_ahead=s.look_ahead and s.torque_look_ahead)
         self.collision = (CollisionLimit(robot, collision, T, self.angle,
                                          online_samples=s.collision_samples,
                                          look_ahead=s.look_ahead)
@@ -156,6 +161,11 @@ class Limiter:
             if self._excesses(self._soft_limits(), window, len(seeds) == 3).max() <= 0.0:
                 break
         return seeds
+
+    def forget(self) -> None:
+        """Drop what the last steps left (the QP's active set, the hold point's excesses):
+        the next point belongs to another curve, or to this one from another limiter."""
+        self._active, self._hold_excess = None, None
 
     def guarantees(self) -> dict:
         """Per limit, where it holds on the curve this limiter makes."""
@@ -278,30 +288,37 @@ class Limiter:
             held = self._hold_excess
             if held is None or not np.array_equal(hold, window[2]):
                 held = self._excesses(soft, window, inside)
-            if held.max() <= 0.0:
-                window[3], excesses = self._back_off(soft, window, inside, hold, held,
-                                                     solution, excesses)
-            else:  # even the hold point breaks a limit: say so
+            # towards the hold point when it keeps what the solution breaks
+            keeps = held[excesses > 0.0].max() <= 0.0
+            point, after = self._back_off(soft, window, inside, hold, held, solution,
+                                          excesses) if keeps else (hold, held)
+            if after.max() <= 0.0:
+                window[3], excesses = point, after
+            else:  # no point on that line keeps every limit: say so
                 window[3] = solution
-                relaxed = {"limit": "/".join(limit.name for limit, _ in soft),
+                relaxed = {"limit": "/".join(limit.name for (limit, _), over
+                                             in zip(soft, excesses) if over > 0.0),
                            "where": "previous point infeasible",
                            "relaxed_by": float(excesses.max())}
         excess = float(excesses.max())
         if relaxed is not None and excess > 0.0:
             self.relaxed.append({"time": time_s, **relaxed, "excess": excess})
-        self._hold_excess = excesses if inside and self.settings.look_ahead and excess <= 0.0 \
-            else None
+        self._hold_excess = excesses if inside and self.torque.look_ahead \
+            and self.settings.look_ahead and excess <= 0.0 else None
 
     def _back_off(self, soft, window, inside, hold, held, solution, excesses):
-        """The point on the line from ``hold`` (excesses ``held`` <= 0, one per limit) to
-        ``solution`` where the chord of the first limit it breaks crosses zero (each limit's
-        excess, a maximum of nearly linear functions of the step, is nearly convex: its chord
-        lies above it), scaled by ``BACK_OFF_FRACTION``; re-checked, and on failure again on
-        the chords to the failed point. Returns the point and its excesses (the hold itself
-        when every check fails)."""
+        """The point on the line from ``hold`` (excesses ``held``, one per limit, <= 0 for
+        those ``solution`` breaks) to ``solution`` where the chord of the first limit it
+        breaks crosses zero (each limit's excess, a maximum of nearly linear functions of the
+        step, is nearly convex: its chord lies above it), scaled by ``BACK_OFF_FRACTION``;
+        re-checked, and on failure again on the chords to the failed point. Returns the point
+        and its excesses (the hold itself when every check fails, or when a broken limit is
+        one the hold breaks too)."""
         step, reach = solution - hold, 1.0
         for _ in range(BACK_OFF_CHECKS):
             broken = excesses > 0.0
+            if (held[broken] > 0.0).any():  # a limit the hold breaks too: no chord to follow
+                break
             reach *= BACK_OFF_FRACTION * (held[broken] / (held[broken]
                                                            - excesses[broken])).min()
             window[3] = hold + reach * step
@@ -323,33 +340,85 @@ class Limiter:
         continuation = None
         if self.acceleration is not None and self.settings.look_ahead:
             continuation = self.acceleration.braking(window[2], window[3])
-        return np.array([limit.online_excess(window, inside, continuation)
+        return np.array([limit.online_excess(window, inside,
+                                             continuation if limit.look_ahead else None)
                          for limit, _ in soft])
 
 
+#: ``limit_curve(repair=...)``: the new incoming points (K, J) from control point ``first``
+#: on, given the limited points before it (first, J); None: no repair left
+Repair = Callable[[int, np.ndarray], np.ndarray | None]
+
+
 def limit_curve(limiter: Limiter, control_points: np.ndarray, fixed_end: bool = False,
-                start_time: float = 0.0) -> np.ndarray:
+                start_time: float = 0.0, careful: Limiter | None = None,
+                repair: Repair | None = None, back_up: int = 10) -> np.ndarray:
     """Offline use (the filter's ``sweep`` mode): the limiter on a decomposed curve's (K, J)
     control points (rad) in time order, each the incoming point of one step. The redundant
     start and end points are rebuilt as the stream builds them, or, with ``fixed_end``, the
     first and last three points are kept as they are. Returns the limited (K, J) control
-    points; ``relaxed`` records each point's knot time (``start_time`` + (index - 1) x
-    period, s)."""
-    points_in = np.asarray(control_points, float)
+    points (point n is control point n); ``relaxed`` records each point's knot time
+    (``start_time`` + (index - 1) x period, s).
+
+    With a ``careful`` limiter (the same limits with ``look_ahead``, ``limiter`` without:
+    offline, a curve that the robot can follow need not be ready to stop at every point, and
+    stopping within two periods is what holds a torque-limited robot back), a point that
+    ``limiter`` must relax is not kept. The sweep backs up ``back_up`` points and goes on
+    from there with the incoming points ``repair`` gives (a curve bent again, with more
+    room), or when it gives none, with ``careful`` up to ``back_up`` points past the
+    failure. Where ``careful`` must relax a point, it backs up ``back_up`` points before the
+    start of that careful stretch, until the careful steps run from the first point (what
+    they relax then is kept, in ``careful.relaxed``). Every segment is checked as it is
+    completed, by either limiter."""
+    points_in = np.array(control_points, float)
     if len(points_in) < 7:
         raise UserError(f"limiting a curve needs at least 7 control points, got "
                         f"{len(points_in)}")
     period = limiter.knot_period
-    if fixed_end:
-        points, targets = [p.copy() for p in points_in[:3]], points_in[3:-3]
-    else:
-        points, targets = limiter.seeds(points_in[1], points_in[2], 1), points_in[2:-1]
-    for target in targets:
-        points.append(limiter.next_point(points, target,
-                                         start_time + (len(points) - 1) * period))
+    seeded = 3 if fixed_end else 2  # points[n] is control point n; step i sets seeded + i
+    steps = len(points_in) - 3 - (3 if fixed_end else 0) + (0 if fixed_end else 1)
+    cautious = np.zeros(steps, bool)  # the steps ``careful`` takes
+
+    def seeds(chosen: Limiter) -> list[np.ndarray]:
+        chosen.forget()
+        if fixed_end:
+            return [p.copy() for p in points_in[:3]]
+        return chosen.seeds(points_in[1], points_in[2], 1)
+
+    chosen = limiter
+    points = seeds(chosen)
+    step = 0
+    while step < steps:
+        use = careful if careful is not None and cautious[step] else limiter
+        if use is not chosen:  # its caches belong to another curve
+            use.forget()
+            chosen = use
+        n = seeded + step
+        closing = not fixed_end and step == steps - 1  # the redundant end point, limited
+        target = 2.0 * points[-1] - points[-2] if closing else points_in[n]
+        relaxed = len(use.relaxed)
+        point = use.next_point(points, target,
+                               start_time + min(n - 1, len(points_in) - 3) * period)
+        plain = np.flatnonzero(~cautious[:step + 1])
+        earlier = step if use is limiter else (plain[-1] + 1 if len(plain) else 0)
+        if careful is None or len(use.relaxed) == relaxed or (use is careful and earlier == 0):
+            points.append(point)
+            step += 1
+            continue
+        del use.relaxed[relaxed:]  # not kept: again from an earlier point
+        back = max(earlier - back_up, 0)
+        bent = repair(seeded + back, np.array(points[:seeded + back])) \
+            if repair is not None and use is limiter else None
+        if bent is not None:
+            points_in[seeded + back:] = bent[seeded + back:]
+        else:
+            cautious[back:step + back_up + 1] = True
+        if back == 0 and not fixed_end:
+            chosen = careful if cautious[0] else limiter
+            points = seeds(chosen)
+        else:
+            del points[seeded + back:]
+        step = back
     if fixed_end:
         return np.vstack([points, points_in[-3:]])
-    closing = 2.0 * points[-1] - points[-2]  # the redundant end point, limited
-    points.append(limiter.next_point(points, closing,
-                                     start_time + (len(points_in) - 3) * period))
     return np.array(points)

@@ -31,14 +31,14 @@ CLEARANCE_UNIT = 0.01  # m: contact rows in centimetres
 
 
 @dataclass
-class _Points:
+class CurvePoints:
     """Times on the curve: each one's window (first control point) and state weights."""
 
     first: np.ndarray  # (n,)
     weights: np.ndarray  # (3, n, 4): angle, velocity, acceleration
 
     @classmethod
-    def at(cls, times: np.ndarray, start: float, knot_period: float, count: int) -> _Points:
+    def at(cls, times: np.ndarray, start: float, knot_period: float, count: int) -> CurvePoints:
         k, u = bspline.locate(times, start, knot_period, count - 3)
         return cls(k, bspline.state_weights(u, knot_period))
 
@@ -84,7 +84,7 @@ class TrajectoryWindows:
         self.hand = None
         if s.weight > 0 and problem.hand_positions is not None:
             at = problem.times[:: s.hand_stride]
-            self.hand = (self.scale * s.weight / len(at), _Points.at(at, t0, T, K),
+            self.hand = (self.scale * s.weight / len(at), CurvePoints.at(at, t0, T, K),
                          [robot.model.getFrameId(f) for f in problem.hand_frames],
                          problem.hand_positions[:: s.hand_stride])
         self.data = robot.model.createData()
@@ -93,10 +93,10 @@ class TrajectoryWindows:
         # (and an active one, its slack pushed inside, a residual nothing could close)
         for kind, stencil, limit in linear_rows(s.velocity_mode, robot.velocity_limit,
                                                  robot.acceleration_limit, T):
-            self.groups.append(_Linear(kind, stencil, limit, held))
+            self.groups.append(LinearRows(kind, stencil, limit, held))
         if s.torque:
             at = self._moving(problem.torque_times(), problem)
-            self.groups.append(_Torque(at, _Points.at(at, t0, T, K), robot, self.data,
+            self.groups.append(TorqueRows(at, CurvePoints.at(at, t0, T, K), robot, self.data,
                                        1.0 - s.torque_margin))
             if not held[:3].all():  # the first posture, held at rest before the start
                 self.groups.append(_Hold(t0, T, K, robot, self.data, 1.0 - s.torque_margin))
@@ -106,7 +106,7 @@ class TrajectoryWindows:
             moving = self._moving(at, problem, mask=True)
             if moving.any():
                 contacts = _Contacts(pairs[moving], at[moving],
-                                     _Points.at(at[moving], t0, T, K), evaluator,
+                                     CurvePoints.at(at[moving], t0, T, K), evaluator,
                                      s.collision_margin)
                 self.groups.append(_LinearContacts(contacts, start) if linear_contacts
                                    else contacts)
@@ -186,7 +186,7 @@ class _Group(Protocol):
     def windows(self, x: np.ndarray, derivatives: bool) -> Windows: ...
 
 
-class _Linear:
+class LinearRows:
     """Linear rows sum_c stencil[c] p[f + c] / limit (velocity: eqs. 3-4 or the derivative
     control points; acceleration: the second-derivative ones), each joint in [-1, 1] (a joint
     without a limit: a zero row)."""
@@ -209,10 +209,10 @@ class _Linear:
         return Windows(self.first, value, per_joint=self.per_joint, linear=True)
 
 
-class _Torque:
+class TorqueRows:
     """|tau| / limit <= share at the torque points (RNEA with armature, eq. 6)."""
 
-    def __init__(self, times, points: _Points, robot, data, share: float):
+    def __init__(self, times, points: CurvePoints, robot, data, share: float):
         self.points, self.model, self.data = points, robot.model, data
         self.limit = robot.torque_limit
         n = len(times)
@@ -240,14 +240,14 @@ class _Torque:
                        jacobian / self.limit[None, :, None, None])
 
 
-class _Hold(_Torque):
+class _Hold(TorqueRows):
     """|G(q(t0))| / limit <= share: the gravity torque of the first posture, where the
     robot stands before the motion starts (the torque rows with no velocity or
     acceleration)."""
 
     def __init__(self, start: float, knot_period: float, count: int, robot, data,
                  share: float):
-        points = _Points.at(np.array([start]), start, knot_period, count)
+        points = CurvePoints.at(np.array([start]), start, knot_period, count)
         points.weights[1:] = 0.0
         super().__init__(np.array([start]), points, robot, data, share)
         self.keys = [("hold", key) for key in self.keys]
@@ -257,7 +257,7 @@ class _Contacts:
     """Clearance >= margin of each (pair, time) contact, in centimetres. The bodies are
     placed once per distinct time; values alone need no Jacobians."""
 
-    def __init__(self, pairs, times, points: _Points, evaluator: Evaluator, margin: float):
+    def __init__(self, pairs, times, points: CurvePoints, evaluator: Evaluator, margin: float):
         self.points = points
         self.keys = [(int(p), round(float(t), 9)) for p, t in zip(pairs, times)]
         self.bounds = (np.full((len(pairs), 1), margin / CLEARANCE_UNIT),
