@@ -16,7 +16,7 @@ from splinemotion.collision import (
     segment_clearance,
 )
 from splinemotion.errors import UserError
-from splinemotion.filtering import filter_motion
+from splinemotion.filtering import FilterSettings, filter_motion
 from splinemotion.mesh_check import arm_roots, collision_model, subtree
 from splinemotion.robot import BUILT_IN_ROBOTS
 
@@ -245,7 +245,9 @@ def test_segment_floor_is_a_bound_on_real_curves():
     evaluator = Evaluator(r, model)
     motion = excerpt_motion(name, 2.0)
     raw = bspline.decompose_redundant(motion.times, motion.angles, 20.0)
-    filtered, _ = filter_motion(motion.times, motion.angles, r, model)
+    # the reference itself swept: near contact (a preview keeps its margin from the capsules)
+    filtered, _ = filter_motion(motion.times, motion.angles, r, model,
+                                FilterSettings(preview=False))
     outcomes = set()
     for blend in np.linspace(0.0, 0.04, 5):
         p = filtered.control_points + blend * (raw.control_points - filtered.control_points)

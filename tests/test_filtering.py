@@ -3,13 +3,15 @@
 import numpy as np
 import pytest
 
-from conftest import excerpt_motion, robot
+from conftest import clip_path, excerpt_motion, robot
 from splinemotion import bspline
+from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
 from splinemotion.filtering import FilterSettings, filter_motion, pollard_baseline
 from splinemotion.result import Result
+from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
-from splinemotion.verify import verify
+from splinemotion.verify import hand_errors, verify
 
 
 def run_filter(name="talos", **settings):
@@ -117,3 +119,21 @@ def test_bad_settings(settings, message):
 
     with pytest.raises(UserError, match=message):
         run_filter(**settings)
+
+
+def test_the_preview_brings_the_hands_nearer_on_a_fast_clip():
+    """CMU 05_03 (1-4 s) on Talos at its real limits, the feasible reference (up to ~10 x the
+    torque limit where it is fast): the sweep of the preview keeps the hands nearer the
+    performer's than the sweep of the reference itself, which chases it ready to stop at
+    every point; both pass the 1 kHz verifier with the capsule model."""
+    r, model = robot("talos"), default_model("talos")
+    motion = retarget(load_clip(str(clip_path("cmu_05_03")), 1.0, 3.0), r)
+    hands = {}
+    for preview in (True, False):
+        spline, report = filter_motion(motion.times, motion.angles, r, model,
+                                       FilterSettings(preview=preview))
+        result = Result.of_motion(r, spline, motion, model)
+        assert verify(result, 1000.0).passed and report.relaxed == []
+        hands[preview] = max(e["rms"] for e in hand_errors(result).values())
+        assert (report.preview is not None) == preview
+    assert hands[True] < 0.6 * hands[False]

@@ -178,9 +178,9 @@ class Preview:
         a report."""
         tick = time.perf_counter()
         s = self.settings
-        x = np.clip(reference if start is None else start, self.lower, self.upper)
-        if start is None:
-            x[self.held] = reference[self.held]
+        given = reference if start is None else start
+        x = np.clip(given, self.lower, self.upper)
+        x[self.held] = given[self.held]
         steps, weight = 0, FIRST_WEIGHT
         while True:
             x, taken, excess = self._stage(x, reference, weight)
@@ -197,7 +197,7 @@ class Preview:
         """Levenberg-Marquardt steps at one penalty ``weight``: (x, steps, excess)."""
         s = self.settings
         damping = s.damping
-        value, gradient, hessian, excess = self._evaluate(x, reference, weight, True)
+        value, gradient, hessian, excess = self.objective(x, reference, weight, True)
         for step_count in range(s.iterations):
             if excess <= 0.0:
                 return x, step_count, excess
@@ -211,8 +211,8 @@ class Preview:
                 damped.add_diagonal(np.where(stay, FROZEN, damping))
                 step = -damped.factor().solve(pushed)
                 step[stay] = 0.0
-                trial = np.clip(x + step, self.lower, self.upper)
-                trial_value = self._evaluate(trial, reference, weight, False)[0]
+                trial = np.where(stay, x, np.clip(x + step, self.lower, self.upper))
+                trial_value = self.objective(trial, reference, weight, False)[0]
                 if trial_value < value:
                     damping = max(damping / DAMPING_FACTOR, s.damping)
                     break
@@ -221,16 +221,17 @@ class Preview:
                 return x, step_count, excess  # no decrease: as good as this method gets
             stalled = value - trial_value < STALL * value
             x = trial
-            value, gradient, hessian, excess = self._evaluate(x, reference, weight, True)
+            value, gradient, hessian, excess = self.objective(x, reference, weight, True)
             if stalled:
                 return x, step_count + 1, excess
         return x, s.iterations, excess
 
-    def _evaluate(self, x: np.ndarray, reference: np.ndarray, weight: float,
+    def objective(self, x: np.ndarray, reference: np.ndarray, weight: float,
                   derivatives: bool):
-        """The penalized objective at x; with ``derivatives`` its gradient (K, J) and
-        Gauss-Newton Hessian (``BandMatrix``, held control points' columns left out), and
-        the largest excess past a row's bound."""
+        """The penalized objective at x (K, J) for the penalty ``weight``; with
+        ``derivatives`` its gradient (K, J) and Gauss-Newton Hessian (``BandMatrix``, held
+        control points' columns left out; else None); and the largest excess past a row's
+        bound (relative, contacts in cm)."""
         free = ~self.held[:, None]
         difference = (x - reference) * free
         value = float((difference**2).sum())
