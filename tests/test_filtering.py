@@ -7,7 +7,12 @@ from conftest import clip_path, excerpt_motion, robot
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
-from splinemotion.filtering import FilterSettings, filter_motion, pollard_baseline
+from splinemotion.filtering import (
+    PREVIEW_TRUST,
+    FilterSettings,
+    filter_motion,
+    pollard_baseline,
+)
 from splinemotion.result import Result
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
@@ -137,3 +142,19 @@ def test_the_preview_brings_the_hands_nearer_on_a_fast_clip():
         hands[preview] = max(e["rms"] for e in hand_errors(result).values())
         assert (report.preview is not None) == preview
     assert hands[True] < 0.6 * hands[False]
+
+
+def test_a_preview_that_cannot_reach_the_limits_is_not_followed():
+    """CMU 05_03 (0-2 s) at half Talos' torque: the preview stays past its torque and
+    velocity shares by more than ``PREVIEW_TRUST`` (the reference asks 30 x the torque), so
+    the sweep runs on the reference itself: the same curve as without a preview, and it
+    passes the 1 kHz verifier."""
+    r, model = load_robot("talos", torque_scale=0.5), default_model("talos")
+    motion = retarget(load_clip(str(clip_path("cmu_05_03")), 0.0, 2.0), r)
+    runs = {preview: filter_motion(motion.times, motion.angles, r, model,
+                                   FilterSettings(preview=preview))
+            for preview in (True, False)}
+    (spline, report), (plain, _) = runs[True], runs[False]
+    assert report.preview is not None and report.preview.excess > PREVIEW_TRUST
+    assert np.array_equal(spline.control_points, plain.control_points)
+    assert verify(Result.of_motion(r, spline, motion, model), 1000.0).passed

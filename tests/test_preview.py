@@ -9,6 +9,7 @@ from conftest import clip_path
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import Evaluator, default_model
+from splinemotion.filtering import PREVIEW_TRUST
 from splinemotion.preview import Preview, PreviewSettings, Rebend
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
@@ -56,23 +57,22 @@ def test_the_objective_gradient_matches_central_differences():
         assert slope == pytest.approx(float((gradient * direction).sum()), rel=1e-4)
 
 
-def test_bending_brings_torque_and_velocity_to_their_shares_at_1khz():
-    """On 1.5 s of CMU 05_03 at half Talos' torque (the reference asks several times the
-    limit), the preview's curve at 1 kHz stays near the limits (RNEA; its rows hold at its
-    points only, and as penalties: the limiter it is made for guarantees them), its capsule
-    clearance at 200 Hz within the model, its control points within the angle limits, and
-    it stays nearer the reference than standing still would."""
-    robot = load_robot("talos", torque_scale=0.5)
+def test_bending_brings_torque_and_velocity_within_the_limits_at_1khz():
+    """On 1.5 s of CMU 05_03 on Talos at its real limits (the reference asks 14 x the torque
+    limit and 7 x the velocity limit), the preview's curve at 1 kHz stays within both limits
+    (RNEA; its rows are penalties at its points only, and the limiter it is made for
+    guarantees them), its capsule clearance at 200 Hz within the model, its control points
+    within the angle limits, and it stays nearer the reference than standing still would."""
+    robot = load_robot("talos")
     model = default_model("talos")
     points, period = reference(robot)
-    torque_before, _ = dense_ratios(robot, points, period)
-    assert torque_before > 2.0
-    settings = PreviewSettings()
-    bent, report = Preview(robot, period, len(points), settings,
+    torque_before, velocity_before = dense_ratios(robot, points, period)
+    assert torque_before > 5.0 and velocity_before > 2.0
+    bent, report = Preview(robot, period, len(points), PreviewSettings(),
                            Evaluator(robot, model)).bend(points)
     torque_after, velocity_after = dense_ratios(robot, bent, period)
-    assert torque_after <= 1.1 and velocity_after <= 1.1
-    assert report.excess <= 0.3 and report.iterations > 0
+    assert torque_after <= 1.0 and velocity_after <= 1.0
+    assert report.excess <= PREVIEW_TRUST and report.iterations > 0
     spline = bspline.Spline(bent, period, 0.0)
     clear = Evaluator(robot, model).clearances(spline.evaluate(sample_times(spline, 200.0)))
     assert clear.min() >= 0.0

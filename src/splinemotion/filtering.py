@@ -36,6 +36,13 @@ from splinemotion.preview import Preview, PreviewReport, PreviewSettings, Rebend
 from splinemotion.robot import Robot
 from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least, check_ranges
 
+#: A preview that leaves a row further past its share than this (relative torque or velocity,
+#: contacts in cm) is not followed: the reference itself is swept. Where the preview cannot
+#: bring a posture's gravity within the torque (CMU 05_01 on Talos at half torque: the
+#: performer's forward lean asks 1.6 x the torso's) it stays 0.4-0.9 past and its sweep ends
+#: farther from the performer (54.6 against 34.3 cm) at 150 x the time; on every robot at
+#: its real limits it leaves 0.11 at most (bench/README.md)
+PREVIEW_TRUST = 0.25
 #: QP solves per point of the sweep's limiter without the stopping continuation (later ones
 #: with secant rows): where the first misses, a point it fails sends the sweep back
 QUICK_SOLVES = 3
@@ -187,34 +194,36 @@ def _sweep(p: np.ndarray, knot_period: float, start_time: float, robot: Robot,
            collision: CollisionModel | None, settings: FilterSettings,
            report: FilterReport) -> np.ndarray:
     """The ``sweep`` mode on the decomposed control points p (K, J): with ``preview``, the
-    preview swept without the stopping continuation, bent again where a point fails (see
-    ``limiter.limit_curve``); else p itself, every point ready to stop."""
+    preview swept without the torque stopping continuation, bent again where a point fails
+    (see ``limiter.limit_curve``); else, or when the preview is not to be trusted
+    (``PREVIEW_TRUST``), p itself, every point ready to stop."""
     limits = LimiterSettings(torque=settings.torque, torque_points=settings.torque_points)
     careful = Limiter(robot, knot_period, limits, collision)
     report.holds = careful.guarantees()
-    if not settings.preview:
-        tick = time.perf_counter()
-        p = limit_curve(careful, p, settings.fixed_end, start_time)
-        report.timings["sweep_s"] = time.perf_counter() - tick
-        report.relaxed = careful.relaxed
-        return p
-    tick = time.perf_counter()
+    curve, bend = None, PreviewSettings(torque=settings.torque)
     held = np.zeros(len(p), bool)
     if settings.fixed_end:
         held[:3] = held[-3:] = True
     evaluator = Evaluator(robot, collision) if collision is not None else None
-    bend = PreviewSettings(torque=settings.torque)
-    curve, report.preview = Preview(robot, knot_period, len(p), bend, evaluator,
-                                    held).bend(p)
-    report.timings["preview_s"] = time.perf_counter() - tick
+    if settings.preview:
+        tick = time.perf_counter()
+        curve, report.preview = Preview(robot, knot_period, len(p), bend, evaluator,
+                                        held).bend(p)
+        report.timings["preview_s"] = time.perf_counter() - tick
+        if report.preview.excess > PREVIEW_TRUST:  # not a curve the robot could nearly follow
+            curve = None
     tick = time.perf_counter()
-    quick = Limiter(robot, knot_period, replace(limits, torque_look_ahead=False,
-                                                relinearizations=QUICK_SOLVES), collision)
-    repair = Rebend(robot, knot_period, bend, p, curve, evaluator, held)
-    limited = limit_curve(quick, curve, settings.fixed_end, start_time, careful, repair)
+    if curve is None:
+        limited = limit_curve(careful, p, settings.fixed_end, start_time)
+        report.relaxed = careful.relaxed
+    else:
+        quick = Limiter(robot, knot_period, replace(limits, torque_look_ahead=False,
+                                                    relinearizations=QUICK_SOLVES), collision)
+        repair = Rebend(robot, knot_period, bend, p, curve, evaluator, held)
+        limited = limit_curve(quick, curve, settings.fixed_end, start_time, careful, repair)
+        report.relaxed = quick.relaxed + careful.relaxed
+        report.repairs = len(repair.repairs)
     report.timings["sweep_s"] = time.perf_counter() - tick
-    report.relaxed = quick.relaxed + careful.relaxed
-    report.repairs = len(repair.repairs)
     return limited
 
 

@@ -35,7 +35,13 @@ from splinemotion.collision import Evaluator
 from splinemotion.errors import UserError
 from splinemotion.limits.rows import linear_rows
 from splinemotion.robot import Robot
-from splinemotion.trajectory_windows import CLEARANCE_UNIT, CurvePoints, LinearRows, TorqueRows
+from splinemotion.trajectory_windows import (
+    CLEARANCE_UNIT,
+    CurvePoints,
+    HoldRows,
+    LinearRows,
+    TorqueRows,
+)
 from splinemotion.validation import Range, at_least, check_ranges
 
 #: Levenberg-Marquardt: the damping's change on success (divided) and failure (squared,
@@ -69,7 +75,8 @@ class PreviewSettings:
     #: centimetre (contacts), against the squared distance (rad^2) of one control point to
     #: the reference's
     weight: float = 1e5
-    torque_points: int = 3  # per period (contacts at the same points)
+    torque_points: int = 3  # per period
+    contact_points: int = 2  # per period
     iterations: int = 5  # Gauss-Newton steps per weight at most
     damping: float = 1.0  # Levenberg-Marquardt's least and first, per squared rad
 
@@ -77,6 +84,7 @@ class PreviewSettings:
         "torque_share": Range(0.0, 1.0), "velocity_share": Range(0.0, 1.0),
         "margin": at_least(0.0, 0.1, "m"), "activation": Range(0.0, 1.0, unit="m"),
         "weight": Range(FIRST_WEIGHT, 1e12), "torque_points": at_least(1, 100),
+        "contact_points": at_least(1, 100),
         "iterations": at_least(0, 10_000), "damping": at_least(1e-12, 1e6)}
 
     def check(self, prefix: str = "preview") -> None:
@@ -152,23 +160,36 @@ class Preview:
         self.robot, self.settings, self.shape = robot, settings, (count, robot.n_joints)
         self.held = np.zeros(count, bool) if held is None else np.asarray(held, bool)
         self.lower, self.upper = robot.position_lower, robot.position_upper
-        m = settings.torque_points
-        at = (np.arange(count - 3)[:, None] + np.arange(m) / m).ravel()
-        at = np.r_[at, count - 3] * knot_period  # every period's points and the end
-        first, _ = bspline.locate(at, 0.0, knot_period, count - 3)
-        at = at[~self.held[first[:, None] + np.arange(WIDTH)].all(axis=1)]
-        points = CurvePoints.at(at, 0.0, knot_period, count)
         share = settings.torque_share
         self.groups: list[tuple[_Rows, float, float]] = [
-            (TorqueRows(at, points, robot, robot.model.createData(), 1.0), -share, share)
+            (TorqueRows(*self._points(settings.torque_points, knot_period), robot,
+                        robot.model.createData(), 1.0), -share, share)
         ] if settings.torque else []
+        if settings.torque and not self.held[:3].all():
+            # the first posture, where the robot stands before the motion: its gravity
+            self.groups.append((HoldRows(0.0, knot_period, count, robot,
+                                         robot.model.createData(), 1.0), -share, share))
         share = settings.velocity_share
         for _, stencil, limit in linear_rows("guaranteed", robot.velocity_limit,
                                              robot.acceleration_limit, knot_period):
             self.groups.append((LinearRows("", stencil, limit, self.held), -share, share))
+        if not self.held[:3].all():  # the redundant start point on the line (Fig. 9)
+            self.groups.append((_StartLine(knot_period, robot.velocity_limit), 0.0, 0.0))
         if evaluator is not None and len(evaluator.critical):
+            _, points = self._points(settings.contact_points, knot_period)
             self.groups.append((_Contacts(evaluator, points, settings.activation),
                                 settings.margin / CLEARANCE_UNIT, np.inf))
+
+    def _points(self, per_period: int, knot_period: float
+                ) -> tuple[np.ndarray, CurvePoints]:
+        """Times (s from the first knot) ``per_period`` evenly in every period and at the
+        end, where a free control point moves the curve, and their ``CurvePoints``."""
+        count = self.shape[0]
+        at = (np.arange(count - 3)[:, None] + np.arange(per_period) / per_period).ravel()
+        at = np.r_[at, count - 3] * knot_period
+        first, _ = bspline.locate(at, 0.0, knot_period, count - 3)
+        at = at[~self.held[first[:, None] + np.arange(WIDTH)].all(axis=1)]
+        return at, CurvePoints.at(at, 0.0, knot_period, count)
 
     def bend(self, reference: np.ndarray, start: np.ndarray | None = None
              ) -> tuple[np.ndarray, PreviewReport]:
@@ -248,23 +269,42 @@ class Preview:
             worst = max(worst, float(np.maximum(lower - rows.value, rows.value - upper).max()))
             value += weight * float((residual**2).sum())
             if gradient is not None and hessian is not None:
-                rows = _free_columns(rows, self.held)
-                gradient += rows.transpose_apply(2.0 * weight * residual, self.shape)
-                hessian.add_gram(rows, 2.0 * weight * (residual != 0.0))
+                past = (residual != 0.0).any(axis=1)  # the windows with a row past its bound
+                rows = _free_columns(rows, self.held, past)
+                gradient += rows.transpose_apply(2.0 * weight * residual[past], self.shape)
+                hessian.add_gram(rows, 2.0 * weight * (residual[past] != 0.0))
         return value, gradient, hessian, worst
+
+
+class _StartLine:
+    """p0 - 2 p1 + p2 = 0 (relative to the velocity limit per period): the redundant first
+    point on the line through the next two, as the limiter's seeds rebuild it (Fig. 9), so
+    the sweep starts where the preview does."""
+
+    def __init__(self, knot_period: float, velocity_limit: np.ndarray):
+        scale = 1.0 / (knot_period * velocity_limit)
+        self.per_joint = np.array([[scale, -2.0 * scale, scale, 0.0 * scale]])
+        self.first = np.zeros(1, int)
+
+    def windows(self, x: np.ndarray, derivatives: bool) -> Windows:
+        value = np.einsum("ncj,cj->nj", self.per_joint, x[:WIDTH])
+        return Windows(self.first, value, per_joint=self.per_joint, linear=True)
 
 
 class _Rows(Protocol):
     def windows(self, x: np.ndarray, derivatives: bool) -> Windows: ...
 
 
-def _free_columns(rows: Windows, held: np.ndarray) -> Windows:
-    """The rows' Jacobian with the held control points' columns zeroed."""
-    mask = ~held[rows.first[:, None] + np.arange(WIDTH)]  # (n, 4)
+def _free_columns(rows: Windows, held: np.ndarray, chosen: np.ndarray) -> Windows:
+    """The ``chosen`` windows (n,) of ``rows``, their Jacobian with the held control points'
+    columns zeroed."""
+    first = rows.first[chosen]
+    mask = ~held[first[:, None] + np.arange(WIDTH)]  # (n, 4)
     if rows.per_joint is not None:
-        return Windows(rows.first, rows.value, per_joint=rows.per_joint * mask[:, :, None],
-                       linear=rows.linear)
-    return Windows(rows.first, rows.value, rows.dense_jacobian() * mask[:, None, :, None])
+        return Windows(first, rows.value[chosen],
+                       per_joint=rows.per_joint[chosen] * mask[:, :, None], linear=rows.linear)
+    return Windows(first, rows.value[chosen],
+                   rows.dense_jacobian()[chosen] * mask[:, None, :, None])
 
 
 class Rebend:

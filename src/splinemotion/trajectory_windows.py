@@ -99,7 +99,7 @@ class TrajectoryWindows:
             self.groups.append(TorqueRows(at, CurvePoints.at(at, t0, T, K), robot, self.data,
                                        1.0 - s.torque_margin))
             if not held[:3].all():  # the first posture, held at rest before the start
-                self.groups.append(_Hold(t0, T, K, robot, self.data, 1.0 - s.torque_margin))
+                self.groups.append(HoldRows(t0, T, K, robot, self.data, 1.0 - s.torque_margin))
         if evaluator is not None and problem.contacts:
             pairs = np.concatenate([np.full(len(t), p) for p, t in problem.contacts.items()])
             at = np.concatenate(list(problem.contacts.values()))
@@ -240,7 +240,7 @@ class TorqueRows:
                        jacobian / self.limit[None, :, None, None])
 
 
-class _Hold(TorqueRows):
+class HoldRows(TorqueRows):
     """|G(q(t0))| / limit <= share: the gravity torque of the first posture, where the
     robot stands before the motion starts (the torque rows with no velocity or
     acceleration)."""
