@@ -1,8 +1,8 @@
 """How close to the dancer do the approaches stay, with the raw and the feasible reference?
 
     python bench/bench_tracking.py [--clips DIR] [--robots talos romeo g1] [--torque 1 0.5]
-        [--approaches filter stream optimization] [--modes raw feasible] [--meshes]
-        [--weight 0]
+        [--approaches filter filter-reference stream optimization] [--modes raw feasible]
+        [--meshes] [--weight 0]
     python bench/bench_tracking.py bound [--clips DIR] [--robot talos] [--rates 20 40 80]
         [--collision]
     python bench/bench_tracking.py reference [--clips DIR] [--robots talos romeo g1]
@@ -14,7 +14,8 @@ reference's own retargeting time (ms per frame, median) and, per approach run th
 scaled hand positions), the worst arm-direction RMS (deg, against the performer's segment
 directions), the joint RMS against the reference the approach tracked, the time, and whether
 the 1 kHz re-check (``--meshes``: and the collision meshes) passes. Then, per approach and
-mode, the largest hand RMS over the grid and how many runs passed.
+mode, the largest hand RMS over the grid and how many runs passed. ``filter-reference`` is
+the filter with ``filter.preview: false`` (the sweep of the reference itself, the baseline).
 
 ``reference``: the reference on its own, per clip, robot, torque scale (the gravity rows)
 and mode: retargeting time per frame (median and 99th percentile, the first frame left
@@ -118,8 +119,10 @@ def reference_table(args: argparse.Namespace) -> None:
                         for approach in args.approaches:
                             config = RunConfig(str(path), robot_name, MotionSource(
                                 file=str(motion_file)), str(Path(folder) / approach),
-                                approach=approach, limits=LimitSettings(torque_scale=scale),
+                                approach=approach.split("-")[0],
+                                limits=LimitSettings(torque_scale=scale),
                                 plots=False, animation=False)
+                            config.filter.preview = approach != "filter-reference"
                             if approach == "stream":
                                 config.stream.collision = True
                             config.optimization.weight = args.weight

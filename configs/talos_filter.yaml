@@ -15,6 +15,7 @@ filter:
   mode: sweep           # every limit together, point by point; "paper": Section 3's filters
   rate: 20              # control points per second (null: chosen by the error detector)
   fixed_end: false      # open end (Fig. 5); true pins the first/last three control points
+  preview: true         # sweep: track the torque-aware preview, not the reference itself
   velocity_check: peak  # paper mode: eq. (5), for all t; "mid" is the paper's eq. (4)
   fraction: 0.5         # paper mode: iterative soft limits, eq. (9)
   passes: 46

@@ -13,8 +13,11 @@ Modes:
   the per-point joint limiter's QP (``splinemotion.limiter``; all joints of one point
   together: angle, velocity and acceleration as bounds, torque and capsule clearance at
   points of its segment and of the stopping continuation as linearized rows, re-checked
-  nonlinearly), so the limits hold together without soft-limit passes. The other modes
-  have no acceleration limit (a robot with one is refused).
+  nonlinearly), so the limits hold together without soft-limit passes. With ``preview``
+  (default) the points swept are the torque-aware preview's (``splinemotion.preview``) and
+  the torque rows leave out the stopping continuation, which holds a torque-limited robot
+  far behind a fast dance (see ``_sweep``). The other modes have no acceleration limit (a
+  robot with one is refused).
 - ``pollard``: the comparison baseline of Pollard et al. (2002).
 """
 
