@@ -280,3 +280,18 @@ def test_round_trip_and_errors():
     model = CollisionModel((CheckPoint("x", "no_such_frame", (0, 0, 0), 0.1),), (), ())
     with pytest.raises(UserError, match="'x' uses frame 'no_such_frame'"):
         model.check_frames(robot("g1"))
+
+
+def test_entry_clearances_are_the_pair_clearances_at_those_entries():
+    """Clearances of chosen (posture, pair) entries equal the full (postures x pairs)
+    matrix's at those entries, on postures of a real clip."""
+    r, model = robot("g1"), default_model("g1")
+    evaluator = Evaluator(r, model)
+    q = excerpt_motion("g1", 1.0).angles[::10]
+    bodies = evaluator.bodies(q)
+    full = evaluator.pair_clearances(bodies)
+    rng = np.random.default_rng(3)
+    postures = rng.integers(0, len(q), 500)
+    pairs = rng.integers(0, full.shape[1], 500)
+    assert np.allclose(evaluator.entry_clearances(bodies, postures, pairs),
+                       full[postures, pairs], rtol=0, atol=1e-12)

@@ -402,13 +402,7 @@ class Evaluator:
         n . (v_j + w_j x x) = n . v_j + (x x n) . w_j per unit of q_j, with (v_j, w_j) the
         joint's twist at the world origin; the segment's point moves as (1 - s) a + s b."""
         point, capsule = self.pair_point[pairs], self.pair_capsule[pairs]
-        p = bodies.points[postures, point]
-        a, b = bodies.a[postures, capsule], bodies.b[postures, capsule]
-        ab = b - a
-        s = np.clip(np.einsum("mi,mi->m", p - a, ab)
-                    / np.maximum(np.einsum("mi,mi->m", ab, ab), 1e-18), 0.0, 1.0)
-        gap = p - (a + s[:, None] * ab)
-        distance = np.sqrt(np.einsum("mi,mi->m", gap, gap))
+        p, a, b, s, gap, distance = self._witness(bodies, postures, pairs)
         normal = gap / np.maximum(distance, 1e-12)[:, None]
         if bodies.jacobian is None:
             raise ValueError("pair_gradients needs bodies placed with jacobians=True")
@@ -421,6 +415,23 @@ class Evaluator:
             turn = np.einsum("mi,mij->mj", _cross(x, normal), angular)
             gradient += np.reshape(share, (-1, 1)) * self.moves[frame] * (along + turn)
         return distance - self.critical[pairs], gradient
+
+    def entry_clearances(self, bodies: Bodies, postures: np.ndarray, pairs: np.ndarray
+                         ) -> np.ndarray:
+        """Clearances (M,) of pair ``pairs[m]`` at posture ``postures[m]`` of ``bodies``."""
+        return self._witness(bodies, postures, pairs)[5] - self.critical[pairs]
+
+    def _witness(self, bodies: Bodies, postures: np.ndarray, pairs: np.ndarray):
+        """Per entry m: the check point p, the capsule's ends a, b, the closest point's
+        segment parameter s, the gap p - (a + s (b - a)) and its length."""
+        point, capsule = self.pair_point[pairs], self.pair_capsule[pairs]
+        p = bodies.points[postures, point]
+        a, b = bodies.a[postures, capsule], bodies.b[postures, capsule]
+        ab = b - a
+        s = np.clip(np.einsum("mi,mi->m", p - a, ab)
+                    / np.maximum(np.einsum("mi,mi->m", ab, ab), 1e-18), 0.0, 1.0)
+        gap = p - (a + s[:, None] * ab)
+        return p, a, b, s, gap, np.sqrt(np.einsum("mi,mi->m", gap, gap))
 
     def pair_name(self, k: int) -> str:
         return self.pair_names[k]

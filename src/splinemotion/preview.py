@@ -76,9 +76,9 @@ class PreviewSettings:
     #: the reference's
     weight: float = 1e5
     torque_points: int = 3  # per period
-    contact_points: int = 2  # per period
+    contact_points: int = 1  # per period
     iterations: int = 5  # Gauss-Newton steps per weight at most
-    damping: float = 1.0  # Levenberg-Marquardt's least and first, per squared rad
+    damping: float = 1.0  # Levenberg-Marquardt's first and least, per squared rad
 
     RANGES: ClassVar[dict[str, Range]] = {
         "torque_share": Range(0.0, 1.0), "velocity_share": Range(0.0, 1.0),
@@ -105,36 +105,38 @@ class PreviewReport:
 class _Contacts:
     """Capsule clearance >= margin (cm) of every (point, pair) nearer than ``activation`` at
     the curve's points; which rows exist changes with x (each row's penalty is zero where it
-    appears or goes). Every pair is measured at one posture set; later, only the pairs whose
-    clearance could have come within ``activation`` since (the measured clearance less the
-    joints' lever times their change, ``Evaluator.pair_lever``), until those are
-    ``REFRESH`` of all pairs."""
+    appears or goes). Every pair is measured at every point once; later, only the (point,
+    pair) entries whose clearance could have come within ``activation`` since (the measured
+    clearance less the joints' lever times their change, ``Evaluator.pair_lever``), until
+    those are ``REFRESH`` of all."""
 
-    REFRESH = 0.25
+    REFRESH = 0.1
 
     def __init__(self, evaluator: Evaluator, points: CurvePoints, activation: float):
         self.evaluator, self.points, self.activation = evaluator, points, activation
         self._measured: tuple[np.ndarray, np.ndarray] | None = None  # q (n, J), clear (n, P)
 
-    def _candidates(self, q: np.ndarray) -> np.ndarray | None:
-        """The pairs that may be near at postures q (None: measure them all)."""
-        if self._measured is None:
-            return None
-        at, clear = self._measured
-        reach = np.abs(q - at) @ self.evaluator.pair_lever.T  # (n, P), m
-        pairs = np.flatnonzero((clear - reach < self.activation).any(axis=0))
-        return pairs if len(pairs) <= self.REFRESH * clear.shape[1] else None
+    def _near(self, q: np.ndarray, bodies) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(posture, pair, clearance m) of the entries nearer than ``activation`` at q."""
+        evaluator = self.evaluator
+        if self._measured is not None:
+            at, clear = self._measured
+            reach = np.abs(q - at) @ evaluator.pair_lever.T  # (n, P), m
+            posture, pair = np.nonzero(clear - reach < self.activation)
+            if len(posture) <= self.REFRESH * clear.size:
+                near = evaluator.entry_clearances(bodies, posture, pair)
+                keep = near < self.activation
+                return posture[keep], pair[keep], near[keep]
+        clear = evaluator.pair_clearances(bodies)
+        self._measured = (q, clear)
+        posture, pair = np.nonzero(clear < self.activation)
+        return posture, pair, clear[posture, pair]
 
     def windows(self, x: np.ndarray, derivatives: bool) -> Windows:
         q = self.points.state(x, 0)
         bodies = self.evaluator.bodies(q, jacobians=derivatives)
-        pairs = self._candidates(q)
-        clear = self.evaluator.pair_clearances(bodies, pairs)  # (n, P or candidates), m
-        if pairs is None:
-            self._measured, pairs = (q, clear), np.arange(clear.shape[1])
-        posture, column = np.nonzero(clear < self.activation)
-        pair = pairs[column]
-        value = clear[posture, column][:, None] / CLEARANCE_UNIT
+        posture, pair, clear = self._near(q, bodies)
+        value = clear[:, None] / CLEARANCE_UNIT
         if not derivatives:
             return Windows(self.points.first[posture], value)
         _, gradient = self.evaluator.pair_gradients(bodies, posture, pair)
@@ -202,26 +204,29 @@ class Preview:
         given = reference if start is None else start
         x = np.clip(given, self.lower, self.upper)
         x[self.held] = given[self.held]
-        steps, weight = 0, FIRST_WEIGHT
+        steps, weight, damping = 0, FIRST_WEIGHT, s.damping
         while True:
-            x, taken, excess = self._stage(x, reference, weight)
+            x, taken, excess, damping = self._stage(x, reference, weight, damping)
             steps += taken
             if weight >= s.weight or excess <= 0.0:
                 break
-            weight = min(weight * WEIGHT_GROWTH, s.weight)
+            grown = min(weight * WEIGHT_GROWTH, s.weight)
+            # the penalties' curvature grows with the weight: so does the damping that last
+            # made a step decrease the objective
+            damping, weight = damping * grown / weight, grown
         free = ~self.held
         distance = float(np.sqrt(((x - reference)[free] ** 2).mean())) if free.any() else 0.0
         return x, PreviewReport(steps, excess, distance, time.perf_counter() - tick)
 
-    def _stage(self, x: np.ndarray, reference: np.ndarray, weight: float
-               ) -> tuple[np.ndarray, int, float]:
-        """Levenberg-Marquardt steps at one penalty ``weight``: (x, steps, excess)."""
+    def _stage(self, x: np.ndarray, reference: np.ndarray, weight: float, damping: float
+               ) -> tuple[np.ndarray, int, float, float]:
+        """Levenberg-Marquardt steps at one penalty ``weight`` from ``damping``: (x, steps,
+        excess, damping)."""
         s = self.settings
-        damping = s.damping
         value, gradient, hessian, excess = self.objective(x, reference, weight, True)
         for step_count in range(s.iterations):
             if excess <= 0.0:
-                return x, step_count, excess
+                return x, step_count, excess, damping
             # held control points, and joints at an angle limit that the gradient pushes
             # past it, stay (a projected Newton step: clipping alone stalls there)
             stay = self.held[:, None] | ((x <= self.lower) & (gradient > 0.0)) \
@@ -238,14 +243,14 @@ class Preview:
                     damping = max(damping / DAMPING_FACTOR, s.damping)
                     break
                 damping *= DAMPING_FACTOR**2
-            else:
-                return x, step_count, excess  # no decrease: as good as this method gets
+            else:  # no decrease: as good as this method gets
+                return x, step_count, excess, damping
             stalled = value - trial_value < STALL * value
             x = trial
             value, gradient, hessian, excess = self.objective(x, reference, weight, True)
             if stalled:
-                return x, step_count + 1, excess
-        return x, s.iterations, excess
+                return x, step_count + 1, excess, damping
+        return x, s.iterations, excess, damping
 
     def objective(self, x: np.ndarray, reference: np.ndarray, weight: float,
                   derivatives: bool):
