@@ -78,7 +78,7 @@ class PreviewSettings:
     torque_points: int = 3  # per period
     contact_points: int = 1  # per period
     iterations: int = 5  # Gauss-Newton steps per weight at most
-    damping: float = 1.0  # Levenberg-Marquardt's first and least, per squared rad
+    damping: float = 1.0  # Levenberg-Marquardt's least and first, per squared rad
 
     RANGES: ClassVar[dict[str, Range]] = {
         "torque_share": Range(0.0, 1.0), "velocity_share": Range(0.0, 1.0),
@@ -204,29 +204,26 @@ class Preview:
         given = reference if start is None else start
         x = np.clip(given, self.lower, self.upper)
         x[self.held] = given[self.held]
-        steps, weight, damping = 0, FIRST_WEIGHT, s.damping
+        steps, weight = 0, FIRST_WEIGHT
         while True:
-            x, taken, excess, damping = self._stage(x, reference, weight, damping)
+            x, taken, excess = self._stage(x, reference, weight)
             steps += taken
             if weight >= s.weight or excess <= 0.0:
                 break
-            grown = min(weight * WEIGHT_GROWTH, s.weight)
-            # the penalties' curvature grows with the weight: so does the damping that last
-            # made a step decrease the objective
-            damping, weight = damping * grown / weight, grown
+            weight = min(weight * WEIGHT_GROWTH, s.weight)
         free = ~self.held
         distance = float(np.sqrt(((x - reference)[free] ** 2).mean())) if free.any() else 0.0
         return x, PreviewReport(steps, excess, distance, time.perf_counter() - tick)
 
-    def _stage(self, x: np.ndarray, reference: np.ndarray, weight: float, damping: float
-               ) -> tuple[np.ndarray, int, float, float]:
-        """Levenberg-Marquardt steps at one penalty ``weight`` from ``damping``: (x, steps,
-        excess, damping)."""
+    def _stage(self, x: np.ndarray, reference: np.ndarray, weight: float
+               ) -> tuple[np.ndarray, int, float]:
+        """Levenberg-Marquardt steps at one penalty ``weight``: (x, steps, excess)."""
         s = self.settings
+        damping = s.damping
         value, gradient, hessian, excess = self.objective(x, reference, weight, True)
         for step_count in range(s.iterations):
             if excess <= 0.0:
-                return x, step_count, excess, damping
+                return x, step_count, excess
             # held control points, and joints at an angle limit that the gradient pushes
             # past it, stay (a projected Newton step: clipping alone stalls there)
             stay = self.held[:, None] | ((x <= self.lower) & (gradient > 0.0)) \
@@ -244,13 +241,13 @@ class Preview:
                     break
                 damping *= DAMPING_FACTOR**2
             else:  # no decrease: as good as this method gets
-                return x, step_count, excess, damping
+                return x, step_count, excess
             stalled = value - trial_value < STALL * value
             x = trial
             value, gradient, hessian, excess = self.objective(x, reference, weight, True)
             if stalled:
-                return x, step_count + 1, excess, damping
-        return x, s.iterations, excess, damping
+                return x, step_count + 1, excess
+        return x, s.iterations, excess
 
     def objective(self, x: np.ndarray, reference: np.ndarray, weight: float,
                   derivatives: bool):
