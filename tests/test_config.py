@@ -10,6 +10,7 @@ import pytest
 from splinemotion.animate import default_name
 from splinemotion.config import load_config
 from splinemotion.errors import UserError
+from splinemotion.filtering import PREVIEW_TRUST
 from splinemotion.result import Result
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,6 +95,9 @@ def test_run_writes_result_and_report(tmp_path):
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     limits = report["limits_at_1kHz"]
     assert report["approach"] == "filter" and limits["passed"] and not limits["complete"]
+    preview = report["filter"]["preview"]  # the sweep's default: what it did, in the report
+    assert preview["followed"] is (preview["excess"] <= PREVIEW_TRUST)
+    assert preview["iterations"] > 0 and preview["seconds"] > 0 and "; preview " in out.stdout
     assert limits["checked"] == ["angle", "velocity", "torque"]
     assert list(limits["not_checked"]) == ["collision"]
     assert (tmp_path / "out" / "figures" / "summary.png").exists()

@@ -115,6 +115,7 @@ class FilterReport:
     relaxed: list = field(default_factory=list)  # sweep: points where a limit had to give
     preview: PreviewReport | None = None  # sweep with ``preview``
     repairs: int = 0  # sweep with ``preview``: how often it was bent again
+    followed: bool = False  # sweep with ``preview``: the preview swept (else the reference)
 
 
 def decompose(times, angles, settings: FilterSettings) -> tuple[Spline, float]:
@@ -225,7 +226,7 @@ def _sweep(p: np.ndarray, knot_period: float, start_time: float, robot: Robot,
         repair = Rebend(robot, knot_period, bend, p, curve, evaluator, held)
         limited = limit_curve(quick, curve, settings.fixed_end, start_time, careful, repair)
         report.relaxed = quick.relaxed + careful.relaxed
-        report.repairs = len(repair.repairs)
+        report.repairs, report.followed = len(repair.repairs), True
     report.timings["sweep_s"] = time.perf_counter() - tick
     return limited
 

@@ -17,7 +17,7 @@ from splinemotion.bvh import load_clip
 from splinemotion.collision import CollisionModel, default_model
 from splinemotion.config import RunConfig
 from splinemotion.errors import UserError
-from splinemotion.filtering import filter_motion
+from splinemotion.filtering import PREVIEW_TRUST, filter_motion
 from splinemotion.hierarchy import refine
 from splinemotion.optimization import OptimizationReport
 from splinemotion.output import Transaction, atomic_write_json
@@ -92,11 +92,21 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
                    "collision_rounds": approach_report.collision_rounds,
                    "unresolved_collision_periods": approach_report.unresolved_collisions,
                    "relaxed": approach_report.relaxed}
+        preview = approach_report.preview
+        if preview is not None:
+            details["preview"] = {**vars(preview), "followed": approach_report.followed,
+                                  "repairs": approach_report.repairs}
         summary = (f"{approach_report.control_points} control points, "
                    + (f"{len(approach_report.relaxed)} relaxed by the sweep"
                       if config.filter.mode == "sweep" else
                       f"{approach_report.passes_run} soft-limit passes, "
                       f"{approach_report.collision_rounds} critical-distance raises"))
+        if preview is not None:
+            summary += (f"; preview {preview.distance:.3f} rad from the reference, "
+                        f"{preview.excess:+.3f} past its shares at most, "
+                        + (f"followed ({approach_report.repairs} re-bent)"
+                           if approach_report.followed else "not followed (past "
+                           f"{PREVIEW_TRUST}: the reference itself swept)"))
         settings, holds, timings = vars(config.filter), approach_report.holds, \
             approach_report.timings
     elif config.approach == "stream":
