@@ -376,7 +376,7 @@ def limit_curve(limiter: Limiter, control_points: np.ndarray, fixed_end: bool = 
                         f"{len(points_in)}")
     period = limiter.knot_period
     seeded = 3 if fixed_end else 2  # points[n] is control point n; step i sets seeded + i
-    steps = len(points_in) - 3 - (3 if fixed_end else 0) + (0 if fixed_end else 1)
+    steps = len(points_in) - (6 if fixed_end else 2)  # (open: the closing point's too)
     cautious = np.zeros(steps, bool)  # the steps ``careful`` takes
 
     def seeds(chosen: Limiter) -> list[np.ndarray]:
@@ -407,6 +407,9 @@ def limit_curve(limiter: Limiter, control_points: np.ndarray, fixed_end: bool = 
             continue
         del use.relaxed[relaxed:]  # not kept: again from an earlier point
         back = max(earlier - back_up, 0)
+        redone = start_time + (seeded + back - 1.5) * period  # what is redone is not relaxed
+        for each in (limiter, careful):
+            each.relaxed[:] = [r for r in each.relaxed if r["time"] < redone]
         bent = repair(seeded + back, np.array(points[:seeded + back])) \
             if repair is not None and use is limiter else None
         if bent is not None:
