@@ -31,7 +31,7 @@ import numpy as np
 
 from splinemotion import bspline
 from splinemotion.bspline import Spline
-from splinemotion.collision import CollisionModel, Evaluator
+from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
 from splinemotion.limiter import Limiter, LimiterSettings, limit_curve
 from splinemotion.limits import AngleLimit, CollisionLimit, TorqueLimit, VelocityLimit
@@ -115,7 +115,11 @@ class FilterReport:
     relaxed: list = field(default_factory=list)  # sweep: points where a limit had to give
     preview: PreviewReport | None = None  # sweep with ``preview``
     repairs: int = 0  # sweep with ``preview``: how often it was bent again
-    followed: bool = False  # sweep with ``preview``: the preview swept (else the reference)
+
+    @property
+    def followed(self) -> bool:
+        """Whether the sweep ran on the preview (else on the reference itself)."""
+        return self.preview is not None and self.preview.excess <= PREVIEW_TRUST
 
 
 def decompose(times, angles, settings: FilterSettings) -> tuple[Spline, float]:
@@ -208,13 +212,13 @@ def _sweep(p: np.ndarray, knot_period: float, start_time: float, robot: Robot,
     held = np.zeros(len(p), bool)
     if settings.fixed_end:
         held[:3] = held[-3:] = True
-    evaluator = Evaluator(robot, collision) if collision is not None else None
+    evaluator = careful.collision.evaluator if careful.collision is not None else None
     if settings.preview:
         tick = time.perf_counter()
         curve, report.preview = Preview(robot, knot_period, len(p), bend, evaluator,
                                         held).bend(p)
         report.timings["preview_s"] = time.perf_counter() - tick
-        if report.preview.excess > PREVIEW_TRUST:  # not a curve the robot could nearly follow
+        if not report.followed:  # not a curve the robot could nearly follow
             curve = None
     tick = time.perf_counter()
     if curve is None:
@@ -226,7 +230,7 @@ def _sweep(p: np.ndarray, knot_period: float, start_time: float, robot: Robot,
         repair = Rebend(robot, knot_period, bend, p, curve, evaluator, held)
         limited = limit_curve(quick, curve, settings.fixed_end, start_time, careful, repair)
         report.relaxed = quick.relaxed + careful.relaxed
-        report.repairs, report.followed = len(repair.repairs), True
+        report.repairs = len(repair.repairs)
     report.timings["sweep_s"] = time.perf_counter() - tick
     return limited
 

@@ -303,8 +303,9 @@ class Limiter:
         excess = float(excesses.max())
         if relaxed is not None and excess > 0.0:
             self.relaxed.append({"time": time_s, **relaxed, "excess": excess})
-        self._hold_excess = excesses if inside and self.torque.look_ahead \
-            and self.settings.look_ahead and excess <= 0.0 else None
+        # (the torque limit looks ahead only when the limiter does)
+        self._hold_excess = excesses if inside and self.torque.look_ahead and excess <= 0.0 \
+            else None
 
     def _back_off(self, soft, window, inside, hold, held, solution, excesses):
         """The point on the line from ``hold`` (excesses ``held``, one per limit, <= 0 for
@@ -405,9 +406,8 @@ def limit_curve(limiter: Limiter, control_points: np.ndarray, fixed_end: bool = 
             points.append(point)
             step += 1
             continue
-        del use.relaxed[relaxed:]  # not kept: again from an earlier point
-        back = max(earlier - back_up, 0)
-        redone = start_time + (seeded + back - 1.5) * period  # what is redone is not relaxed
+        back = max(earlier - back_up, 0)  # again from an earlier point: what is redone
+        redone = start_time + (seeded + back - 1.5) * period  # (this one too) is not relaxed
         for each in (limiter, careful):
             each.relaxed[:] = [r for r in each.relaxed if r["time"] < redone]
         bent = repair(seeded + back, np.array(points[:seeded + back])) \

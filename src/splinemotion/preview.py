@@ -6,9 +6,8 @@ reference asks for more torque than the robot has (CMU 05_03 on Talos at its rea
 16 x the torso's, 10 x the shoulders'), it accelerates towards the reference as far as the
 torque rows allow, overshoots, and chases it, 0.3-0.6 rad RMS behind on every arm joint (the
 hands 50-65 cm from the performer's) while the best curve within the limits stays within 20
-cm. The preview plans ahead instead: over the whole curve (the sweep filter) or the next
-control points (the stream, ``preview_s`` of latency), the control points x (K, J) that
-minimize
+cm. The preview plans ahead instead: over the whole curve (the sweep filter), the control
+points x (K, J) that minimize
 
     sum_k |x_k - r_k|^2 + weight * sum over the rows of max(0, |row| - share)^2
 
@@ -162,15 +161,15 @@ class Preview:
         self.robot, self.settings, self.shape = robot, settings, (count, robot.n_joints)
         self.held = np.zeros(count, bool) if held is None else np.asarray(held, bool)
         self.lower, self.upper = robot.position_lower, robot.position_upper
-        share = settings.torque_share
+        share, data = settings.torque_share, robot.model.createData()
         self.groups: list[tuple[_Rows, float, float]] = [
-            (TorqueRows(*self._points(settings.torque_points, knot_period), robot,
-                        robot.model.createData(), 1.0), -share, share)
+            (TorqueRows(*self._points(settings.torque_points, knot_period), robot, data, 1.0),
+             -share, share)
         ] if settings.torque else []
         if settings.torque and not self.held[:3].all():
             # the first posture, where the robot stands before the motion: its gravity
-            self.groups.append((HoldRows(0.0, knot_period, count, robot,
-                                         robot.model.createData(), 1.0), -share, share))
+            self.groups.append((HoldRows(0.0, knot_period, count, robot, data, 1.0), -share,
+                                share))
         share = settings.velocity_share
         for _, stencil, limit in linear_rows("guaranteed", robot.velocity_limit,
                                              robot.acceleration_limit, knot_period):
@@ -233,7 +232,6 @@ class Preview:
                 damped = hessian.copy()
                 damped.add_diagonal(np.where(stay, FROZEN, damping))
                 step = -damped.factor().solve(pushed)
-                step[stay] = 0.0
                 trial = np.where(stay, x, np.clip(x + step, self.lower, self.upper))
                 trial_value = self.objective(trial, reference, weight, False)[0]
                 if trial_value < value:
