@@ -27,6 +27,7 @@ import pinocchio as pin
 
 from splinemotion.bspline import basis_weights
 from splinemotion.errors import UserError
+from splinemotion.kinematics import TreeKinematics
 from splinemotion.robot import Robot
 
 #: Fraction of the upper arm, from the shoulder, left out of its capsule.
@@ -36,6 +37,9 @@ SHOULDER_SKIP = 0.25
 CHAIN_WAIST = 0.001
 #: Postures per block in ``Evaluator.clearances``.
 CHUNK = 64
+#: From this many postures ``Evaluator.placements`` places them all at once
+#: (``kinematics.TreeKinematics``; Pinocchio's per-posture calls are faster for fewer).
+BATCH = 64
 #: Halvings of a B-spline segment's sample intervals in ``Evaluator.segment_floor`` (the
 #: finest interval: 1/128 of a knot period)
 SEGMENT_SPLITS = 6
@@ -172,6 +176,10 @@ class Bodies:
     b: np.ndarray  # (N, capsules, 3)
     jacobian: np.ndarray | None = None  # (N, 6, J): linear then angular rows (Pinocchio's J)
 
+    def part(self, postures: slice) -> Bodies:
+        return Bodies(self.points[postures], self.a[postures], self.b[postures],
+                      None if self.jacobian is None else self.jacobian[postures])
+
 
 class Evaluator:
     """Numeric clearances of a collision model for one robot (Pinocchio kinematics)."""
@@ -183,6 +191,7 @@ class Evaluator:
         frames = sorted({p.frame for p in model.points}
                         | {f for c in model.capsules for f in (c.frame_a, c.frame_b)})
         self.frame_ids = [robot.model.getFrameId(f) for f in frames]
+        self.tree = TreeKinematics(robot.model, self.frame_ids)
         column = {f: k for k, f in enumerate(frames)}
         self.point_frame = np.array([column[p.frame] for p in model.points], dtype=int)
         self.point_offset = np.array([p.offset for p in model.points]).reshape(-1, 3)
@@ -238,6 +247,8 @@ class Evaluator:
         """Rotations (N, F, 3, 3) and positions (N, F, 3) of the frames the model uses, and
         with ``jacobians`` the joint Jacobians at the world origin (N, 6, J)."""
         q = np.atleast_2d(q)
+        if len(q) >= BATCH:
+            return self.tree.placements(q, jacobians)
         homogeneous = np.empty((len(q), len(self.frame_ids), 4, 4))
         jacobian = np.empty((len(q), 6, self.robot.model.nv)) if jacobians else None
         model, data = self.robot.model, self.data
@@ -269,9 +280,9 @@ class Evaluator:
         """Clearance (distance minus the critical distance) of the ``pairs`` (default all),
         shape (N, pairs). Postures go CHUNK at a time: the temporaries then stay in cache
         (5,000 postures x 2,027 pairs: 1.8 -> 0.5 s)."""
-        q = np.atleast_2d(q)
-        return np.concatenate([self.pair_clearances(self.bodies(q[n : n + CHUNK]), pairs)
-                               for n in range(0, len(q), CHUNK)])
+        bodies = self.bodies(np.atleast_2d(q))
+        return np.concatenate([self.pair_clearances(bodies.part(slice(n, n + CHUNK)), pairs)
+                               for n in range(0, len(bodies.points), CHUNK)])
 
     def segment_floor(self, segments: np.ndarray, knot_period: float, pairs: np.ndarray,
                       splits: int = SEGMENT_SPLITS) -> tuple[float, bool]:
@@ -362,13 +373,20 @@ class Evaluator:
                            np.minimum(clear[:-1], clear[1:]))
         candidate = floor < below
         intervals = np.flatnonzero(candidate.any(axis=1) & (span > sample_period * 1.5))
+        # the samples inside those intervals placed at once, measured a block of intervals
+        # at a time for the pairs that could come near within the block
+        inside = [np.arange(coarse[i] + 1, coarse[i + 1]) for i in intervals]
+        bodies = self.bodies(q[np.concatenate(inside or [np.zeros(0, int)])])
+        ends = np.cumsum([0, *(len(i) for i in inside)])
         step = max(CHUNK // stride, 1)
-        for block in (intervals[i : i + step] for i in range(0, len(intervals), step)):
-            pairs = np.flatnonzero(candidate[block].any(axis=0))
-            inside = np.concatenate([np.arange(coarse[i] + 1, coarse[i + 1]) for i in block])
-            values = self.pair_clearances(self.bodies(q[inside]), pairs)
+        for first in range(0, len(intervals), step):
+            block = slice(first, first + step)
+            pairs = np.flatnonzero(candidate[intervals[block]].any(axis=0))
+            at = slice(ends[first], ends[min(first + step, len(intervals))])
+            values = self.pair_clearances(bodies.part(at), pairs)
             rows, cols = np.nonzero(values < below)
-            found.append((inside[rows], pairs[cols], values[rows, cols]))
+            found.append((np.concatenate(inside[block])[rows], pairs[cols],
+                          values[rows, cols]))
         samples, pairs, values = (np.concatenate(parts) for parts in zip(*found))
         order = np.lexsort((pairs, samples))
         return samples[order], pairs[order], values[order]
