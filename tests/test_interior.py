@@ -96,13 +96,10 @@ def test_convex_qp_reaches_daqps_optimum(seed):
     assert result.violation <= 1e-9
 
 
-def test_curved_rows_reach_ipopts_optimum_from_an_infeasible_start():
-    problem = WindowedProblem(4, K=16, ball=0.5)
-    start = np.full(problem.shape, 0.55)  # every ball row violated (12 x 0.3025 > 0.5)
-    # the rows' curvature is not in the Newton matrix: a linear tail, stopped at 1e-4
-    result = solve(problem, start, InteriorSettings(tolerance=1e-4, feasibility=1e-7,
-                                                    max_iter=1000, acceptable_decrease=0.0))
-    assert result.success, result.status
+def ipopt_optimum(problem: WindowedProblem, ball_lower: float, ball_upper: float,
+                  center: float = 0.0) -> float:
+    """IPOPT's objective (dense, through CasADi) on ``problem`` with its ball rows
+    ``ball_lower <= |P[k:k+4] - center|^2 <= ball_upper``, curved."""
     K, J = problem.shape
     x = ca.SX.sym("x", K * J)
     P = ca.reshape(x, J, K).T
@@ -110,17 +107,70 @@ def test_curved_rows_reach_ipopts_optimum_from_an_infeasible_start():
     objective = 0.5 * ca.dot(x, ca.mtimes(ca.DM(H), x)) + ca.dot(ca.DM(f), x) + float(
         problem.target.ravel() @ problem.target.ravel())
     steps = ca.vec((P[1:, :] - P[:-1, :]).T)
-    balls = ca.vertcat(*[ca.sumsqr(P[k : k + WIDTH, :]) for k in problem.first])
+    balls = ca.vertcat(*[ca.sumsqr(P[k : k + WIDTH, :] - center) for k in problem.first])
     solver = ca.nlpsol("reference", "ipopt", {"x": x, "f": objective,
                                               "g": ca.vertcat(steps, balls)},
                        {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-10})
-    n_steps = (K - 1) * J
+    n_steps, n_balls = (K - 1) * J, len(problem.first)
     out = solver(x0=np.zeros(K * J), lbx=problem.lower.ravel(), ubx=problem.upper.ravel(),
-                 lbg=np.r_[np.full(n_steps, -0.3), np.full(len(problem.first), -np.inf)],
-                 ubg=np.r_[np.full(n_steps, 0.3), np.full(len(problem.first), 0.5)])
+                 lbg=np.r_[np.full(n_steps, -0.3), np.full(n_balls, ball_lower)],
+                 ubg=np.r_[np.full(n_steps, 0.3), np.full(n_balls, ball_upper)])
     assert solver.stats()["success"]
-    assert result.objective == pytest.approx(float(out["f"]), rel=1e-6)  # the same optimum
+    return float(out["f"])
+
+
+def test_curved_rows_reach_ipopts_optimum_from_an_infeasible_start():
+    problem = WindowedProblem(4, K=16, ball=0.5)
+    start = np.full(problem.shape, 0.55)  # every ball row violated (12 x 0.3025 > 0.5)
+    # the rows' curvature is not in the Newton matrix: a linear tail, stopped at 1e-4
+    result = solve(problem, start, InteriorSettings(tolerance=1e-4, feasibility=1e-7,
+                                                    max_iter=1000, acceptable_decrease=0.0))
+    assert result.success, result.status
+    assert result.objective == pytest.approx(ipopt_optimum(problem, -np.inf, 0.5), rel=1e-6)
     assert result.violation <= 1e-8
+
+
+class Exclusion(WindowedProblem):
+    """The ball rows turned around, |P[k:k+4] - center|^2 >= radius (a clearance: a convex
+    function bounded below), linearized at ``at`` (which ``relinearize`` moves)."""
+
+    CENTER = 0.1
+
+    def __init__(self, seed: int, radius: float, at: np.ndarray):
+        super().__init__(seed, K=at.shape[0], J=at.shape[1], ball=radius)
+        self.at = at.copy()
+
+    def row_bounds(self):
+        steps, (_, high) = super().row_bounds()
+        return [steps, (np.full(high.shape, self.ball), np.full(high.shape, np.inf))]
+
+    def relinearize(self, x):
+        self.at = x.copy()
+
+    def evaluate(self, x, derivatives):
+        out = super().evaluate(x, derivatives)
+        gap = self.at[self.first[:, None] + np.arange(WIDTH)] - self.CENTER
+        curved = Windows(self.first, (gap**2).sum(axis=(1, 2))[:, None], 2.0 * gap[:, None])
+        out.rows[1] = Windows(self.first, curved.value + curved.apply(x - self.at),
+                              curved.jacobian, linear=True)
+        return out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_rows_moved_to_each_iterate_reach_the_curved_rows_optimum(seed):
+    """Clearance-like rows linearized at a start inside the excluded ball and moved to every
+    accepted iterate end where the curved rows do (IPOPT's optimum); left at the start they
+    do not."""
+    start = Exclusion.CENTER + 0.02 * np.random.default_rng(seed).normal(size=(16, 3))
+    settings = InteriorSettings(tolerance=1e-6, feasibility=1e-8, acceptable_decrease=0.0)
+    best = ipopt_optimum(WindowedProblem(seed, K=16), 0.3, np.inf, Exclusion.CENTER)
+    moved = Exclusion(seed, 0.3, start)
+    result = solve(moved, start, settings, relinearize=moved.relinearize)
+    assert result.success, result.status
+    assert result.objective == pytest.approx(best, rel=1e-7)
+    assert result.violation <= 1e-8
+    held = Exclusion(seed, 0.3, start)
+    assert solve(held, start, settings).objective != pytest.approx(best, rel=1e-2)
 
 
 def test_an_iteration_cap_is_not_success():

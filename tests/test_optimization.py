@@ -157,9 +157,9 @@ def test_collision_constraint_is_active():
 
 
 def test_sequential_contacts_reach_the_exact_rows_optimum():
-    """The interior point with the contact rows linearized and re-solved (``sequential``)
-    re-linearizes where its solution left a true clearance short, keeps the capsule model
-    clear at 1 kHz and lands on the exact rows' optimum."""
+    """The interior point with the contact rows linear and moved to each iterate
+    (``sequential``) keeps the capsule model clear at 1 kHz and lands on the exact rows'
+    optimum, one solve per round as with the exact rows."""
     from splinemotion.collision import default_model
 
     r = load_robot("talos")
@@ -172,8 +172,7 @@ def test_sequential_contacts_reach_the_exact_rows_optimum():
                 solver="interior", interior_contacts=contacts), collision=model)
         assert report.success, report.status
         assert least_clearance(r, motion, curves[contacts], model) >= 0.0
-        solves = max(round_["solves"] for round_ in report.rounds)
-        assert solves == 1 if contacts == "exact" else solves >= 2
+        assert all(round_["solves"] == 1 for round_ in report.rounds)
     assert rms(curves["sequential"], motion) == pytest.approx(rms(curves["exact"], motion),
                                                               rel=1e-3)
 

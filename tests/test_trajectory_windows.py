@@ -9,7 +9,7 @@ from splinemotion import bspline
 from splinemotion.collision import Evaluator, default_model
 from splinemotion.optimization import OptimizationSettings, Problem
 from splinemotion.robot import load_robot
-from splinemotion.trajectory_windows import CLEARANCE_UNIT, TrajectoryWindows
+from splinemotion.trajectory_windows import CLEARANCE_UNIT, LinearRows, TrajectoryWindows
 from splinemotion.verify import torques
 
 
@@ -45,10 +45,13 @@ def test_rows_match_the_oracles():
     np.testing.assert_allclose(hold.value[0], pin.computeGeneralizedGravity(
         r.model, r.model.createData(), first) / r.torque_limit, atol=1e-9)
     evaluator = Evaluator(r, default_model("talos"))
+    first = 0  # the contact rows: pair by pair, in the problem's order
     for pair, times in problem.contacts.items():
-        rows = [i for i, key in enumerate(nlp.groups[3].keys) if key[0] == pair]
         clear = evaluator.clearances(spline.evaluate(times))[:, pair]
-        np.testing.assert_allclose(contacts.value[rows, 0], clear / CLEARANCE_UNIT, atol=1e-9)
+        np.testing.assert_allclose(contacts.value[first : first + len(times), 0],
+                                   clear / CLEARANCE_UNIT, atol=1e-9)
+        first += len(times)
+    assert first == len(contacts.value)
 
 
 def test_jacobians_match_central_differences():
@@ -144,8 +147,7 @@ def test_acceleration_rows_are_the_second_derivative_control_points():
     problem = Problem(r, motion.times, motion.angles, OptimizationSettings())
     P = problem.clipped_start()
     nlp = TrajectoryWindows(problem, P, None)
-    kinds = [group.keys[0][0] for group in nlp.groups[:2]]
-    assert kinds == ["velocity", "acceleration"]
+    assert all(isinstance(group, LinearRows) for group in nlp.groups[:2])
     rows = nlp.evaluate(P, True).rows[1]
     spline = bspline.Spline(P, problem.T, problem.start)
     knots = problem.start + problem.T * np.arange(problem.K - 2)

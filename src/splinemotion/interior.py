@@ -18,7 +18,13 @@ barrier problem is solved, then decreased (IPOPT's monotone strategy); the step 
 backtracked on the l1 merit f - mu sum(log slacks) + nu |g(x) - s|_1, nu above the
 multipliers so that the step descends it. The iterates need not satisfy the rows (a start
 outside them is fine); a solve is ``"solved"`` only when the dual residual, the
-complementarity and the rows' violation are all within the tolerances.
+complementarity and the rows' violation are all within the tolerances. A problem whose rows
+are linearizations of curved ones can move their point to each accepted iterate
+(``relinearize``): the slacks and multipliers carry on, so the solve stays one solve (a
+restart from each re-linearized point's optimum, warm or cold, cost 2-4x the iterations on
+the CMU motions: bench/README.md). That suits rows like clearances, convex functions bounded
+below, whose linearization lies inside what the rows allow; rows bounded above by a convex
+function can cycle that way (the linearization lets each step overshoot).
 """
 
 from __future__ import annotations
@@ -76,9 +82,8 @@ class InteriorSettings:
     acceptable_complementarity: float = 1e-5
     acceptable_decrease: float = 1e-4
     acceptable_window: int = 10
-    mu_init: float = 1e-1  # barrier parameter of a start with no duals
-    box_push: float = 1e-2  # share of a bound's range a start is pushed inside it
-    warm_push: float = 1e-3  # the same for a warm start (IPOPT's warm_start_bound_push)
+    mu_init: float = 1e-1  # barrier parameter at the start
+    box_push: float = 1e-2  # share of a bound's range the start is pushed inside it
     fraction: float = 0.995  # fraction to the boundary
     max_backtracks: int = 30
     # largest change of a control point a first trial step makes (x's units: rad): the rows'
@@ -88,16 +93,6 @@ class InteriorSettings:
     # "mehrotra": predictor-corrector; "monotone": mu held until its barrier problem is
     # solved, then decreased (IPOPT's default)
     mu_strategy: str = "mehrotra"
-
-
-@dataclass
-class Duals:
-    """Multipliers of the box (K, J) and of each row group's slack bounds (n, r)."""
-
-    box_lower: np.ndarray
-    box_upper: np.ndarray
-    rows_lower: list[np.ndarray]
-    rows_upper: list[np.ndarray]
 
 
 @dataclass
@@ -118,7 +113,6 @@ class InteriorResult:
     status: str  # "solved", "acceptable", "max_iter", "stalled" or "diverged"
     iterations: int
     objective: float
-    duals: Duals
     violation: float  # largest row violation past its bounds at x (row units)
     timings: dict = field(default_factory=dict)
 
@@ -223,11 +217,11 @@ class _Newton:
 
 
 def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings | None = None,
-          duals: Duals | None = None,
-          progress: Callable[[Progress], None] | None = None) -> InteriorResult:
-    """Minimize from ``start`` (K, J); ``duals`` from a previous solve warm-start the
-    multipliers (zeros where a row is new: those start centred). ``progress`` is called
-    after every iteration."""
+          progress: Callable[[Progress], None] | None = None,
+          relinearize: Callable[[np.ndarray], object] | None = None) -> InteriorResult:
+    """Minimize from ``start`` (K, J). ``progress`` is called after every iteration;
+    ``relinearize`` with each accepted iterate (K, J) before the problem is evaluated there
+    (the problem may move its linearized rows' point to it)."""
     s = settings or InteriorSettings()
     began = time.perf_counter()
     timings = {"evaluations_s": 0.0, "assembly_s": 0.0, "factor_solve_s": 0.0}
@@ -236,10 +230,7 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
     fixed = lower >= upper
     box = _Sides(np.where(fixed, -np.inf, lower), np.where(fixed, np.inf, upper))
     span = np.where(np.isfinite(upper - lower), upper - lower, 1.0)
-    # a warm start (a previous solution, its duals) is pushed inside only a little: at 1 %
-    # of the range its active angle bounds would throw its velocity and torque rows off
-    push = s.box_push if duals is None else s.warm_push
-    x = np.where(fixed, lower, box.push_inside(np.asarray(start, float), push * span))
+    x = np.where(fixed, lower, box.push_inside(np.asarray(start, float), s.box_push * span))
 
     def evaluate(point, derivatives):
         tick = time.perf_counter()
@@ -257,22 +248,11 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
     evaluation = evaluate(x, True)
     value = flat([w.value for w in evaluation.rows])
     row_span = np.where(rows.has_lower & rows.has_upper, rows.upper - rows.lower, 1.0)
-    slack = rows.push_inside(value, push * row_span)
+    slack = rows.push_inside(value, s.box_push * row_span)
     mu = s.mu_init
     sides = [*rows.slacks(slack), *box.slacks(x)]
     has = [rows.has_lower, rows.has_upper, box.has_lower, box.has_upper]
-    if duals is not None:
-        z = [flat(duals.rows_lower), flat(duals.rows_upper), duals.box_lower.copy(),
-             duals.box_upper.copy()]
-        known = [zi > 0 for zi in z]
-        # a warm start: mu from the known duals' complementarity, new rows centred at it
-        products = sum(float((v * zi)[k].sum()) for v, zi, k in zip(sides, z, known))
-        mu = min(mu, max(products / max(sum(int(k.sum()) for k in known), 1),
-                         s.complementarity))
-        z = [np.where(h & ~k, mu / v, zi) for zi, h, k, v in zip(z, has, known, sides)]
-    else:
-        z = [mu / v for v in sides]
-    z = [zi * h for zi, h in zip(z, has)]
+    z = [mu / v * h for v, h in zip(sides, has)]
     count = max(rows.count + box.count, 1)
     weight = 0.0  # of the merit's l1 term
     history: list[float] = []  # the objective at each iteration
@@ -367,6 +347,8 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
         moved = trial_step * largest
         trust = (max(2.0 * trust, 2.0 * moved) if trial_step == first_step
                  else max(moved, 1e-8))
+        if relinearize is not None:
+            relinearize(x)
         evaluation = evaluate(x, True)
         value = flat([w.value for w in evaluation.rows])
         sides = [*rows.slacks(slack), *box.slacks(x)]
@@ -379,7 +361,6 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
                               dual_error, mu_now, time.perf_counter() - began))
     timings["total_s"] = time.perf_counter() - began
     return InteriorResult(x, status, iteration, evaluation.objective,
-                          Duals(z[2], z[3], split(z[0]), split(z[1])),
                           _violation(rows, value), timings)
 
 

@@ -58,10 +58,6 @@ VELOCITY_MODES = ("guaranteed", "knots")
 # on the CasADi NLP (the reference)
 SOLVERS = ("interior", "ipopt")
 INTERIOR_CONTACTS = ("exact", "sequential")
-#: ``interior_contacts: sequential``: solves with the contact rows linearized, at most, and
-#: the largest clearance deficit (cm, past the margin) that ends them
-CONTACT_PASSES = 8
-CONTACT_TOLERANCE = 1e-3
 
 
 @dataclass
@@ -111,9 +107,9 @@ class OptimizationSettings:
     # it also stops ("acceptable") once the objective falls by less than this share over
     # 10 iterations with the rows within 1e-3 of their bounds (0: only at the tolerance)
     interior_acceptable: float = 1e-4
-    # interior: the contact rows linearized and re-solved from each result until the true
-    # clearances hold ("sequential": each solve is smooth; 1.2-1.7x faster than "exact" on
-    # the CMU motions of bench/README.md) or with their curvature ("exact")
+    # interior: the contact rows linear, moved to each accepted iterate ("sequential": the
+    # line search sees no curvature of theirs) or with their curvature ("exact"; more
+    # iterations, steps cut short: bench/README.md)
     interior_contacts: str = "sequential"
     progress: bool = False  # one updating line per iteration on stderr
 
@@ -553,70 +549,36 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     return spline, report
 
 
-def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | dict | None,
+def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
                  settings: OptimizationSettings, feasible: bool = False,
                  evaluator: Evaluator | None = None):
     """One solve by the chosen backend (``_interior_round`` or ``_ipopt_round``)."""
     if settings.solver == "interior":
-        return _interior_round(problem, warm, duals if isinstance(duals, dict) else None,
-                               settings, evaluator)
-    return _ipopt_round(problem, warm, duals if isinstance(duals, tuple) else None, settings,
-                        feasible)
+        return _interior_round(problem, warm, settings, evaluator)
+    return _ipopt_round(problem, warm, duals, settings, feasible)
 
 
-def _interior_round(problem: Problem, warm: np.ndarray, duals: dict | None,
-                    settings: OptimizationSettings, evaluator: Evaluator | None):
-    """One banded interior-point solve from ``warm``; ``duals``: the previous round's
-    multipliers by window key (new windows start centred). With ``interior_contacts:
-    sequential`` the contact rows are linearized at the start and the solve repeated from
-    its result, re-linearized there, until the clearances hold within
-    ``CONTACT_TOLERANCE`` (at most ``CONTACT_PASSES``). Returns as ``_ipopt_round``, the
-    statistics of each solve with the time split (evaluations, assembly, factor and
-    solves)."""
+def _interior_round(problem: Problem, warm: np.ndarray, settings: OptimizationSettings,
+                    evaluator: Evaluator | None):
+    """One banded interior-point solve from ``warm``, its multipliers cold (a lazy round's
+    new rows are violated at the warm start: with the last round's multipliers its first
+    steps were blocked at the bounds, 2-3x the iterations on the CMU motions). With
+    ``interior_contacts: sequential`` the contact rows are linear, moved to each accepted
+    iterate. Returns as ``_ipopt_round`` (no duals), the statistics of the solve with the
+    time split (evaluations, assembly, factor and solves)."""
     sequential = settings.interior_contacts == "sequential" and bool(problem.contacts) \
         and evaluator is not None
     nlp = TrajectoryWindows(problem, warm, evaluator, linear_contacts=sequential)
-    x, start, phases, total, status = warm, _duals_of(nlp, duals), [], 0.0, ""
-    for _ in range(CONTACT_PASSES if sequential else 1):
-        result = interior.solve(nlp, x, interior.InteriorSettings(
-            tolerance=settings.interior_tolerance, max_iter=settings.max_iter,
-            acceptable_decrease=settings.interior_acceptable), start,
-            _progress_line if settings.progress else None)
-        if settings.progress:
-            print(file=sys.stderr)
-        x, start, status = result.x, result.duals, result.status
-        total += result.timings["total_s"]
-        phases.append({"iter_count": result.iterations, "return_status": result.status,
-                       **result.timings})
-        if not sequential or not result.success:
-            break
-        violation = nlp.relinearize(x)
-        phases[-1]["contact_violation_cm"] = violation
-        if violation <= CONTACT_TOLERANCE:
-            break
-    else:
-        status = "contacts not converged"
-    last = result.duals  # (the loop runs at least once)
-    rows: dict = {}
-    for group_keys, low, high in zip(nlp.keys(), last.rows_lower, last.rows_upper):
-        rows.update(zip(group_keys, zip(low, high)))
-    return x, phases, status, total, {"box": (last.box_lower, last.box_upper), "rows": rows}
-
-
-def _duals_of(nlp: TrajectoryWindows, duals: dict | None) -> interior.Duals | None:
-    """``duals`` (multipliers by window key) for the windows of ``nlp``; windows it does not
-    know start at zero."""
-    if duals is None:
-        return None
-    rows_lower, rows_upper = [], []
-    for group_keys, (low, _) in zip(nlp.keys(), nlp.row_bounds()):
-        known = [duals["rows"].get(key) for key in group_keys]
-        zero = np.zeros(low.shape[1])
-        rows_lower.append(np.array([k[0] if k is not None else zero for k in known])
-                          .reshape(low.shape))
-        rows_upper.append(np.array([k[1] if k is not None else zero for k in known])
-                          .reshape(low.shape))
-    return interior.Duals(duals["box"][0], duals["box"][1], rows_lower, rows_upper)
+    result = interior.solve(nlp, warm, interior.InteriorSettings(
+        tolerance=settings.interior_tolerance, max_iter=settings.max_iter,
+        acceptable_decrease=settings.interior_acceptable),
+        _progress_line if settings.progress else None,
+        nlp.relinearize if sequential else None)
+    if settings.progress:
+        print(file=sys.stderr)
+    phase = {"iter_count": result.iterations, "return_status": result.status,
+             **result.timings}
+    return result.x, [phase], result.status, result.timings["total_s"], None
 
 
 def _progress_line(state: interior.Progress) -> None:

@@ -173,7 +173,7 @@ class Preview:
         share = settings.velocity_share
         for _, stencil, limit in linear_rows("guaranteed", robot.velocity_limit,
                                              robot.acceleration_limit, knot_period):
-            self.groups.append((LinearRows("", stencil, limit, self.held), -share, share))
+            self.groups.append((LinearRows(stencil, limit, self.held), -share, share))
         if not self.held[:3].all():  # the redundant start point on the line (Fig. 9)
             self.groups.append((_StartLine(knot_period, robot.velocity_limit), 0.0, 0.0))
         if evaluator is not None and len(evaluator.critical):

@@ -91,9 +91,9 @@ class TrajectoryWindows:
         self.groups: list[_Group] = []
         # only the rows a free control point moves: a row on held ones alone is a constant
         # (and an active one, its slack pushed inside, a residual nothing could close)
-        for kind, stencil, limit in linear_rows(s.velocity_mode, robot.velocity_limit,
-                                                 robot.acceleration_limit, T):
-            self.groups.append(LinearRows(kind, stencil, limit, held))
+        for _, stencil, limit in linear_rows(s.velocity_mode, robot.velocity_limit,
+                                              robot.acceleration_limit, T):
+            self.groups.append(LinearRows(stencil, limit, held))
         if s.torque:
             at = self._moving(problem.torque_times(), problem)
             self.groups.append(TorqueRows(at, CurvePoints.at(at, t0, T, K), robot, self.data,
@@ -126,10 +126,6 @@ class TrajectoryWindows:
 
     def row_bounds(self) -> list[tuple[np.ndarray, np.ndarray]]:
         return [group.bounds for group in self.groups]
-
-    def keys(self) -> list[list]:
-        """Per group, a key per window: what a window is across rebuilt problems."""
-        return [group.keys for group in self.groups]
 
     def objective(self, x: np.ndarray, derivatives: bool):
         """The scaled objective (12) + w (13), its gradient (K, J) and Gauss-Newton
@@ -177,10 +173,8 @@ def _hand_errors(model, data, q, frames, goal, derivatives):
 
 
 class _Group(Protocol):
-    """A group of rows: a key per window (what it is across rebuilt problems), bounds
-    (n, r) and its windows at x."""
+    """A group of rows: bounds (n, r) and its windows at x."""
 
-    keys: list
     bounds: tuple[np.ndarray, np.ndarray]
 
     def windows(self, x: np.ndarray, derivatives: bool) -> Windows: ...
@@ -191,13 +185,12 @@ class LinearRows:
     control points; acceleration: the second-derivative ones), each joint in [-1, 1] (a joint
     without a limit: a zero row)."""
 
-    def __init__(self, kind: str, stencil: np.ndarray, limit: np.ndarray, held: np.ndarray):
+    def __init__(self, stencil: np.ndarray, limit: np.ndarray, held: np.ndarray):
         length, J, K = len(stencil), len(limit), len(held)
         at = np.arange(K - length + 1)
         self.at = at[~held[at[:, None] + np.arange(length)].all(axis=1)]
         self.first = np.minimum(self.at, K - WIDTH)
         shift = self.at - self.first
-        self.keys = [(kind, int(f)) for f in self.at]
         self.bounds = (np.full((len(self.at), J), -1.0), np.full((len(self.at), J), 1.0))
         self.per_joint = np.zeros((len(self.at), WIDTH, J))
         for c, weight in enumerate(stencil):
@@ -216,7 +209,6 @@ class TorqueRows:
         self.points, self.model, self.data = points, robot.model, data
         self.limit = robot.torque_limit
         n = len(times)
-        self.keys: list = [round(float(t), 9) for t in times]
         self.bounds = (np.full((n, len(self.limit)), -share), np.full((n, len(self.limit)),
                                                                       share))
 
@@ -250,7 +242,6 @@ class HoldRows(TorqueRows):
         points = CurvePoints.at(np.array([start]), start, knot_period, count)
         points.weights[1:] = 0.0
         super().__init__(np.array([start]), points, robot, data, share)
-        self.keys = [("hold", key) for key in self.keys]
 
 
 class _Contacts:
@@ -259,7 +250,6 @@ class _Contacts:
 
     def __init__(self, pairs, times, points: CurvePoints, evaluator: Evaluator, margin: float):
         self.points = points
-        self.keys = [(int(p), round(float(t), 9)) for p, t in zip(pairs, times)]
         self.bounds = (np.full((len(pairs), 1), margin / CLEARANCE_UNIT),
                        np.full((len(pairs), 1), np.inf))
         _, self.unique, self.posture = np.unique(np.round(times, 9), return_index=True,
@@ -288,7 +278,7 @@ class _LinearContacts:
     ``optimization``)."""
 
     def __init__(self, contacts: _Contacts, x0: np.ndarray):
-        self.keys, self.bounds, self.exact = contacts.keys, contacts.bounds, contacts
+        self.bounds, self.exact = contacts.bounds, contacts
         self.move_to(x0)
 
     def move_to(self, x0: np.ndarray) -> float:
