@@ -466,9 +466,10 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     if fresh and (evaluator is not None or settings.solver == "interior" or stranded):
         # the first round starts from the sweep filter's curve, within every limit: from a
         # colliding start IPOPT needs several times the iterations, and the interior point
-        # far more from the clipped decomposition (bench/README.md)
+        # far more from the clipped decomposition. The sweep of the reference itself, not of
+        # its preview: as near a start, at a fifth of the time (bench/README.md)
         sweep, _ = filter_motion(times, angles, robot, collision,
-                                 FilterSettings(rate=settings.rate))
+                                 FilterSettings(rate=settings.rate, preview=False))
         if sweep.control_points.shape == problem.initial.control_points.shape:
             warm, swept = sweep.control_points, True
             starts.append(sweep)
