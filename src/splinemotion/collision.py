@@ -255,12 +255,19 @@ class Evaluator:
                 homogeneous[n, k] = pin.updateFramePlacement(model, data, f).homogeneous
         return homogeneous[..., :3, :3], homogeneous[..., :3, 3], jacobian
 
-    def bodies(self, q: np.ndarray, jacobians: bool = False) -> Bodies:
-        """The check points and capsule ends in the world at postures ``q`` (N, J)."""
+    def bodies(self, q: np.ndarray, jacobians: bool = False,
+               points: np.ndarray | None = None) -> Bodies:
+        """The check points and capsule ends in the world at postures ``q`` (N, J);
+        ``points``: only those check points (indices) placed, the others' rows unset."""
         rot, pos, jacobian = self.placements(q, jacobians)
-        return Bodies(*(_attached(rot, pos, frame, offset) for frame, offset in (
-            (self.point_frame, self.point_offset), (self.a_frame, self.a_offset),
-            (self.b_frame, self.b_offset))), jacobian)
+        if points is None:
+            placed = _attached(rot, pos, self.point_frame, self.point_offset)
+        else:
+            placed = np.empty((len(pos), len(self.point_frame), 3))
+            placed[:, points] = _attached(rot, pos, self.point_frame[points],
+                                          self.point_offset[points])
+        return Bodies(placed, _attached(rot, pos, self.a_frame, self.a_offset),
+                      _attached(rot, pos, self.b_frame, self.b_offset), jacobian)
 
     def clearances(self, q: np.ndarray, pairs: np.ndarray | None = None) -> np.ndarray:
         """Clearance (distance minus the critical distance) of the ``pairs`` (default all),
@@ -362,7 +369,8 @@ class Evaluator:
         # the samples inside those intervals placed at once, measured a block of intervals
         # at a time for the pairs that could come near within the block
         inside = [np.arange(coarse[i] + 1, coarse[i + 1]) for i in intervals]
-        bodies = self.bodies(q[np.concatenate(inside or [np.zeros(0, int)])])
+        bodies = self.bodies(q[np.concatenate(inside or [np.zeros(0, int)])], points=np.unique(
+            self.pair_point[candidate[intervals].any(axis=0)]))
         ends = np.cumsum([0, *(len(i) for i in inside)])
         step = max(CHUNK // stride, 1)
         for first in range(0, len(intervals), step):
