@@ -195,6 +195,12 @@ class Evaluator:
         column = {f: k for k, f in enumerate(frames)}
         self.point_frame = np.array([column[p.frame] for p in model.points], dtype=int)
         self.point_offset = np.array([p.offset for p in model.points]).reshape(-1, 3)
+        # the points sorted by frame: each frame's points are placed by one product
+        order = np.argsort(self.point_frame, kind="stable")
+        self._sorted_offset, self._unsort = self.point_offset[order], np.argsort(order)
+        by_frame = self.point_frame[order]
+        cuts = [0, *(np.flatnonzero(np.diff(by_frame)) + 1), len(by_frame)]
+        self._point_groups = [(by_frame[s], s, e) for s, e in zip(cuts, cuts[1:])]
         self.a_frame = np.array([column[c.frame_a] for c in model.capsules], dtype=int)
         self.b_frame = np.array([column[c.frame_b] for c in model.capsules], dtype=int)
         self.a_offset = np.array([c.offset_a for c in model.capsules]).reshape(-1, 3)
@@ -260,10 +266,13 @@ class Evaluator:
         """The check points and capsule ends in the world at postures ``q`` (N, J);
         ``points``: only those check points (indices) placed, the others' rows unset."""
         rot, pos, jacobian = self.placements(q, jacobians)
+        placed = np.empty((len(pos), len(self.point_frame), 3))
         if points is None:
-            placed = _attached(rot, pos, self.point_frame, self.point_offset)
+            for k, first, last in self._point_groups:  # the points of one frame at once
+                placed[:, first:last] = (self._sorted_offset[first:last]
+                                         @ rot[:, k].transpose(0, 2, 1) + pos[:, k, None])
+            placed = placed[:, self._unsort]
         else:
-            placed = np.empty((len(pos), len(self.point_frame), 3))
             placed[:, points] = _attached(rot, pos, self.point_frame[points],
                                           self.point_offset[points])
         return Bodies(placed, _attached(rot, pos, self.a_frame, self.a_offset),
@@ -452,14 +461,8 @@ class Evaluator:
 def _attached(rot: np.ndarray, pos: np.ndarray, frame: np.ndarray, offset: np.ndarray
               ) -> np.ndarray:
     """World positions (N, M, 3) of points at ``offset`` (M, 3) in frames ``frame`` (M,)
-    placed at rotations ``rot`` (N, F, 3, 3) and positions ``pos`` (N, F, 3): one matrix
-    product per frame."""
-    out = np.empty((len(pos), len(frame), 3))
-    for k in np.unique(frame):
-        chosen = np.flatnonzero(frame == k)
-        turned = rot[:, k].reshape(-1, 3) @ offset[chosen].T  # (N 3, m)
-        out[:, chosen] = turned.reshape(len(pos), 3, -1).transpose(0, 2, 1) + pos[:, k, None]
-    return out
+    placed at rotations ``rot`` (N, F, 3, 3) and positions ``pos`` (N, F, 3)."""
+    return pos[:, frame] + np.einsum("nkij,kj->nki", rot[:, frame], offset)
 
 
 def _prismatic(joint: pin.JointModel) -> bool:
