@@ -1,7 +1,8 @@
 """How close to the dancer do the approaches stay, with the raw and the feasible reference?
 
     python bench/bench_tracking.py [--clips DIR] [--robots talos romeo g1] [--torque 1 0.5]
-        [--approaches filter filter-reference stream optimization] [--modes raw feasible]
+        [--approaches filter filter-reference stream optimization optimization-ipopt
+         optimization-interior] [--modes raw feasible]
         [--meshes] [--weight 0]
     python bench/bench_tracking.py bound [--clips DIR] [--robot talos] [--rates 20 40 80]
         [--collision]
@@ -15,7 +16,9 @@ scaled hand positions), the worst arm-direction RMS (deg, against the performer'
 directions), the joint RMS against the reference the approach tracked, the time, and whether
 the 1 kHz re-check (``--meshes``: and the collision meshes) passes. Then, per approach and
 mode, the largest hand RMS over the grid and how many runs passed. ``filter-reference`` is
-the filter with ``filter.preview: false`` (the sweep of the reference itself, the baseline).
+the filter with ``filter.preview: false`` (the sweep of the reference itself, the baseline);
+``optimization-ipopt`` and ``optimization-interior`` the optimization with that
+``optimization.solver``.
 
 ``reference``: the reference on its own, per clip, robot, torque scale (the gravity rows)
 and mode: retargeting time per frame (median and 99th percentile, the first frame left
@@ -46,6 +49,7 @@ import os
 import platform
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import casadi as ca
@@ -123,6 +127,10 @@ def reference_table(args: argparse.Namespace) -> None:
                                 limits=LimitSettings(torque_scale=scale),
                                 plots=False, animation=False)
                             config.filter.preview = approach != "filter-reference"
+                            if approach.startswith("optimization-"):  # a named backend
+                                config.optimization = replace(  # its own defaults too
+                                    config.optimization, solver=approach.split("-", 1)[1],
+                                    torque_points=None)
                             if approach == "stream":
                                 config.stream.collision = True
                             config.optimization.weight = args.weight

@@ -417,3 +417,19 @@ def test_interior_backend_passes_the_verifier():
     assert summary["worst_velocity_ratio"] <= 1.0 + 1e-6
     assert summary["worst_torque_ratio"] <= 1.01
     assert report.rounds[0]["linear_algebra_s"] > 0  # the banded solver ran
+
+
+def test_contact_check_reports_the_deepest_contact_share():
+    """The share of its pair's critical distance the deepest 1 kHz contact is inside (what
+    sends the interior point back to the sweep's curve), against the dense clearances."""
+    from splinemotion.collision import Evaluator, default_model
+
+    r = load_robot("talos")
+    motion = excerpt_motion("talos", 1.0)
+    evaluator = Evaluator(r, default_model("talos"))
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings())
+    spline = bspline.Spline(problem.clipped_start(), problem.T, problem.start)
+    contacts, depth = _contact_check(evaluator, spline, 0.01)
+    clear = evaluator.clearances(spline.evaluate(sample_times(spline, 1000.0)))
+    assert contacts and clear.min() < 0.0  # the clipped reference collides
+    assert depth == pytest.approx(float((-clear / evaluator.critical).max()), rel=1e-12)

@@ -58,6 +58,14 @@ VELOCITY_MODES = ("guaranteed", "knots")
 # on the CasADi NLP (the reference)
 SOLVERS = ("interior", "ipopt")
 INTERIOR_CONTACTS = ("exact", "sequential")
+#: interior: iterations a lazy round's local re-solve may take before the whole curve is
+#: re-solved instead (held neighbours can leave a window all but infeasible: CMU 05_05 at
+#: half torque, 500 local iterations without converging where the whole curve took 21)
+LOCAL_ITERATIONS = 50
+#: interior: a round whose result has a check point this near its capsule's axis (the share
+#: of its pair's critical distance it is inside) is followed by a whole re-solve from the
+#: sweep's curve
+DEEP_CONTACT = 0.9
 
 
 @dataclass
@@ -479,8 +487,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         # sweep filter's curve constrained from the first round
         starts.insert(0, Spline(problem.clipped_start(), problem.T, problem.start))
         for curve in starts:
-            near = _contact_check(evaluator, curve, settings.contact_band,
-                                  settings.contact_lookahead)
+            near, _ = _contact_check(evaluator, curve, settings.contact_band,
+                                     settings.contact_lookahead)
             for pair, at in near.items():
                 problem.contacts[pair] = np.union1d(problem.contacts.get(pair, []), at)
     if warm is None:
@@ -488,7 +496,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     for round_ in range(settings.lazy_rounds + 1):
         x, phases, status, elapsed, duals = _solve_round(
             problem, warm, duals if round_ else None, settings, swept and not round_,
-            evaluator)
+            evaluator, problem.frozen is not held)
         if status not in GOOD_STATUS and problem.frozen is not held:
             problem.frozen = held  # the local re-solve did not converge: the whole curve
             x, more_phases, status, more, duals = _solve_round(problem, warm, duals, settings,
@@ -497,8 +505,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         spline = Spline(x, problem.T, problem.start)
         worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance)
                           if settings.torque else (0.0, np.zeros(0)))
-        contacts = (_contact_check(evaluator, spline, settings.contact_band)
-                    if evaluator is not None else {})
+        contacts, depth = (_contact_check(evaluator, spline, settings.contact_band)
+                           if evaluator is not None else ({}, 0.0))
         report.rounds.append({
             "round": round_, "status": status, "solves": len(phases),
             "iterations": sum(p["iter_count"] for p in phases), "solve_s": elapsed,
@@ -513,7 +521,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             "torque_points": int(len(problem.torque_times())) if settings.torque else 0,
             "worst_torque_ratio_1kHz": worst,
             "contact_constraints": int(sum(len(t) for t in problem.contacts.values())),
-            "contacts_found_1kHz": int(sum(len(t) for t in contacts.values()))})
+            "contacts_found_1kHz": int(sum(len(t) for t in contacts.values())),
+            "deepest_contact_share": depth})
         report.status = status
         report.success = status in GOOD_STATUS
         # out of iterations: one more round from there (warm, with what the check flags)
@@ -542,6 +551,14 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             problem.contacts[pair] = merged
             added.append(np.setdiff1d(merged, known))
         warm = x
+        if swept and settings.solver == "interior" and depth > DEEP_CONTACT:
+            # a check point on a capsule's axis, where no row knew of the pair: there the
+            # clearance's gradient points nowhere useful and a re-solve from it stalls (CMU
+            # 05_05 at half torque: hands 13.5 of 13.6 cm into the thighs, 6 rounds out of
+            # iterations; 0.77-0.83 deep on the bench motion resolved from there); the whole
+            # curve again from the sweep's, clear of every capsule
+            warm, problem.frozen = sweep.control_points, held
+            continue
         # a solved round: the next one re-solves only around what it adds (the rest of the
         # curve is held where this round put it, within every limit there at 1 kHz)
         problem.frozen = held if not (report.success and settings.lazy_reach) else (
@@ -552,15 +569,17 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
 
 def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
                  settings: OptimizationSettings, feasible: bool = False,
-                 evaluator: Evaluator | None = None):
-    """One solve by the chosen backend (``_interior_round`` or ``_ipopt_round``)."""
+                 evaluator: Evaluator | None = None, local: bool = False):
+    """One solve by the chosen backend (``_interior_round`` or ``_ipopt_round``);
+    ``local``: a lazy round's re-solve of some control points, the others held."""
     if settings.solver == "interior":
-        return _interior_round(problem, warm, settings, evaluator)
+        return _interior_round(problem, warm, settings, evaluator,
+                               LOCAL_ITERATIONS if local else settings.max_iter)
     return _ipopt_round(problem, warm, duals, settings, feasible)
 
 
 def _interior_round(problem: Problem, warm: np.ndarray, settings: OptimizationSettings,
-                    evaluator: Evaluator | None):
+                    evaluator: Evaluator | None, max_iter: int):
     """One banded interior-point solve from ``warm``, its multipliers cold (a lazy round's
     new rows are violated at the warm start: with the last round's multipliers its first
     steps were blocked at the bounds, 2-3x the iterations on the CMU motions). With
@@ -571,7 +590,7 @@ def _interior_round(problem: Problem, warm: np.ndarray, settings: OptimizationSe
         and evaluator is not None
     nlp = TrajectoryWindows(problem, warm, evaluator, linear_contacts=sequential)
     result = interior.solve(nlp, warm, interior.InteriorSettings(
-        tolerance=settings.interior_tolerance, max_iter=settings.max_iter,
+        tolerance=settings.interior_tolerance, max_iter=min(max_iter, settings.max_iter),
         acceptable_decrease=settings.interior_acceptable),
         _progress_line if settings.progress else None,
         nlp.relinearize if sequential else None)
@@ -656,13 +675,14 @@ def _held_rows(problem: Problem, at: np.ndarray, reach: int, held: np.ndarray | 
 
 
 def _contact_check(evaluator: Evaluator, spline: Spline, band: float, within: float = 0.0
-                   ) -> dict[int, np.ndarray]:
+                   ) -> tuple[dict[int, np.ndarray], float]:
     """Per pair in contact (nearer than ``within``) at 1 kHz, constraint times covering each
     contact interval and a quarter period around it, a quarter period apart (the optimizer
     would otherwise slide the contact to the next unconstrained instant). At each sample
     only the pairs within ``band`` of their capsule's deepest contact count (neighbouring
     check points follow it; the next round's re-check adds any that do not): 3,000
-    constraints instead of 20,000 on CMU 93_03."""
+    constraints instead of 20,000 on CMU 93_03. Also the deepest contact's depth as a share
+    of its pair's critical distance (0 without contacts)."""
     at = sample_times(spline, 1000.0)
     q, qd, qdd = (spline.evaluate(at, d) for d in range(3))
     samples, pairs, clear = evaluator.close_pairs(q, qd, qdd, float(np.diff(at).max()), within)
@@ -681,7 +701,7 @@ def _contact_check(evaluator: Evaluator, spline: Spline, band: float, within: fl
     for block in np.split(grid, cuts) if len(grid) else []:
         out[int(block[0, 0])] = np.clip(block[:, 1] * step, spline.start_time,
                                         spline.end_time)
-    return out
+    return out, float(np.max(-clear / evaluator.critical[pairs], initial=0.0))
 
 
 class RneaDerivatives(ca.Callback):
