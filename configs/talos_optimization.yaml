@@ -16,11 +16,11 @@ optimization:
   lazy_rounds: 6            # ... plus where the 1 kHz re-check finds a violation
   lazy_reach: 10            # later rounds re-solve the control points this near to what
                             # they add, the rest held (0: the whole curve every round)
-  solver: ipopt             # or interior: the banded interior point (1.7-5.7x faster than
-                            # IPOPT up to 10 s without collision, 2.0-2.6x with it (its
-                            # contacts linearized and re-solved, a coarse start), the same
-                            # RMS: bench/README.md); with interior, drop torque_points
-                            # below (its default is 3)
+  solver: ipopt             # or interior: the banded interior point (with all four limits
+                            # and its coarse start 2.6-3.9x faster than IPOPT at real
+                            # torque, 1.6-6.4x at half, RMS within 1.01x on 33 of 36 CMU
+                            # runs, up to 1.04x: bench/README.md); with interior, drop
+                            # torque_points below (its default is 3)
   tolerance: 1.0e-4         # IPOPT tol (1e-6: 5-10x the iterations for < 0.3 % RMS)
   progress: false           # interior: iteration, objective, worst row violation, elapsed
                             # on one updating line (stderr)
