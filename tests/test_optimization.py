@@ -338,7 +338,7 @@ def test_feasible_start_keeps_ipopt_near_it():
     model = default_model("talos")
     problem = Problem(r, motion.times, motion.angles, OptimizationSettings(), collision=model)
     clipped = bspline.Spline(problem.clipped_start(), problem.T, problem.start)
-    problem.contacts = _contact_check(Evaluator(r, model), clipped, 0.01)
+    problem.contacts, _ = _contact_check(Evaluator(r, model), clipped, 0.01)
     sweep, _ = filter_motion(motion.times, motion.angles, r, model, FilterSettings(rate=20.0))
     runs = [problem.solve(sweep.control_points, "objective", None, None, feasible=near)
             for near in (True, False)]
@@ -377,7 +377,7 @@ def test_contact_check_takes_the_pairs_nearer_than_the_lookahead():
     clear = evaluator.clearances(spline.evaluate(at))
     found = {}
     for within in (0.0, 0.02):
-        found[within] = _contact_check(evaluator, spline, np.inf, within)
+        found[within] = _contact_check(evaluator, spline, np.inf, within)[0]
         near = clear < within
         assert sorted(found[within]) == np.flatnonzero(near.any(axis=0)).tolist()
         for pair, times in found[within].items():
