@@ -46,6 +46,28 @@ def test_factor_solves_like_numpy():
     np.testing.assert_allclose(matrix.dense() @ solution.ravel(), rhs.ravel(), atol=1e-9)
 
 
+def test_joints_no_term_couples_are_factored_apart():
+    """Rows that each move one joint (velocity-like) and a diagonal: the joint-major factor
+    (half-bandwidth 3) solves like numpy; one coupling entry sends it to the full band."""
+    rng = np.random.default_rng(5)
+    K, J = 11, 3
+    first = rng.integers(0, K - WIDTH + 1, size=25)
+    matrix = BandMatrix((K, J))
+    matrix.add_gram(Windows(first, np.zeros((25, J)), per_joint=rng.normal(size=(25, WIDTH, J))),
+                    rng.uniform(0.5, 2.0, size=(25, J)))
+    matrix.add_diagonal(rng.uniform(0.1, 1.0, size=(K, J)))
+    rhs = rng.normal(size=(K, J))
+    factor = matrix.factor()
+    assert factor.joint_major
+    np.testing.assert_allclose(matrix.dense() @ factor.solve(rhs).ravel(), rhs.ravel(),
+                               atol=1e-10)
+    matrix.add_gram(random_windows(rng, K, J, 1, 1), np.ones((1, 1)))  # couples joints
+    factor = matrix.factor()
+    assert not factor.joint_major
+    np.testing.assert_allclose(matrix.dense() @ factor.solve(rhs).ravel(), rhs.ravel(),
+                               atol=1e-10)
+
+
 def test_apply_and_transpose_match_the_dense_jacobian():
     rng = np.random.default_rng(3)
     K, J = 8, 2

@@ -171,20 +171,38 @@ class BandMatrix:
 
     def factor(self) -> Factor:
         """The banded Cholesky factor; ``numpy.linalg.LinAlgError`` if A is not positive
-        definite."""
-        return Factor(self.shape, scipy.linalg.cholesky_banded(self.band, lower=True,
-                                                               check_finite=False))
+        definite. When no term couples two joints (every block diagonal: angle, velocity and
+        acceleration rows, objective 12) the joints are factored apart, joint-major with
+        half-bandwidth 3 (K J 16 flops instead of K J (4 J)^2)."""
+        K, J = self.shape
+        index = np.arange(J)
+        diagonal = self.blocks[:, :, index, index]  # (K, 4, J)
+        separable = J > 1 and np.count_nonzero(self.blocks) == np.count_nonzero(diagonal)
+        if not separable:
+            return Factor(self.shape, scipy.linalg.cholesky_banded(
+                self.band, lower=True, check_finite=False), joint_major=False)
+        band = np.zeros((WIDTH, J, K))  # band[d, j, k] = A[(j, k + d), (j, k)]
+        for d in range(WIDTH):
+            band[d, :, : K - d] = diagonal[: K - d, d].T
+        return Factor(self.shape, scipy.linalg.cholesky_banded(
+            band.reshape(WIDTH, J * K), lower=True, check_finite=False), joint_major=True)
 
 
 @dataclass
 class Factor:
     shape: tuple[int, int]
     lower: np.ndarray
+    joint_major: bool  # the factor of the joints apart (``BandMatrix.factor``)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """A^-1 rhs for control points rhs (K, J)."""
-        return scipy.linalg.cho_solve_banded((self.lower, True), np.ravel(rhs),
-                                             check_finite=False).reshape(self.shape)
+        rhs = np.asarray(rhs, float)
+        if not self.joint_major:
+            return scipy.linalg.cho_solve_banded((self.lower, True), rhs.ravel(),
+                                                 check_finite=False).reshape(self.shape)
+        K, J = self.shape
+        return scipy.linalg.cho_solve_banded((self.lower, True), rhs.T.ravel(),
+                                             check_finite=False).reshape(J, K).T
 
 
 @functools.cache

@@ -471,11 +471,14 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     fresh = initial is None and frozen is None
     stranded = fresh and not settings.fixed_end and not holdable_start(
         robot, problem.clipped_start(), evaluator, settings)
-    if fresh and (evaluator is not None or settings.solver == "interior" or stranded):
+    if fresh and (evaluator is not None or (settings.solver == "interior" and settings.torque)
+                  or stranded):
         # the first round starts from the sweep filter's curve, within every limit: from a
         # colliding start IPOPT needs several times the iterations, and the interior point
-        # far more from the clipped decomposition. The sweep of the reference itself, not of
-        # its preview: as near a start, at a fifth of the time (bench/README.md)
+        # far more from the clipped decomposition with the torque rows (without them and
+        # the contacts the problem is a convex QP: any start). The sweep of the reference
+        # itself, not of its preview: as near a start, at a fifth of the time
+        # (bench/README.md)
         sweep, _ = filter_motion(times, angles, robot, collision,
                                  FilterSettings(rate=settings.rate, preview=False))
         if sweep.control_points.shape == problem.initial.control_points.shape:
