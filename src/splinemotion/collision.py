@@ -40,6 +40,9 @@ CHUNK = 64
 #: From this many postures ``Evaluator.placements`` places them all at once
 #: (``kinematics.TreeKinematics``; Pinocchio's per-posture calls are faster for fewer).
 BATCH = 64
+#: Postures placed at once at most by ``clearances`` and ``close_pairs`` (Talos' 592 check
+#: points: 14 kB per posture; a minute at 1 kHz would otherwise place 0.85 GB at once).
+PLACED = 1024
 #: Halvings of a B-spline segment's sample intervals in ``Evaluator.segment_floor`` (the
 #: finest interval: 1/128 of a knot period)
 SEGMENT_SPLITS = 6
@@ -282,9 +285,13 @@ class Evaluator:
         """Clearance (distance minus the critical distance) of the ``pairs`` (default all),
         shape (N, pairs). Postures go CHUNK at a time: the temporaries then stay in cache
         (5,000 postures x 2,027 pairs: 1.8 -> 0.5 s)."""
-        bodies = self.bodies(np.atleast_2d(q))
-        return np.concatenate([self.pair_clearances(bodies.part(slice(n, n + CHUNK)), pairs)
-                               for n in range(0, len(bodies.points), CHUNK)])
+        q = np.atleast_2d(q)
+        out = []
+        for start in range(0, len(q), PLACED):
+            bodies = self.bodies(q[start : start + PLACED])
+            out += [self.pair_clearances(bodies.part(slice(n, n + CHUNK)), pairs)
+                    for n in range(0, len(bodies.points), CHUNK)]
+        return np.concatenate(out)
 
     def segment_floor(self, segments: np.ndarray, knot_period: float, pairs: np.ndarray,
                       splits: int = SEGMENT_SPLITS) -> tuple[float, bool]:
@@ -375,21 +382,24 @@ class Evaluator:
                            np.minimum(clear[:-1], clear[1:]))
         candidate = floor < below
         intervals = np.flatnonzero(candidate.any(axis=1) & (span > sample_period * 1.5))
-        # the samples inside those intervals placed at once, measured a block of intervals
-        # at a time for the pairs that could come near within the block
-        inside = [np.arange(coarse[i] + 1, coarse[i + 1]) for i in intervals]
-        bodies = self.bodies(q[np.concatenate(inside or [np.zeros(0, int)])], points=np.unique(
-            self.pair_point[candidate[intervals].any(axis=0)]))
-        ends = np.cumsum([0, *(len(i) for i in inside)])
+        # the samples inside those intervals placed about PLACED at a time (the check points
+        # of the pairs that could come near there only), measured a block of intervals at a
+        # time for the pairs that could come near within the block
         step = max(CHUNK // stride, 1)
-        for first in range(0, len(intervals), step):
-            block = slice(first, first + step)
-            pairs = np.flatnonzero(candidate[intervals[block]].any(axis=0))
-            at = slice(ends[first], ends[min(first + step, len(intervals))])
-            values = self.pair_clearances(bodies.part(at), pairs)
-            rows, cols = np.nonzero(values < below)
-            found.append((np.concatenate(inside[block])[rows], pairs[cols],
-                          values[rows, cols]))
+        group = max(PLACED // stride // step, 1) * step
+        for chosen in (intervals[i : i + group] for i in range(0, len(intervals), group)):
+            inside = [np.arange(coarse[i] + 1, coarse[i + 1]) for i in chosen]
+            bodies = self.bodies(q[np.concatenate(inside)], points=np.unique(
+                self.pair_point[candidate[chosen].any(axis=0)]))
+            ends = np.cumsum([0, *(len(i) for i in inside)])
+            for first in range(0, len(chosen), step):
+                block = slice(first, first + step)
+                pairs = np.flatnonzero(candidate[chosen[block]].any(axis=0))
+                at = slice(ends[first], ends[min(first + step, len(chosen))])
+                values = self.pair_clearances(bodies.part(at), pairs)
+                rows, cols = np.nonzero(values < below)
+                found.append((np.concatenate(inside[block])[rows], pairs[cols],
+                              values[rows, cols]))
         samples, pairs, values = (np.concatenate(parts) for parts in zip(*found))
         order = np.lexsort((pairs, samples))
         return samples[order], pairs[order], values[order]

@@ -576,8 +576,8 @@ def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
     """One solve by the chosen backend (``_interior_round`` or ``_ipopt_round``);
     ``local``: a lazy round's re-solve of some control points, the others held."""
     if settings.solver == "interior":
-        return _interior_round(problem, warm, settings, evaluator,
-                               LOCAL_ITERATIONS if local else settings.max_iter)
+        return _interior_round(problem, warm, settings, evaluator, min(
+            LOCAL_ITERATIONS, settings.max_iter) if local else settings.max_iter)
     return _ipopt_round(problem, warm, duals, settings, feasible)
 
 
@@ -593,7 +593,7 @@ def _interior_round(problem: Problem, warm: np.ndarray, settings: OptimizationSe
         and evaluator is not None
     nlp = TrajectoryWindows(problem, warm, evaluator, linear_contacts=sequential)
     result = interior.solve(nlp, warm, interior.InteriorSettings(
-        tolerance=settings.interior_tolerance, max_iter=min(max_iter, settings.max_iter),
+        tolerance=settings.interior_tolerance, max_iter=max_iter,
         acceptable_decrease=settings.interior_acceptable),
         _progress_line if settings.progress else None,
         nlp.relinearize if sequential else None)

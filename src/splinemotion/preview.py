@@ -283,7 +283,7 @@ class _StartLine:
 
     def __init__(self, knot_period: float, velocity_limit: np.ndarray):
         scale = 1.0 / (knot_period * velocity_limit)
-        self.per_joint = np.array([[scale, -2.0 * scale, scale, 0.0 * scale]])
+        self.per_joint = np.array([[scale, -2.0 * scale, scale, np.zeros_like(scale)]])
         self.first = np.zeros(1, int)
 
     def windows(self, x: np.ndarray, derivatives: bool) -> Windows:
