@@ -102,6 +102,24 @@ def test_hand_term_is_forward_kinematics():
     assert nlp.objective(P, False)[0] > tracking.objective(P, False)[0] + 1e-3
 
 
+def test_hand_term_jacobian_is_pinocchios_frame_jacobian():
+    r, motion, problem, P, nlp = windows_problem(weight=3.0)
+    rng = np.random.default_rng(4)
+    q = rng.uniform(r.position_lower, r.position_upper, size=(30, r.n_joints))
+    goal = rng.normal(size=(30, len(motion.hand_frames), 3))
+    term = nlp.hand
+    term.goal = goal
+    error, jacobian = term.errors(q, True)
+    for i, qi in enumerate(q):
+        pin.computeJointJacobians(r.model, r.data, qi)
+        for h, frame in enumerate(motion.hand_frames):
+            placed = pin.updateFramePlacement(r.model, r.data, r.frame_id(frame))
+            np.testing.assert_allclose(error[i, h], placed.translation - goal[i, h],
+                                       atol=1e-12)
+            np.testing.assert_allclose(jacobian[i, 3 * h : 3 * h + 3], pin.getFrameJacobian(
+                r.model, r.data, r.frame_id(frame), pin.LOCAL_WORLD_ALIGNED)[:3], atol=1e-12)
+
+
 def test_rows_on_held_control_points_alone_are_left_out():
     """A local re-solve holds most control points: a row none of the free ones moves is a
     constant (IPOPT's build leaves it out too) and must not be a row of the problem."""

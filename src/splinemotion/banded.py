@@ -65,6 +65,25 @@ def _run_order(first: np.ndarray) -> np.ndarray | slice:
     return np.argsort(first, kind="stable")
 
 
+def _layer_order(first: np.ndarray) -> tuple[np.ndarray | slice, np.ndarray]:
+    """The windows ordered in layers (the first window of each start, then the second of
+    each start that has two, ...), each layer sorted by start: within a layer no two
+    windows share a start, so its blocks add with plain ``+=`` (numpy's ``reduceat`` over
+    the windows, which this replaces, cost 10x the block products). Returns the order and
+    the layers' bounds into it."""
+    first = np.asarray(first)
+    order = _run_order(first)
+    sorted_first = first[order]
+    change = np.r_[True, sorted_first[1:] != sorted_first[:-1]]
+    starts = np.flatnonzero(change)
+    slot = np.arange(len(first)) - starts[np.cumsum(change) - 1]
+    if len(starts) == len(first):
+        return order, np.array([0, len(first)])
+    by_slot = np.argsort(slot, kind="stable")  # stable: each layer stays sorted by start
+    layered = by_slot if isinstance(order, slice) else order[by_slot]
+    return layered, np.searchsorted(slot[by_slot], np.arange(int(slot.max()) + 2))
+
+
 def _gather(first: np.ndarray) -> np.ndarray:
     return np.asarray(first)[:, None] + np.arange(WIDTH)
 
@@ -88,27 +107,30 @@ class BandMatrix:
         if not len(first):
             return
         J = self.shape[1]
-        order = _run_order(first)
+        order, layers = _layer_order(first)
         split = windows[order].reshape(len(first), WIDTH, J, WIDTH, J)
-        self._add_blocks(np.asarray(first)[order], lambda d, b: split[:, b + d, :, b, :])
+        self._add_blocks(np.asarray(first)[order], layers,
+                         lambda d, b: split[:, b + d, :, b, :])
 
     def add_gram(self, windows: Windows, weights: np.ndarray) -> None:
         """Add ``A' diag(weights) A`` of the windows' rows (weights (n, r), >= 0), block
         by block: (n, J, J) products, never the (n, 4J, 4J) windows."""
         if not len(windows.first):
             return
-        order = _run_order(windows.first)
-        first = windows.first[order]
         if windows.per_joint is not None:  # diagonal blocks
+            order, layers = _layer_order(windows.first)
             per_joint = windows.per_joint[order]
             weighted = per_joint * weights[order][:, None, :]
             index = np.arange(self.shape[1])
-            self._add_blocks(first, lambda d, b: weighted[:, b + d] * per_joint[:, b],
+            self._add_blocks(windows.first[order], layers,
+                             lambda d, b: weighted[:, b + d] * per_joint[:, b],
                              diagonal=index)
             return
-        jacobian = windows.dense_jacobian()[order]
         n, r = windows.value.shape
         if r == 1:  # single rows (contacts), many per window start: one product per start
+            order = _run_order(windows.first)
+            first = windows.first[order]
+            jacobian = windows.dense_jacobian()[order]
             starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
             group = np.cumsum(np.r_[False, first[1:] != first[:-1]])
             slot = np.arange(n) - starts[group]
@@ -119,31 +141,38 @@ class BandMatrix:
             self.add_windows(first[starts], np.matmul(
                 (stacked * scale[:, :, None]).transpose(0, 2, 1), stacked))
             return
-        weighted = jacobian * weights[order][:, :, None, None]
-        self._add_blocks(first, lambda d, b: np.matmul(
-            weighted[:, :, b + d].transpose(0, 2, 1), jacobian[:, :, b]))
+        order, layers = _layer_order(windows.first)
+        # both factors of each (n, J, r) @ (n, r, J) product contiguous: numpy's stacked
+        # matmul on strided slices took twice as long
+        right = np.ascontiguousarray(windows.dense_jacobian().transpose(0, 2, 1, 3)[order])
+        left = np.ascontiguousarray((right * weights[order][:, None, :, None])
+                                    .transpose(0, 1, 3, 2))  # (n, 4, J, r)
+        self._add_blocks(windows.first[order], layers,
+                         lambda d, b: np.matmul(left[:, b + d], right[:, b]))
 
-    def _add_blocks(self, first: np.ndarray, block, diagonal: np.ndarray | None = None
-                    ) -> None:
+    def _add_blocks(self, first: np.ndarray, layers: np.ndarray, block,
+                    diagonal: np.ndarray | None = None) -> None:
         """Add ``block(d, b)`` (n, J, J), or (n, J) on the ``diagonal``, of every window to
-        the lower block (first + b + d, first + b); ``first`` sorted: the windows that start
-        together are summed first (plain += is then exact)."""
-        starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
-        at = first[starts]
-        unique = len(starts) == len(first)  # then nothing to sum first
-        # consecutive starts (the common case): slices instead of index arrays
-        run = len(at) and at[-1] - at[0] == len(at) - 1
+        the lower block (first + b + d, first + b); ``first`` in layers (``_layer_order``,
+        bounds ``layers``): no two windows of a layer share a start."""
+        cuts = []
+        for low, high in zip(layers[:-1], layers[1:]):
+            at = first[low:high]
+            # consecutive starts (the common case): slices instead of index arrays
+            run = at[-1] - at[0] == len(at) - 1
+            cuts.append((low, high, at, run))
         for d in range(WIDTH):
             for b in range(WIDTH - d):
-                summed = block(d, b) if unique else np.add.reduceat(block(d, b), starts,
-                                                                   axis=0)
-                rows = slice(at[0] + b, at[-1] + b + 1) if run else at + b
-                if diagonal is None:
-                    self.blocks[rows, d] += summed
-                elif run:
-                    self.blocks[rows, d, diagonal, diagonal] += summed
-                else:
-                    self.blocks[(at + b)[:, None], d, diagonal, diagonal] += summed
+                values = block(d, b)
+                for low, high, at, run in cuts:
+                    rows = slice(at[0] + b, at[-1] + b + 1) if run else at + b
+                    if diagonal is None:
+                        self.blocks[rows, d] += values[low:high]
+                    elif run:
+                        self.blocks[rows, d, diagonal, diagonal] += values[low:high]
+                    else:
+                        self.blocks[(at + b)[:, None], d, diagonal, diagonal] += \
+                            values[low:high]
 
     def add_diagonal(self, values: np.ndarray) -> None:
         K, J = self.shape

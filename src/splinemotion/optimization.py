@@ -156,12 +156,24 @@ class OptimizationSettings:
 
 
 @dataclass
+class ConstraintPoints:
+    """The rows a solve added to the defaults, round by round: the torque points the 1 kHz
+    re-check flagged (absolute times (n,), s) and the contacts (capsule pair -> times (m,),
+    s). Another solve of the same motion (another w, another start: ``optimize``'s
+    ``constraints``) starts with them, so its rounds do not find them again."""
+
+    torque_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    contacts: dict[int, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass
 class OptimizationReport:
     status: str = ""
     success: bool = False
     rounds: list[dict] = field(default_factory=list)
     holds: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
+    constraints: ConstraintPoints = field(default_factory=ConstraintPoints)
 
 
 class Problem:
@@ -432,17 +444,25 @@ class Problem:
 def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
              settings: OptimizationSettings | None = None, hand_frames=None,
              hand_positions=None, collision: CollisionModel | None = None,
-             initial: Spline | None = None, frozen: np.ndarray | None = None
+             initial: Spline | None = None, frozen: np.ndarray | None = None,
+             constraints: ConstraintPoints | None = None
              ) -> tuple[Spline, OptimizationReport]:
     """Track ``angles`` (N, J) rad at ``times`` (N,) s (objective 12; with ``settings.weight``
     also ``hand_positions`` (N, H, 3) m of ``hand_frames``, objective 13) within the
     limits: solve, re-check at 1 kHz, add the flagged torque points and contacts of
     ``collision``, re-solve (warm start), until the re-check finds nothing or the rounds run
-    out. ``initial``: a start curve; ``frozen`` (K,): control points held at it."""
+    out. ``initial``: a start curve; ``frozen`` (K,): control points held at it;
+    ``constraints``: rows another solve of this motion added (its report's), constrained
+    from the first round."""
     settings = settings or OptimizationSettings()
     started = time.perf_counter()
     problem = Problem(robot, times, angles, settings, hand_frames, hand_positions, collision,
                       initial, frozen)
+    if constraints is not None:
+        problem.extra_times = np.unique(np.asarray(constraints.torque_times, float))
+        if collision is not None:
+            problem.contacts = {pair: np.unique(at) for pair, at in
+                                constraints.contacts.items()}
     evaluator = Evaluator(robot, collision) if collision is not None else None
     report = OptimizationReport()
     report.holds = {
@@ -567,6 +587,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         problem.frozen = held if not (report.success and settings.lazy_reach) else (
             _held_rows(problem, np.concatenate(added), settings.lazy_reach, held))
     report.timings["total_s"] = time.perf_counter() - started
+    report.constraints = ConstraintPoints(problem.extra_times.copy(),
+                                          {p: at.copy() for p, at in problem.contacts.items()})
     return spline, report
 
 

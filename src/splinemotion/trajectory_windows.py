@@ -21,6 +21,7 @@ from splinemotion import bspline
 from splinemotion.banded import WIDTH, BandMatrix, Windows
 from splinemotion.collision import Evaluator
 from splinemotion.interior import Evaluation
+from splinemotion.kinematics import TreeKinematics
 from splinemotion.limits.rows import linear_rows
 from splinemotion.robot import mirror_upper_triangle
 
@@ -84,9 +85,9 @@ class TrajectoryWindows:
         self.hand = None
         if s.weight > 0 and problem.hand_positions is not None:
             at = problem.times[:: s.hand_stride]
-            self.hand = (self.scale * s.weight / len(at), CurvePoints.at(at, t0, T, K),
-                         [robot.model.getFrameId(f) for f in problem.hand_frames],
-                         problem.hand_positions[:: s.hand_stride])
+            self.hand = HandTerm(self.scale * s.weight / len(at), CurvePoints.at(at, t0, T, K),
+                                 robot.model, problem.hand_frames,
+                                 problem.hand_positions[:: s.hand_stride])
         self.data = robot.model.createData()
         self.groups: list[_Group] = []
         # only the rows a free control point moves: a row on held ones alone is a constant
@@ -136,13 +137,11 @@ class TrajectoryWindows:
             if derivatives else None
         hessian = self._hessian.copy() if derivatives else None
         if self.hand is not None:
-            scale, points, frames, goal = self.hand
-            q = points.state(x, 0)
-            error, jacobian = _hand_errors(self.robot.model, self.data, q, frames, goal,
-                                           derivatives)
+            scale, points = self.hand.scale, self.hand.points
+            error, jacobian = self.hand.errors(points.state(x, 0), derivatives)
             value += scale * float((error**2).sum())
-            if gradient is not None and hessian is not None:
-                windows = Windows(points.first, error.reshape(len(q), -1),
+            if gradient is not None and hessian is not None and jacobian is not None:
+                windows = Windows(points.first, error.reshape(len(error), -1),
                                   points.weights[0][:, None, :, None] * jacobian[:, :, None])
                 gradient += windows.transpose_apply(2.0 * scale * windows.value, self.shape)
                 hessian.add_gram(windows, np.full(windows.value.shape, 2.0 * scale))
@@ -154,22 +153,40 @@ class TrajectoryWindows:
                           gradient, hessian)
 
 
-def _hand_errors(model, data, q, frames, goal, derivatives):
-    """Hand position errors (n, H, 3) and their Jacobians (n, 3 H, J) at postures q."""
-    n, H = len(q), len(frames)
-    error = np.empty((n, H, 3))
-    jacobian = np.empty((n, 3 * H, model.nv)) if derivatives else None
-    for i, qi in enumerate(q):
-        if derivatives:
-            pin.computeJointJacobians(model, data, qi)
-        else:
-            pin.forwardKinematics(model, data, qi)
-        for h, frame in enumerate(frames):
-            error[i, h] = pin.updateFramePlacement(model, data, frame).translation - goal[i, h]
-            if derivatives:
-                jacobian[i, 3 * h : 3 * h + 3] = pin.getFrameJacobian(
-                    model, data, frame, pin.LOCAL_WORLD_ALIGNED)[:3]
-    return error, jacobian
+class HandTerm:
+    """The hand term of objective (13) at its sample points: each hand frame's position
+    error (n, H, 3) m against the performer's scaled hands ``goal`` and its Jacobian with
+    respect to the posture (n, 3 H, J), every posture placed at once
+    (``kinematics.TreeKinematics``: Pinocchio one posture per call cost 2.7 ms per
+    evaluation of 280 samples)."""
+
+    def __init__(self, scale: float, points: CurvePoints, model: pin.Model,
+                 frames: list[str], goal: np.ndarray):
+        self.scale, self.points, self.goal = scale, points, goal
+        ids = [model.getFrameId(f) for f in frames]
+        self.tree = TreeKinematics(model, ids)
+        # each frame's supporting joints: the Jacobian columns that move it
+        self.support = np.zeros((len(ids), model.nv))
+        for h, frame in enumerate(ids):
+            joint = model.frames[frame].parentJoint
+            while joint > 0:
+                self.support[h, model.joints[joint].idx_v] = 1.0
+                joint = model.parents[joint]
+
+    def errors(self, q: np.ndarray, derivatives: bool
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+        _, positions, motion = self.tree.placements(q, jacobians=derivatives)
+        error = positions - self.goal
+        if motion is None:
+            return error, None
+        linear, angular = motion[:, None, :3], motion[:, None, 3:]  # (n, 1, 3, J)
+        p = positions[:, :, :, None]  # (n, H, 3, 1): the point moves as v + w x p
+        jacobian = linear + np.stack([
+            angular[:, :, 1] * p[:, :, 2] - angular[:, :, 2] * p[:, :, 1],
+            angular[:, :, 2] * p[:, :, 0] - angular[:, :, 0] * p[:, :, 2],
+            angular[:, :, 0] * p[:, :, 1] - angular[:, :, 1] * p[:, :, 0]], axis=2)
+        jacobian *= self.support[None, :, None, :]
+        return error, jacobian.reshape(len(q), -1, jacobian.shape[-1])
 
 
 class _Group(Protocol):
@@ -220,16 +237,20 @@ class TorqueRows:
             for i in range(len(q)):
                 tau[i] = pin.rnea(model, data, q[i], v[i], a[i])
             return Windows(self.points.first, tau / self.limit)
-        partials = np.empty((3, len(q), len(self.limit), model.nv))
+        partials = np.empty((len(q), 3, len(self.limit), model.nv))
         for i in range(len(q)):
             dq, dv, da = pin.computeRNEADerivatives(model, data, q[i], v[i], a[i])
             tau[i] = data.tau
-            partials[0, i], partials[1, i], partials[2, i] = dq, dv, da
-        mirror_upper_triangle(partials[2])
-        # d tau / d p[first + c] = sum_d weights[d, c] d tau / d(state_d)
-        jacobian = np.einsum("dnc,dnrj->nrcj", self.points.weights, partials)
-        return Windows(self.points.first, tau / self.limit,
-                       jacobian / self.limit[None, :, None, None])
+            partials[i, 0], partials[i, 1], partials[i, 2] = dq, dv, da
+        mirror_upper_triangle(partials[:, 2])
+        partials /= self.limit[:, None]
+        # d tau / d p[first + c] = sum_d weights[d, c] d tau / d(state_d): one stacked
+        # (4 x 3) @ (3 x r J) product per point (an einsum cost 5x as much), held as
+        # (n, 4, r, J) and viewed as the windows' (n, r, 4, J)
+        n, r, J = len(q), len(self.limit), model.nv
+        jacobian = np.matmul(self.points.weights.transpose(1, 2, 0),
+                             partials.reshape(n, 3, r * J)).reshape(n, WIDTH, r, J)
+        return Windows(self.points.first, tau / self.limit, jacobian.transpose(0, 2, 1, 3))
 
 
 class HoldRows(TorqueRows):
