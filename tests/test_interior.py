@@ -187,3 +187,18 @@ def test_an_overflowing_newton_matrix_stops_as_diverged_without_warnings():
         result = solve(problem, np.zeros(problem.shape))
     assert result.status == "diverged" and not result.success
     assert result.iterations == 1
+
+
+def test_an_acceptable_stop_has_the_rows_within_their_bounds_and_the_optimum_near():
+    """"acceptable" (IPOPT's Solved_To_Acceptable_Level): the objective has stopped moving,
+    mu is small and the rows are within ``acceptable_feasibility`` of their bounds (their
+    violation, not the slacks' gap to the rows' values, which a row's missing curvature
+    leaves open in the tail)."""
+    problem = WindowedProblem(4, K=16, ball=0.5)
+    start = np.full(problem.shape, 0.55)
+    settings = InteriorSettings(tolerance=1e-9, feasibility=1e-12, max_iter=1000,
+                                acceptable_feasibility=1e-3, acceptable_decrease=1e-4)
+    result = solve(problem, start, settings)
+    assert result.status == "acceptable"
+    assert result.violation <= settings.acceptable_feasibility
+    assert result.objective == pytest.approx(ipopt_optimum(problem, -np.inf, 0.5), rel=1e-3)

@@ -274,7 +274,7 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
             break
         history.append(evaluation.objective)
         if (s.acceptable_decrease > 0 and len(history) > s.acceptable_window
-                and infeasibility <= s.acceptable_feasibility
+                and _violation(rows, value) <= s.acceptable_feasibility
                 and mu_now <= s.acceptable_complementarity
                 and history[-1 - s.acceptable_window] - history[-1]
                 <= s.acceptable_decrease * abs(history[-1])):
