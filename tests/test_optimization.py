@@ -433,3 +433,20 @@ def test_contact_check_reports_the_deepest_contact_share():
     clear = evaluator.clearances(spline.evaluate(sample_times(spline, 1000.0)))
     assert contacts and clear.min() < 0.0  # the clipped reference collides
     assert depth == pytest.approx(float((-clear / evaluator.critical).max()), rel=1e-12)
+
+
+@pytest.mark.parametrize("constraints, message", [
+    (dict(torque_times=np.array([np.nan])), "constraints.torque_times"),
+    (dict(torque_times=np.array([99.0])), "within the curve"),
+    (dict(contacts={99999: np.array([0.1])}), "pair 99999"),
+    (dict(contacts={3: np.array([np.inf])}), "constraints.contacts[3]")])
+def test_constraints_from_elsewhere_are_checked_before_solving(constraints, message):
+    from splinemotion.collision import default_model
+    from splinemotion.errors import UserError
+    from splinemotion.optimization import ConstraintPoints
+
+    r = load_robot("talos")
+    motion = excerpt_motion("talos", 0.5)
+    with pytest.raises(UserError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        optimize(r, motion.times, motion.angles, OptimizationSettings(),
+                 collision=default_model("talos"), constraints=ConstraintPoints(**constraints))

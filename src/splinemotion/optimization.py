@@ -459,9 +459,10 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     problem = Problem(robot, times, angles, settings, hand_frames, hand_positions, collision,
                       initial, frozen)
     if constraints is not None:
+        _check_constraints(constraints, problem, collision)
         problem.extra_times = np.unique(np.asarray(constraints.torque_times, float))
         if collision is not None:
-            problem.contacts = {pair: np.unique(at) for pair, at in
+            problem.contacts = {int(pair): np.unique(np.asarray(at, float)) for pair, at in
                                 constraints.contacts.items()}
     evaluator = Evaluator(robot, collision) if collision is not None else None
     report = OptimizationReport()
@@ -590,6 +591,26 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     report.constraints = ConstraintPoints(problem.extra_times.copy(),
                                           {p: at.copy() for p, at in problem.contacts.items()})
     return spline, report
+
+
+def _check_constraints(constraints: ConstraintPoints, problem: Problem,
+                       collision: CollisionModel | None) -> None:
+    """A ``UserError`` unless every time is finite and on the curve and every contact
+    names a pair of ``collision``."""
+    end = problem.start + (problem.K - 3) * problem.T
+    times = [("torque_times", np.asarray(constraints.torque_times, float))]
+    times += [(f"contacts[{pair}]", np.asarray(at, float))
+              for pair, at in constraints.contacts.items()]
+    for name, at in times:
+        if not (np.isfinite(at).all() and (at >= problem.start - 1e-9).all()
+                and (at <= end + 1e-9).all()):
+            raise UserError(f"constraints.{name}: times must be finite and within the curve "
+                            f"[{problem.start:g}, {end:g}] s")
+    pairs = len(collision.pairs) if collision is not None else 0
+    for pair in constraints.contacts:
+        if not (isinstance(pair, (int, np.integer)) and 0 <= pair < pairs):
+            raise UserError(f"constraints.contacts: pair {pair!r} is not one of the capsule "
+                            f"model's {pairs} pairs")
 
 
 def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
