@@ -69,8 +69,8 @@ def _layer_order(first: np.ndarray) -> tuple[np.ndarray | slice, np.ndarray]:
     """The windows ordered in layers (the first window of each start, then the second of
     each start that has two, ...), each layer sorted by start: within a layer no two
     windows share a start, so its blocks add with plain ``+=`` (numpy's ``reduceat`` over
-    the windows, which this replaces, cost 10x the block products). Returns the order and
-    the layers' bounds into it."""
+    the windows, which this replaces, cost more than the block products themselves).
+    Returns the order and the layers' bounds into it."""
     first = np.asarray(first)
     order = _run_order(first)
     sorted_first = first[order]

@@ -175,6 +175,8 @@ class HandTerm:
 
     def errors(self, q: np.ndarray, derivatives: bool
                ) -> tuple[np.ndarray, np.ndarray | None]:
+        """At postures q (n, J): the errors (n, H, 3) m and, with ``derivatives``, their
+        Jacobian (n, 3 H, J) (else None)."""
         _, positions, motion = self.tree.placements(q, jacobians=derivatives)
         error = positions - self.goal
         if motion is None:
