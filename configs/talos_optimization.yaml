@@ -17,8 +17,8 @@ optimization:
   lazy_reach: 10            # later rounds re-solve the control points this near to what
                             # they add, the rest held (0: the whole curve every round)
   solver: ipopt             # or interior: the banded interior point (with all four limits
-                            # and its coarse start 2.6-3.9x faster than IPOPT at real
-                            # torque, 1.6-6.4x at half, RMS within 1.01x on 33 of 36 CMU
+                            # and its coarse start 3.9-6.1x faster than IPOPT at real
+                            # torque, 4.4-6.5x at half, RMS within 1.01x on 33 of 36 CMU
                             # runs, up to 1.04x: bench/README.md); with interior, drop
                             # torque_points below (its default is 3)
   tolerance: 1.0e-4         # IPOPT tol (1e-6: 5-10x the iterations for < 0.3 % RMS)
