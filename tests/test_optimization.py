@@ -15,7 +15,9 @@ from splinemotion.optimization import (
     Problem,
     _contact_check,
     _held_rows,
+    _recheck_samples,
     _torque_check,
+    _torque_ratios,
     optimize,
     torque_structure,
 )
@@ -450,3 +452,69 @@ def test_constraints_from_elsewhere_are_checked_before_solving(constraints, mess
     with pytest.raises(UserError, match=message.replace("[", r"\[").replace("]", r"\]")):
         optimize(r, motion.times, motion.angles, OptimizationSettings(),
                  collision=default_model("talos"), constraints=ConstraintPoints(**constraints))
+
+
+@cache
+def two_rounds():
+    """1 kHz re-checks after a first round: 2 s of raw angles, real limits, capsules."""
+    from splinemotion.collision import default_model
+
+    r = load_robot("talos")
+    motion = excerpt_motion("talos", 2.0)
+    model = default_model("talos")
+    settings = OptimizationSettings(solver="interior")
+    spline, report = optimize(r, motion.times, motion.angles, settings, collision=model)
+    return r, motion, model, settings, spline, report
+
+
+def test_a_recheck_measures_again_where_the_curve_moved_and_where_the_last_found():
+    """After a local round the 1 kHz re-check measures the segments one of whose 4 control
+    points moved and those of the last check's findings; what it measures there is what a
+    full check measures."""
+    from splinemotion.collision import Evaluator
+
+    r, motion, model, _, clean, _ = two_rounds()
+    x = clean.control_points
+    seen = x.copy()
+    seen[10, 3] += 0.1  # control point 10 moved: segments 7..10
+    start, period = clean.start_time, clean.knot_period
+    found = np.array([start + 20.4 * period])  # a finding in segment 20
+    again = _recheck_samples(clean, x, seen, found)
+    at = sample_times(clean, 1000.0)
+    segment = np.minimum(np.floor((at - start) / period).astype(int), len(x) - 4)
+    np.testing.assert_array_equal(again, np.isin(segment, [7, 8, 9, 10, 20]))
+    # torque: measured where asked, the rest taken from the last check
+    full = _torque_ratios(r, clean)
+    stale = np.where(again, -1.0, full)
+    np.testing.assert_array_equal(_torque_ratios(r, clean, again, stale), full)
+    # contacts: the clean result with control points 10..13 from the colliding clipped
+    # reference; the re-check over the segments they touch returns a full check's rows
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings())
+    colliding = x.copy()
+    colliding[10:14] = problem.clipped_start()[10:14]
+    spline = bspline.Spline(colliding, period, start)
+    evaluator = Evaluator(r, model)
+    contacts, depth = _contact_check(evaluator, spline, 0.01)
+    assert contacts and depth > 0
+    where = _recheck_samples(spline, colliding, x, np.zeros(0))
+    assert 0 < where.sum() < len(where)
+    partial, partial_depth = _contact_check(evaluator, spline, 0.01, only=where)
+    assert partial.keys() == contacts.keys()
+    for pair in contacts:
+        np.testing.assert_array_equal(partial[pair], contacts[pair])
+    assert partial_depth == depth
+
+
+def test_the_last_rounds_check_is_the_full_checks():
+    """The rounds' partial re-checks add up to a full one: the final round's worst torque
+    ratio and contacts are those of a full 1 kHz check of the result."""
+    from splinemotion.collision import Evaluator
+
+    r, motion, model, settings, spline, report = two_rounds()
+    assert report.success, report.status
+    assert len(report.rounds) > 1  # the later rounds checked part of the curve
+    last = report.rounds[-1]
+    assert last["worst_torque_ratio_1kHz"] == _torque_check(r, spline,
+                                                            settings.lazy_tolerance)[0]
+    contacts, _ = _contact_check(Evaluator(r, model), spline, settings.contact_band)
+    assert last["contacts_found_1kHz"] == sum(len(t) for t in contacts.values()) == 0

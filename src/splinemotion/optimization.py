@@ -517,6 +517,9 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
                 problem.contacts[pair] = np.union1d(problem.contacts.get(pair, []), at)
     if warm is None:
         warm = problem.clipped_start()
+    # the curve the last 1 kHz re-check saw (K, J), its findings' times, its torque ratios
+    checked: tuple[np.ndarray, np.ndarray] | None = None
+    ratio: np.ndarray | None = None
     for round_ in range(settings.lazy_rounds + 1):
         x, phases, status, elapsed, duals = _solve_round(
             problem, warm, duals if round_ else None, settings, swept and not round_,
@@ -527,10 +530,17 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
                                                                False, evaluator)
             phases, elapsed = phases + more_phases, elapsed + more
         spline = Spline(x, problem.T, problem.start)
-        worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance)
+        # the 1 kHz re-check: after the first round only where the curve moved and where
+        # the last check found something (elsewhere the curve is the one that check passed)
+        only: np.ndarray | None = (None if checked is None
+                                   else _recheck_samples(spline, x, *checked))
+        ratio = (_torque_ratios(robot, spline, only, ratio) if settings.torque else None)
+        worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance, ratio)
                           if settings.torque else (0.0, np.zeros(0)))
-        contacts, depth = (_contact_check(evaluator, spline, settings.contact_band)
+        contacts, depth = (_contact_check(evaluator, spline, settings.contact_band,
+                                          only=only)
                            if evaluator is not None else ({}, 0.0))
+        checked = (x.copy(), np.concatenate([flagged, *contacts.values()]))
         report.rounds.append({
             "round": round_, "status": status, "solves": len(phases),
             "iterations": sum(p["iter_count"] for p in phases), "solve_s": elapsed,
@@ -720,18 +730,49 @@ def _held_rows(problem: Problem, at: np.ndarray, reach: int, held: np.ndarray | 
     return out if held is None else out | held
 
 
-def _contact_check(evaluator: Evaluator, spline: Spline, band: float, within: float = 0.0
-                   ) -> tuple[dict[int, np.ndarray], float]:
+def _recheck_samples(spline: Spline, x: np.ndarray, seen: np.ndarray, found: np.ndarray
+                     ) -> np.ndarray:
+    """Which 1 kHz samples (``verify.sample_times``) a re-check of control points ``x``
+    (K, J) must measure again after one of ``seen`` that found something at times
+    ``found``: those of every segment one of whose 4 control points moved, and of every
+    segment a finding lies in (elsewhere the curve is exactly the one that passed)."""
+    at = sample_times(spline, 1000.0)
+    count = len(x) - 3
+    segment = bspline.locate(at, spline.start_time, spline.knot_period, count)[0]
+    moved = (x != seen).any(axis=1)
+    again = moved[segment[:, None] + np.arange(4)].any(axis=1)
+    if len(found):
+        flagged = np.zeros(count, bool)
+        flagged[bspline.locate(found, spline.start_time, spline.knot_period, count)[0]] = True
+        again |= flagged[segment]
+    return again
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """The [start, stop) index ranges of ``mask``'s runs of True."""
+    edges = np.flatnonzero(np.diff(np.r_[0, mask.astype(np.int8), 0]))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
+def _contact_check(evaluator: Evaluator, spline: Spline, band: float, within: float = 0.0,
+                   only: np.ndarray | None = None) -> tuple[dict[int, np.ndarray], float]:
     """Per pair in contact (nearer than ``within``) at 1 kHz, constraint times covering each
     contact interval and a quarter period around it, a quarter period apart (the optimizer
     would otherwise slide the contact to the next unconstrained instant). At each sample
     only the pairs within ``band`` of their capsule's deepest contact count (neighbouring
     check points follow it; the next round's re-check adds any that do not): 3,000
     constraints instead of 20,000 on CMU 93_03. Also the deepest contact's depth as a share
-    of its pair's critical distance (0 without contacts)."""
+    of its pair's critical distance (0 without contacts). ``only`` (samples,) bool: the
+    samples measured (``_recheck_samples``), each run of them on its own."""
     at = sample_times(spline, 1000.0)
-    q, qd, qdd = (spline.evaluate(at, d) for d in range(3))
-    samples, pairs, clear = evaluator.close_pairs(q, qd, qdd, float(np.diff(at).max()), within)
+    period = float(np.diff(at).max())
+    found = []
+    for low, high in _runs(np.ones(len(at), bool) if only is None else only):
+        q, qd, qdd = (spline.evaluate(at[low:high], d) for d in range(3))
+        run, pairs, clear = evaluator.close_pairs(q, qd, qdd, period, within)
+        found.append((run + low, pairs, clear))
+    samples, pairs, clear = (np.concatenate(parts) for parts in zip(*found)) if found else (
+        np.zeros(0, int), np.zeros(0, int), np.zeros(0))
     # each capsule's worst contacts only, per sample
     group = np.unique(samples * len(evaluator.model.capsules) + evaluator.pair_capsule[pairs],
                       return_inverse=True)[1]
@@ -791,13 +832,27 @@ class RneaDerivatives(ca.Callback):
         return 0
 
 
-def _torque_check(robot: Robot, spline: Spline, tolerance: float):
-    """Worst |tau| / limit at 1 kHz, and the times to constrain next: each local maximum
-    above ``tolerance`` and the points an eighth of a period either side of it (a lone
-    point lets the solver move the peak next to it)."""
+def _torque_ratios(robot: Robot, spline: Spline, only: np.ndarray | None = None,
+                   known: np.ndarray | None = None) -> np.ndarray:
+    """The largest |tau| / limit over the joints at each 1 kHz sample (samples,), by
+    ``pinocchio.rnea``; with ``only`` (samples,) bool measured there alone, the others
+    taken from ``known`` (a check of the same curve there)."""
     at = sample_times(spline, 1000.0)
-    tau = torques(robot.model, *(spline.evaluate(at, d) for d in range(3)))
-    ratio = (np.abs(tau) / robot.torque_limit).max(axis=1)
+    ratio = np.zeros(len(at)) if only is None or known is None else known.copy()
+    pick = np.ones(len(at), bool) if only is None or known is None else only
+    if pick.any():
+        tau = torques(robot.model, *(spline.evaluate(at[pick], d) for d in range(3)))
+        ratio[pick] = (np.abs(tau) / robot.torque_limit).max(axis=1)
+    return ratio
+
+
+def _torque_check(robot: Robot, spline: Spline, tolerance: float,
+                  ratio: np.ndarray | None = None):
+    """Worst |tau| / limit at 1 kHz (``ratio``: ``_torque_ratios``' values), and the times
+    to constrain next: each local maximum above ``tolerance`` and the points an eighth of
+    a period either side of it (a lone point lets the solver move the peak next to it)."""
+    at = sample_times(spline, 1000.0)
+    ratio = _torque_ratios(robot, spline) if ratio is None else ratio
     over = ratio > tolerance
     peaks = at[over & (ratio >= np.roll(ratio, 1)) & (ratio >= np.roll(ratio, -1))]
     side = spline.knot_period / 8.0
