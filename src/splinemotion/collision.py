@@ -214,18 +214,17 @@ class Evaluator:
                          + np.array([c.radius for c in model.capsules])[self.pair_capsule])
         self.pair_names = np.array([f"{model.points[i].name} / {model.capsules[j].name}"
                                     for i, j in model.pairs], dtype=object)
-        # the joints (columns) that move each frame: its parent joint and that joint's
-        # ancestors; and a bound on each frame origin's distance to each such joint's origin
-        # (the link lengths along the chain: a revolute joint moves a point at most that far
-        # per radian; with a prismatic joint the lengths change, see ``close_pairs``)
-        self.moves = np.zeros((len(frames), robot.model.nv), bool)
+        # the joints (columns) that move each frame (``TreeKinematics.moves``); and a bound
+        # on each frame origin's distance to each such joint's origin (the link lengths
+        # along the chain: a revolute joint moves a point at most that far per radian; with
+        # a prismatic joint the lengths change, see ``close_pairs``)
+        self.moves = self.tree.moves
         lever = np.zeros((len(frames), robot.model.nv))
         for k, frame in enumerate(self.frame_ids):
             joint = robot.model.frames[frame].parentJoint
             reach = np.linalg.norm(robot.model.frames[frame].placement.translation)
             while joint > 0:
                 idx = robot.model.joints[joint].idx_v
-                self.moves[k, idx] = True
                 lever[k, idx] = reach
                 reach += np.linalg.norm(robot.model.jointPlacements[joint].translation)
                 joint = robot.model.parents[joint]

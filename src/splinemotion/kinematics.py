@@ -47,6 +47,11 @@ class TreeKinematics:
             self.joints.append((joint, int(model.parents[joint]), model.joints[joint].idx_q,
                                 kind == "revolute", rotation, rotation @ skew,
                                 rotation @ skew @ skew, placement.translation.copy(), axis))
+        # the joints (columns) that move each frame: its parent joint and that one's ancestors
+        self.moves = np.zeros((len(frame_ids), model.nv), bool)
+        for k, frame in enumerate(frame_ids):
+            self.moves[k, [model.joints[j].idx_v for j in model.supports[
+                model.frames[frame].parentJoint][1:]]] = True
         self.frames = [(int(model.frames[f].parentJoint), model.frames[f].placement.rotation.copy(),
                         model.frames[f].placement.translation.copy()) for f in frame_ids]
 
@@ -86,6 +91,15 @@ class TreeKinematics:
                         for j, _, t in self.frames])
         return (rot.transpose(3, 0, 1, 2), pos.transpose(2, 0, 1),
                 None if jacobian is None else jacobian.transpose(2, 0, 1))
+
+
+    def origin_jacobians(self, positions: np.ndarray, motion: np.ndarray) -> np.ndarray:
+        """The frames' origins' linear Jacobians (N, F, 3, nv) from ``placements``'
+        positions (N, F, 3) and joint motion (N, 6, nv): v + w x p over the joints that move
+        each frame (Pinocchio's ``LOCAL_WORLD_ALIGNED`` frame Jacobian, linear rows)."""
+        linear, angular = motion[:, None, :3], motion[:, None, 3:]
+        jacobian = linear + np.cross(angular, positions[..., None], axisa=2, axisb=2, axisc=2)
+        return jacobian * self.moves[None, :, None, :]
 
 
 def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:

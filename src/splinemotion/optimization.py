@@ -518,8 +518,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     if warm is None:
         warm = problem.clipped_start()
     # the curve the last 1 kHz re-check saw (K, J), its findings' times, its torque ratios
-    checked: tuple[np.ndarray, np.ndarray] | None = None
-    ratio: np.ndarray | None = None
+    checked: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
     for round_ in range(settings.lazy_rounds + 1):
         x, phases, status, elapsed, duals = _solve_round(
             problem, warm, duals if round_ else None, settings, swept and not round_,
@@ -532,15 +531,15 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         spline = Spline(x, problem.T, problem.start)
         # the 1 kHz re-check: after the first round only where the curve moved and where
         # the last check found something (elsewhere the curve is the one that check passed)
-        only: np.ndarray | None = (None if checked is None
-                                   else _recheck_samples(spline, x, *checked))
-        ratio = (_torque_ratios(robot, spline, only, ratio) if settings.torque else None)
+        only, known = (None, None) if checked is None else (
+            _recheck_samples(spline, x, checked[0], checked[1]), checked[2])
+        ratio = _torque_ratios(robot, spline, only, known) if settings.torque else None
         worst, flagged = (_torque_check(robot, spline, settings.lazy_tolerance, ratio)
                           if settings.torque else (0.0, np.zeros(0)))
         contacts, depth = (_contact_check(evaluator, spline, settings.contact_band,
                                           only=only)
                            if evaluator is not None else ({}, 0.0))
-        checked = (x.copy(), np.concatenate([flagged, *contacts.values()]))
+        checked = (x.copy(), np.concatenate([flagged, *contacts.values()]), ratio)
         report.rounds.append({
             "round": round_, "status": status, "solves": len(phases),
             "iterations": sum(p["iter_count"] for p in phases), "solve_s": elapsed,
@@ -607,15 +606,15 @@ def _check_constraints(constraints: ConstraintPoints, problem: Problem,
                        collision: CollisionModel | None) -> None:
     """A ``UserError`` unless every time is finite and on the curve and every contact
     names a pair of ``collision``."""
-    end = problem.start + (problem.K - 3) * problem.T
+    start, end = problem.initial.start_time, problem.initial.end_time
     times = [("torque_times", np.asarray(constraints.torque_times, float))]
     times += [(f"contacts[{pair}]", np.asarray(at, float))
               for pair, at in constraints.contacts.items()]
     for name, at in times:
-        if not (np.isfinite(at).all() and (at >= problem.start - 1e-9).all()
+        if not (np.isfinite(at).all() and (at >= start - 1e-9).all()
                 and (at <= end + 1e-9).all()):
             raise UserError(f"constraints.{name}: times must be finite and within the curve "
-                            f"[{problem.start:g}, {end:g}] s")
+                            f"[{start:g}, {end:g}] s")
     pairs = len(collision.pairs) if collision is not None else 0
     for pair in constraints.contacts:
         if not (isinstance(pair, (int, np.integer)) and 0 <= pair < pairs):
@@ -838,11 +837,12 @@ def _torque_ratios(robot: Robot, spline: Spline, only: np.ndarray | None = None,
     ``pinocchio.rnea``; with ``only`` (samples,) bool measured there alone, the others
     taken from ``known`` (a check of the same curve there)."""
     at = sample_times(spline, 1000.0)
-    ratio = np.zeros(len(at)) if only is None or known is None else known.copy()
-    pick = np.ones(len(at), bool) if only is None or known is None else only
-    if pick.any():
-        tau = torques(robot.model, *(spline.evaluate(at[pick], d) for d in range(3)))
-        ratio[pick] = (np.abs(tau) / robot.torque_limit).max(axis=1)
+    if only is None or known is None:
+        only, known = np.ones(len(at), bool), np.zeros(len(at))
+    ratio = known.copy()
+    if only.any():
+        tau = torques(robot.model, *(spline.evaluate(at[only], d) for d in range(3)))
+        ratio[only] = (np.abs(tau) / robot.torque_limit).max(axis=1)
     return ratio
 
 

@@ -163,15 +163,7 @@ class HandTerm:
     def __init__(self, scale: float, points: CurvePoints, model: pin.Model,
                  frames: list[str], goal: np.ndarray):
         self.scale, self.points, self.goal = scale, points, goal
-        ids = [model.getFrameId(f) for f in frames]
-        self.tree = TreeKinematics(model, ids)
-        # each frame's supporting joints: the Jacobian columns that move it
-        self.support = np.zeros((len(ids), model.nv))
-        for h, frame in enumerate(ids):
-            joint = model.frames[frame].parentJoint
-            while joint > 0:
-                self.support[h, model.joints[joint].idx_v] = 1.0
-                joint = model.parents[joint]
+        self.tree = TreeKinematics(model, [model.getFrameId(f) for f in frames])
 
     def errors(self, q: np.ndarray, derivatives: bool
                ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -181,13 +173,7 @@ class HandTerm:
         error = positions - self.goal
         if motion is None:
             return error, None
-        linear, angular = motion[:, None, :3], motion[:, None, 3:]  # (n, 1, 3, J)
-        p = positions[:, :, :, None]  # (n, H, 3, 1): the point moves as v + w x p
-        jacobian = linear + np.stack([
-            angular[:, :, 1] * p[:, :, 2] - angular[:, :, 2] * p[:, :, 1],
-            angular[:, :, 2] * p[:, :, 0] - angular[:, :, 0] * p[:, :, 2],
-            angular[:, :, 0] * p[:, :, 1] - angular[:, :, 1] * p[:, :, 0]], axis=2)
-        jacobian *= self.support[None, :, None, :]
+        jacobian = self.tree.origin_jacobians(positions, motion)
         return error, jacobian.reshape(len(q), -1, jacobian.shape[-1])
 
 
