@@ -140,6 +140,37 @@ def test_default_capsules_cover_the_arm_meshes(name):
                    and model.capsules[j].side == "left" for i, j in model.pairs)
 
 
+def test_the_upper_arm_capsule_does_not_hold_a_clear_arm_out():
+    """G1's upper arm raised sideways (shoulder roll) until the verifier's meshes (coal) of
+    torso and upper arm are 7 cm apart: the capsule model clears it too. (With the capsule
+    started a quarter down the arm, inside the shoulder links, it overlapped the torso's
+    spheres there by 0.4 cm and by 5 cm with the arm hanging: the feasible reference then held
+    G1's arms 60 degrees from the performer's.)"""
+    r = robot("g1")
+    model = default_model("g1")
+    geom, _ = collision_model(r)
+    data, geometry_data = r.model.createData(), pin.GeometryData(geom)
+    objects = geom.geometryObjects
+    pair = next(k for k, p in enumerate(geom.collisionPairs)
+                if {objects[p.first].name, objects[p.second].name}
+                == {"torso_link_0", "left_shoulder_yaw_link_0"})
+    upper = [k for k, (i, j) in enumerate(model.pairs)
+             if model.capsules[j].name == "left_upper_arm"
+             and not model.points[i].name.startswith(("left_", "right_"))]
+    roll = r.joint_names.index("left_shoulder_roll_joint")
+    evaluator = Evaluator(r, model)
+    for angle in np.arange(0.0, r.position_upper[roll], 0.05):
+        q = np.zeros(r.n_joints)
+        q[roll] = angle
+        pin.updateGeometryPlacements(r.model, data, geom, geometry_data, q)
+        if pin.computeDistance(geom, geometry_data, pair).min_distance >= 0.07:
+            break
+    else:
+        pytest.fail("the meshes never came 7 cm apart")
+    assert angle < 1.0
+    assert evaluator.clearances(q[None])[0, upper].min() >= 0.0
+
+
 def test_arm_chains_stand_for_their_capsules():
     """Against the other arm's capsules, the chain of check points along a Talos forearm or
     hand (each one rigid body) is at most CHAIN_WAIST less conservative than the capsule

@@ -30,7 +30,9 @@ from splinemotion.errors import UserError
 from splinemotion.kinematics import TreeKinematics
 from splinemotion.robot import Robot
 
-#: Fraction of the upper arm, from the shoulder, left out of its capsule.
+#: Fraction of the upper arm, from the shoulder, left out of its capsule at least; it starts
+#: where the upper-arm body's own meshes begin when that is further down (the shoulder
+#: links before it sit against the torso by construction).
 SHOULDER_SKIP = 0.25
 #: Depth (m) of the capsule left uncovered between neighbouring spheres of an arm's chain of
 #: check points (the points one arm holds against the other arm's capsules).
@@ -529,7 +531,7 @@ def default_model(robot_name: str) -> CollisionModel:
 
     # with the meshes each one stands for and its arm (None: on the body)
     points: list[tuple[CheckPoint, set[str], str | None]] = []
-    arm_meshes: dict[str, list[tuple[str, np.ndarray]]] = {a.side: [] for a in robot.spec.arms}
+    arm_meshes: dict[str, list[tuple[str, np.ndarray, int]]] = {a.side: [] for a in robot.spec.arms}
     for obj in objects:
         if not hasattr(obj.geometry, "vertices"):
             continue
@@ -544,7 +546,8 @@ def default_model(robot_name: str) -> CollisionModel:
                                {obj.name}, None))
         else:
             pose = data.oMi[obj.parentJoint]
-            arm_meshes[side].append((obj.name, in_joint @ pose.rotation.T + pose.translation))
+            arm_meshes[side].append((obj.name, in_joint @ pose.rotation.T + pose.translation,
+                                     obj.parentJoint))
 
     capsules: list[tuple[Capsule, set[str]]] = []
     for arm in robot.spec.arms:
@@ -564,29 +567,38 @@ def default_model(robot_name: str) -> CollisionModel:
     return replace(candidate, pairs=tuple(p for k, p in enumerate(pairs) if k not in dropped))
 
 
-def _arm_capsules(robot: Robot, data: pin.Data, arm, meshes: list[tuple[str, np.ndarray]]):
+def _arm_capsules(robot: Robot, data: pin.Data, arm,
+                  meshes: list[tuple[str, np.ndarray, int]]):
     """Upper-arm, forearm and hand capsules of one arm, and check points along that arm's
-    forearm and hand (against the other arm's capsules), each with the meshes it covers."""
+    forearm and hand (against the other arm's capsules), each with the meshes it covers.
+    ``meshes``: (name, vertices (V, 3) in the world at the zero posture, joint) per mesh."""
     model = robot.model
     ends = [data.oMf[robot.frame_id(f)] for f in (arm.shoulder, arm.elbow, arm.wrist,
                                                   arm.hand)]
     p = [e.translation for e in ends]
-    vertices = np.vstack([v for _, v in meshes])
+    vertices = np.vstack([v for _, v, _ in meshes])
     direction = (p[3] - p[2]) / np.linalg.norm(p[3] - p[2])
     tip = p[2] + direction * max(((vertices - p[2]) @ direction).max(),
                                  np.linalg.norm(p[3] - p[2]))
-    # the upper arm's capsule starts a quarter down the arm, in the upper-arm body (the
-    # elbow joint's parent): the shoulder housing overlaps the torso by construction
-    segments = [(p[0] + SHOULDER_SKIP * (p[1] - p[0]), p[1]), (p[1], p[2]), (p[2], tip)]
+    # the upper arm's capsule lies in the upper-arm body (the elbow joint's parent), from
+    # where that body's meshes begin along the arm (at least SHOULDER_SKIP of it): the
+    # shoulder links before it overlap the torso by construction (G1's upper-arm body
+    # begins 0.37 of the way down, Talos' 0.58: from a quarter, a hanging arm's capsule
+    # overlapped G1's torso spheres by 5 cm where the meshes were clear)
     upper = model.parents[model.getJointId(arm.elbow_joint)]
+    axis = p[1] - p[0]
+    own = [(v - p[0]) @ axis / (axis @ axis) for _, v, joint in meshes if joint == upper]
+    skip = float(np.clip(min((t.min() for t in own), default=SHOULDER_SKIP),
+                         SHOULDER_SKIP, 1.0 - SHOULDER_SKIP))
+    segments = [(p[0] + skip * axis, p[1]), (p[1], p[2]), (p[2], tip)]
     anchors = [((joint_frame(model, upper), data.oMi[upper]),) * 2,
                ((arm.elbow, ends[1]), (arm.wrist, ends[2])),
                ((arm.wrist, ends[2]), (arm.hand, ends[3]))]
     owner = [int(np.argmin([np.median(segment_clearance(v, a, b)) for a, b in segments]))
-             for _, v in meshes]
+             for _, v, _ in meshes]
     capsules = []
     for k, name in enumerate(("upper_arm", "forearm", "hand")):
-        mine = [v for (_, v), o in zip(meshes, owner) if o == k]
+        mine = [v for (_, v, _), o in zip(meshes, owner) if o == k]
         a, b = segments[k]
         radius = 0.03
         if mine:
@@ -600,7 +612,7 @@ def _arm_capsules(robot: Robot, data: pin.Data, arm, meshes: list[tuple[str, np.
         capsules.append((Capsule(f"{arm.side}_{name}", arm.side, frame_a,
                                  _offset(pose_a.rotation.T @ (a - pose_a.translation)), frame_b,
                                  _offset(pose_b.rotation.T @ (b - pose_b.translation)), radius),
-                         {n for (n, _), o in zip(meshes, owner) if o == k}))
+                         {n for (n, _, _), o in zip(meshes, owner) if o == k}))
     points = []
     for k, name in ((1, "forearm"), (2, "hand")):
         capsule, covered = capsules[k]
