@@ -130,6 +130,24 @@ def test_a_posture_past_the_gravity_bound_does_not_freeze_the_reference():
     assert Evaluator(r, default_model("talos")).clearances(motion.angles).min() >= 0.0
 
 
+def test_the_reference_holds_its_gravity_from_the_first_frame():
+    """Talos at half torque, CMU 05_01's first 1.5 s: the feasible reference's first frame is
+    chosen within gravity_ratio x the limit and every later frame stays there (the rows are
+    linearized and soft: 2 % of creep allowed), measured with Pinocchio's generalized
+    gravity. (Before, the first frame was the start of least task residual whatever its
+    gravity, here 1.49 x the torso's limit, and a posture past the bound was only kept from
+    growing: 69 % of the clip's frames stayed past 0.9 x.)"""
+    r = load_robot("talos", torque_scale=0.5)
+    clip = load_clip(str(clip_path("cmu_05_01")), 0.0, 1.5)
+    def worst_gravity(angles):
+        return np.array([np.max(np.abs(pin.computeGeneralizedGravity(r.model, r.data, q))
+                                / r.torque_limit) for q in angles])
+    reference = worst_gravity(retarget(clip, r).angles)
+    ratio = FeasibleSettings().gravity_ratio
+    assert reference[0] <= ratio + 0.01
+    assert reference.max() <= ratio + 0.02
+
+
 def test_stream_of_the_feasible_reference_passes_the_verifier():
     r = robot("talos")
     motion = excerpt_motion("talos", mode="feasible")

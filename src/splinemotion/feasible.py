@@ -14,8 +14,9 @@ mink-style velocity IK; ``iterations`` for more) subject to
 - the capsule model (``collision``): every pair nearer than ``activation`` gets the row
   clearance >= ``margin``, linearized at the iterate (soft, weighted far above the task);
 - optionally the posture's static gravity torque within ``gravity_ratio`` x the torque limit
-  (soft), so the robot could hold every frame of the reference; a posture past it already
-  is only kept from going further (see ``_gravity_rows``).
+  (soft), so the robot could hold every frame of the reference: the first frame is chosen
+  within it where any start reaches it, a later posture past it is brought back at
+  ``gravity_recovery`` (see ``_gravity_rows``).
 
 Where it holds: at every frame, angle limits exactly and capsule clearance >= 0 exactly (a
 QP's posture is accepted only after a nonlinear re-check of every pair that could be near;
@@ -45,6 +46,8 @@ from splinemotion.validation import Range, at_least, check_ranges
 #: against the task's squared residuals: the limits first.
 COLLISION_WEIGHT = 1e8
 GRAVITY_WEIGHT = 1e6
+#: Gravity excess (share of the limit) the first frame's choice among its starts ignores
+GRAVITY_TOLERANCE = 0.01
 #: QP postures the nonlinear re-check may turn down per frame (each halves the trust region)
 REJECTIONS = 4
 
@@ -61,6 +64,9 @@ class FeasibleSettings:
     activation: float = 0.05  # m: pairs nearer than this get a row
     gravity: bool = True  # the posture's gravity torque within gravity_ratio x the limit
     gravity_ratio: float = 0.9
+    #: share of the torque limit per second by which a posture's gravity torque past the
+    #: bound must come down (the first frame: all of it, when it can)
+    gravity_recovery: float = 1.2
     iterations: int = 1  # accepted QPs per frame, each linearized afresh
     first_iterations: int = 60  # QPs for the first frame (from the raw IK's posture)
     trust_region: float = 0.2  # rad: largest joint change of one QP (halved on rejection)
@@ -75,7 +81,8 @@ class FeasibleSettings:
         "hand_position": at_least(0.0, 1e6), "margin": at_least(0.0, 0.1, "m"),
         "activation": Range(0.0, 1.0, unit="m"), "gravity_ratio": Range(0.0, 1.0),
         "iterations": at_least(1, 1000), "first_iterations": at_least(1, 10_000),
-        "trust_region": Range(0.0, 3.2, unit="rad"), "damping": at_least(0.0, 1e6),
+        "trust_region": Range(0.0, 3.2, unit="rad"), "gravity_recovery": at_least(0.0, 1e6),
+        "damping": at_least(0.0, 1e6),
         "guide": at_least(0.0, 1e6)}
 
     def check(self) -> None:
@@ -96,7 +103,7 @@ class FeasibleIk:
         self.broad = BroadPhase(self.clearance, settings.activation)
         self._placed: tuple[np.ndarray, Frames] | None = None  # (posture, model there)
         self.gravity_data = self.robot.model.createData()
-        self.rejected = 0  # QP postures the nonlinear re-check turned down
+        self.rejected = 0  # QP postures the nonlinear re-check turned down, frame to frame
         self.relaxed: list[dict] = []
         self.guide: FeasibleIk | None = None
         self.guide_posture = np.zeros(self.robot.n_joints)
@@ -105,7 +112,7 @@ class FeasibleIk:
             self.guide = FeasibleIk(type(ik)(self.robot, replace(ik.s, guide=0.0)), free,
                                     replace(settings, guide=0.0, gravity=False))
 
-    def _guided(self, targets: dict, bound: float | None) -> dict:
+    def _guided(self, targets: dict, bound: float | None, seconds: float = 0.0) -> dict:
         """``targets`` with the guide's posture for this frame (first frame: ``bound``
         None), when there is a guide."""
         if self.guide is None:
@@ -114,7 +121,7 @@ class FeasibleIk:
             self.guide_posture = self.guide.first(targets, [targets["previous"]])
         else:
             self.guide_posture = self.guide.track(self.guide_posture, {
-                **targets, "previous": self.guide_posture}, bound)
+                **targets, "previous": self.guide_posture}, bound, seconds)
         return {**targets, "guide": self.guide_posture}
 
     # --- one QP -------------------------------------------------------------------------
@@ -145,16 +152,20 @@ class FeasibleIk:
         return Rows(gradient, gradient @ q - clear + s.margin, np.full(len(clear), np.inf),
                     ev.pair_names[near[keep]])
 
-    def _gravity_rows(self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> Rows:
+    def _gravity_rows(self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                      recovery: float) -> Rows:
         """|gravity torque| <= gravity_ratio x the torque limit, linearized at ``q``, for the
         joints whose linearization can reach the bound within [lower, upper]. Where ``q``
-        is past the bound already the row asks only that it grow no further: it never
-        pushes the posture (into the capsule model, where the task would not go) to get
-        back, the task's motion brings it back and the bound follows it down."""
+        is past the bound already the row asks only that it come down by ``recovery`` x the
+        limit: asked to get back at once, it pushed every QP (into the capsule model, where
+        the task would not go) and the reference froze; asked only not to grow, a first
+        frame past the bound kept the whole reference there (Talos at half torque, CMU
+        05_01: 1.49 x the torso's limit at the first frame, 69 % of the frames past 0.9)."""
         model, data = self.robot.model, self.gravity_data
         gravity = pin.computeGeneralizedGravity(model, data, q)
-        bound = np.maximum(self.settings.gravity_ratio * self.robot.torque_limit,
-                           np.abs(gravity))
+        limit = self.robot.torque_limit
+        bound = np.maximum(self.settings.gravity_ratio * limit,
+                           np.abs(gravity) - recovery * limit)
         slope = pin.computeGeneralizedGravityDerivatives(model, data, q)
         low, high = slope * (lower - q), slope * (upper - q)
         keep = ((gravity + np.maximum(low, high).sum(axis=1) > bound)
@@ -164,7 +175,7 @@ class FeasibleIk:
                     [name for name, k in zip(self.robot.joint_names, keep) if k])
 
     def _solve(self, q: np.ndarray, targets: dict, lower: np.ndarray, upper: np.ndarray,
-               previous_weight: float | None = None) -> np.ndarray:
+               recovery: float, previous_weight: float | None = None) -> np.ndarray:
         """One Gauss-Newton QP from ``q``: min |r + J (x - q)|^2 + damping |x - q|^2 within
         [lower, upper] and the soft limit rows linearized at ``q``."""
         normal = self.ik.residual(q, targets, previous_weight=previous_weight)
@@ -173,7 +184,7 @@ class FeasibleIk:
         linear = normal.gradient - hessian @ q
         soft = [("collision", self._collision_rows(q, lower, upper), COLLISION_WEIGHT)]
         if self.settings.gravity:
-            gravity = self._gravity_rows(q, lower, upper)
+            gravity = self._gravity_rows(q, lower, upper, recovery)
             if len(gravity.lower):
                 soft.append(("gravity", gravity, GRAVITY_WEIGHT))
         x, _, relaxed = qp.solve(hessian, linear, Rows(None, lower, upper, []), soft)
@@ -194,19 +205,23 @@ class FeasibleIk:
             return -self.settings.activation
         return float(-self.clearance.clearances(frames, candidates).min())
 
-    def track(self, previous: np.ndarray, targets: dict, bound: float) -> np.ndarray:
-        """The frame after ``previous`` (a feasible posture): each joint within ``bound`` rad
-        of ``previous`` and within its limits, ``iterations`` trust-region QPs."""
+    def track(self, previous: np.ndarray, targets: dict, bound: float, seconds: float
+              ) -> np.ndarray:
+        """The frame ``seconds`` s after ``previous`` (a feasible posture): each joint
+        within ``bound`` rad of ``previous`` and within its limits, ``iterations``
+        trust-region QPs."""
         lower = np.maximum(self.robot.position_lower, previous - bound)
         upper = np.minimum(self.robot.position_upper, previous + bound)
-        return self._descend(previous, self._guided(targets, bound), lower, upper,
-                             self.settings.iterations)
+        return self._descend(previous, self._guided(targets, bound, seconds), lower, upper,
+                             self.settings.iterations, self.settings.gravity_recovery * seconds)
 
     def _descend(self, q: np.ndarray, targets: dict, lower: np.ndarray, upper: np.ndarray,
-                 iterations: int, recentre: bool = False) -> np.ndarray:
+                 iterations: int, recovery: float, recentre: bool = False) -> np.ndarray:
         """Trust-region QPs from the feasible posture ``q`` within [lower, upper]: a QP's
         posture is accepted only when it passes the nonlinear re-check (``deficit``), else
         the trust region halves. Every accepted posture is feasible, so the result is.
+        ``recovery``: how far (share of the limit) a gravity torque past its bound must come
+        down (``_gravity_rows``).
         ``recentre``: the pull towards the previous frame follows the iterate (first frame)."""
         radius, accepted, rejected = self.settings.trust_region, 0, 0
         while accepted < iterations and rejected <= REJECTIONS:
@@ -214,7 +229,7 @@ class FeasibleIk:
                 targets = {**targets, "previous": q}
             try:
                 trial = self._solve(q, targets, np.maximum(lower, q - radius),
-                                    np.minimum(upper, q + radius))
+                                    np.minimum(upper, q + radius), recovery)
             except qp.QpError:  # (DAQP cycling on near-duplicate rows): a smaller step
                 trial = None
             if trial is not None and self.deficit(trial) <= 0.0:
@@ -231,11 +246,11 @@ class FeasibleIk:
     def first(self, targets: dict, starts: list[np.ndarray]) -> np.ndarray:
         """The first frame: from each of ``starts`` clipped into the limits and, when it
         overlaps, pushed out of the capsule model, trust-region QPs until they settle; the
-        feasible posture of least task residual. Raises UserError when none clears the
-        capsule model."""
-        robot, s = self.robot, self.settings
+        feasible posture of least gravity excess (``gravity_excess``), then of least task
+        residual. Raises UserError when none clears the capsule model."""
+        robot, s, rejected = self.robot, self.settings, self.rejected
         targets = self._guided({**targets, "previous": starts[0]}, None)
-        best, best_cost, worst = None, np.inf, np.inf
+        best, best_cost, worst = None, (np.inf, np.inf), np.inf
         for start in starts:
             q = self._clear(np.clip(start, robot.position_lower, robot.position_upper))
             deficit = self.deficit(q)
@@ -243,15 +258,27 @@ class FeasibleIk:
             if deficit > 0.0:
                 continue
             q = self._descend(q, targets, robot.position_lower, robot.position_upper,
-                              s.first_iterations, recentre=True)
-            cost = self.ik.residual(q, {**targets, "previous": q}).cost
+                              s.first_iterations, np.inf, recentre=True)
+            cost = (self.gravity_excess(q),
+                    self.ik.residual(q, {**targets, "previous": q}).cost)
             if cost < best_cost:
                 best, best_cost = q, cost
         if best is None:
             raise InfeasibleError(f"{robot.spec.name}: no posture within the angle limits "
                                   "found that clears the capsule model at the first frame "
                                   f"(nearest attempt {worst * 1e3:.1f} mm inside)")
+        self.rejected = rejected  # (the starts' descents are not steps)
         return best
+
+    def gravity_excess(self, q: np.ndarray) -> float:
+        """How far (share of the torque limit, past a tolerance of ``GRAVITY_TOLERANCE``)
+        the static gravity torque at ``q`` is over ``gravity_ratio`` x the limit (0 without
+        the gravity rows)."""
+        if not self.settings.gravity:
+            return 0.0
+        gravity = pin.computeGeneralizedGravity(self.robot.model, self.gravity_data, q)
+        ratio = float((np.abs(gravity) / self.robot.torque_limit).max())
+        return max(ratio - self.settings.gravity_ratio - GRAVITY_TOLERANCE, 0.0)
 
     def _clear(self, q: np.ndarray) -> np.ndarray:
         """``q`` moved (least change, steps of at most ``trust_region``) until every capsule

@@ -440,7 +440,7 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
         elif solver is None:
             q = ik.track(q, targets, bounds[i - 1])
         else:
-            q = solver.track(q, targets, bounds[i - 1])
+            q = solver.track(q, targets, bounds[i - 1], human.times[i] - human.times[i - 1])
         angles[i] = q
         frame_seconds[i] = time.perf_counter() - tick
     points = _robot_points(robot, ik, angles)
