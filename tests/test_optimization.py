@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from conftest import excerpt_motion, robot
+from conftest import clip_path, excerpt_motion, robot
 from splinemotion import bspline
 from splinemotion.dynamics import inverse_dynamics
 from splinemotion.optimization import (
@@ -299,6 +299,25 @@ def test_a_round_out_of_iterations_resumes_warm():
     assert rms(short, motion) == pytest.approx(rms(full, motion), rel=2e-2)
 
 
+def test_an_interior_solve_out_of_iterations_is_finished_by_ipopt():
+    """The interior point given 5 iterations (a whole-curve solve that does not converge):
+    IPOPT finishes that round from where it stopped, the round says so, and the result is
+    the optimum of IPOPT alone (RMS within 1 %), within the limits at 1 kHz."""
+    r = load_robot("talos", torque_scale=0.5)
+    motion = excerpt_motion("talos", DURATION)
+    spline, report = optimize(r, motion.times, motion.angles,
+                              OptimizationSettings(solver="interior", max_iter=5))
+    assert report.success, report.status
+    assert report.rounds[0]["finished_by_ipopt"]
+    assert report.rounds[0]["iterations"] > 5
+    ipopt, _ = optimize(r, motion.times, motion.angles, OptimizationSettings(solver="ipopt"))
+    assert rms(spline, motion) == pytest.approx(rms(ipopt, motion), rel=1e-2)
+    assert verify(Result.from_robot(r, spline, motion.times, motion.angles), 1000.0).passed
+    default, plain = optimize(r, motion.times, motion.angles,
+                              OptimizationSettings(solver="interior"))
+    assert not any(round_["finished_by_ipopt"] for round_ in plain.rounds)
+
+
 def test_local_round_holds_the_rest_and_reaches_the_whole_re_solve():
     """A round after a solved one re-solves only the control points within ``lazy_reach``
     of the torque points it adds: the others stay bit-identical, the flagged overload goes,
@@ -456,11 +475,14 @@ def test_constraints_from_elsewhere_are_checked_before_solving(constraints, mess
 
 @cache
 def two_rounds():
-    """1 kHz re-checks after a first round: 2 s of raw angles, real limits, capsules."""
+    """1 kHz re-checks after a first round: the first 2 s of CMU 05_10's raw angles, real
+    limits, capsules (contacts found after the first round)."""
+    from splinemotion.bvh import load_clip
     from splinemotion.collision import default_model
+    from splinemotion.retarget import retarget
 
     r = load_robot("talos")
-    motion = excerpt_motion("talos", 2.0)
+    motion = retarget(load_clip(str(clip_path("cmu_05_10")), 0.0, 2.0), r, mode="raw")
     model = default_model("talos")
     settings = OptimizationSettings(solver="interior")
     spline, report = optimize(r, motion.times, motion.angles, settings, collision=model)

@@ -157,6 +157,7 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
                        "control_points": int(spline.control_points.shape[0]),
                        "knot_period": spline.knot_period, "status": report.status,
                        "rounds": len(rounds),
+                       "rounds_finished_by_ipopt": sum(r["finished_by_ipopt"] for r in rounds),
                        "iterations": sum(r["iterations"] for r in rounds),
                        "function_evaluations_s": sum(r["function_evaluations_s"]
                                                      for r in rounds),

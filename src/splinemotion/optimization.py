@@ -542,6 +542,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         checked = (x.copy(), np.concatenate([flagged, *contacts.values()]), ratio)
         report.rounds.append({
             "round": round_, "status": status, "solves": len(phases),
+            "finished_by_ipopt": any(p.get("solver") == "ipopt" for p in phases),
             "iterations": sum(p["iter_count"] for p in phases), "solve_s": elapsed,
             "function_evaluations_s": float(sum(p.get(f"t_wall_{k}", 0.0) for p in phases
                                                 for k in ("nlp_f", "nlp_g", "nlp_grad_f",
@@ -626,11 +627,23 @@ def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
                  settings: OptimizationSettings, feasible: bool = False,
                  evaluator: Evaluator | None = None, local: bool = False):
     """One solve by the chosen backend (``_interior_round`` or ``_ipopt_round``);
-    ``local``: a lazy round's re-solve of some control points, the others held."""
-    if settings.solver == "interior":
-        return _interior_round(problem, warm, settings, evaluator, min(
-            LOCAL_ITERATIONS, settings.max_iter) if local else settings.max_iter)
-    return _ipopt_round(problem, warm, duals, settings, feasible)
+    ``local``: a lazy round's re-solve of some control points, the others held. A whole
+    interior-point solve out of iterations is finished by IPOPT from where it stopped (its
+    phase says so): CMU 05_02's raw reference on Talos at half torque, where the interior
+    point's re-solves of the fine level ran 500 iterations twice without converging and
+    IPOPT solved the same problem."""
+    if settings.solver != "interior":
+        return _ipopt_round(problem, warm, duals, settings, feasible)
+    if local:
+        return _interior_round(problem, warm, settings, evaluator,
+                               min(LOCAL_ITERATIONS, settings.max_iter))
+    x, phases, status, elapsed, _ = _interior_round(problem, warm, settings, evaluator,
+                                                    settings.max_iter)
+    if status != "max_iter":
+        return x, phases, status, elapsed, None
+    x, more, status, more_s, duals = _ipopt_round(problem, x, None, settings)
+    return x, phases + [{**phase, "solver": "ipopt"} for phase in more], status, \
+        elapsed + more_s, duals
 
 
 def _interior_round(problem: Problem, warm: np.ndarray, settings: OptimizationSettings,

@@ -136,9 +136,12 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
             marked = ("coarse start, every period re-solved at twice the rate"
                       if level["kind"] == "coarse"
                       else f"{level['marked_periods']} periods marked")
+            fallback = level["rounds_finished_by_ipopt"]
             echo(f"      level {level['level']}: {level['control_points']} control points, "
                  f"{marked}, RMS error {level['rms_error']:.4f} rad, "
-                 f"{level['iterations']} iterations, {level['elapsed_s']:.1f} s")
+                 f"{level['iterations']} iterations, {level['elapsed_s']:.1f} s"
+                 + (f", {fallback} round(s) out of iterations finished by IPOPT"
+                    if fallback else ""))
         summary = (f"{config.optimization.solver} {solved.status}, {len(levels)} solve(s), "
                    f"{sum(level['rounds'] for level in levels)} round(s), "
                    f"{sum(level['iterations'] for level in levels)} iterations")
