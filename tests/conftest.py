@@ -1,6 +1,9 @@
 """Shared fixtures: the CMU clips bundled in ``data/mocap/`` and retargeted excerpts."""
 
 import os
+import signal
+import subprocess
+import sys
 from functools import cache
 from pathlib import Path
 
@@ -50,3 +53,16 @@ def excerpt_motion(robot_name: str, duration: float = 2.0, mode: str = "raw"):
     """The first ``duration`` seconds of the bundled clip, retargeted (by default the raw
     Theta(n), outside the robot's limits: what the approaches' limits are tested on)."""
     return retarget(load_clip(None, 0.0, duration), robot(robot_name), mode=mode)
+
+
+def splinemotion_process(*args, **kwargs) -> subprocess.Popen:
+    """``python -m splinemotion.cli ARGS`` as a user's terminal starts it: Ctrl-C (SIGINT)
+    at its default. A child inherits an ignored SIGINT, and something earlier in a test
+    process can leave it ignored (measured: SIG_IGN in an xdist worker of the whole suite,
+    where the Ctrl-C test's batch then ran to its end)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return subprocess.Popen([sys.executable, "-m", "splinemotion.cli", *map(str, args)],
+                                text=True, **kwargs)
+    finally:
+        signal.signal(signal.SIGINT, previous)

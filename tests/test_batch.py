@@ -6,14 +6,13 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
 import pytest
 
-from conftest import clip_path
+from conftest import clip_path, splinemotion_process
 from splinemotion.batch import BatchSettings, Clip, batch, discover
 from splinemotion.config import load_config
 from splinemotion.errors import UserError
@@ -147,10 +146,9 @@ def test_a_worker_killed_mid_batch_and_every_clip_still_done(tmp_path):
 def test_ctrl_c_leaves_no_half_written_clip_folder(tmp_path):
     names = ("cmu_05_01", "cmu_05_03", "cmu_05_05", "cmu_05_10", "cmu_93_03", "cmu_05_02")
     config, clips = library(tmp_path, [f"{clip_path(name)} 0 3" for name in names])
-    process = subprocess.Popen([sys.executable, "-m", "splinemotion.cli", "batch",
-                                str(config), str(clips), "-o", str(tmp_path / "out"),
-                                "--workers", "2", "--no-progress"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = splinemotion_process("batch", config, clips, "-o", tmp_path / "out",
+                                   "--workers", "2", "--no-progress",
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 180
     robot = tmp_path / "out" / "talos"
     while not (robot.is_dir() and any(p.is_dir() and not p.name.startswith(".")

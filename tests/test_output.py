@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import splinemotion_process
 from splinemotion.errors import UserError
 from splinemotion.output import Transaction, atomic_write_json, check_target
 
@@ -27,8 +28,7 @@ def tree(folder: Path) -> dict[str, str]:
 
 
 def cli(*args, **kwargs) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "splinemotion.cli", *map(str, args)],
-                            stderr=subprocess.PIPE, text=True, **kwargs)
+    return splinemotion_process(*args, stderr=subprocess.PIPE, **kwargs)
 
 
 @pytest.mark.parametrize("umask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
