@@ -300,16 +300,18 @@ def test_a_round_out_of_iterations_resumes_warm():
 
 
 def test_an_interior_solve_out_of_iterations_is_finished_by_ipopt():
-    """The interior point given 5 iterations (a whole-curve solve that does not converge):
-    IPOPT finishes that round from where it stopped, the round says so, and the result is
-    the optimum of IPOPT alone (RMS within 1 %), within the limits at 1 kHz."""
+    """The interior point given 5 iterations (whole-curve solves that do not converge): the
+    first round out of iterations is resumed by the next as before; that one out of
+    iterations too, IPOPT finishes it from where it stopped, the round says so, and the
+    result is the optimum of IPOPT alone (RMS within 1 %), within the limits at 1 kHz."""
     r = load_robot("talos", torque_scale=0.5)
     motion = excerpt_motion("talos", DURATION)
     spline, report = optimize(r, motion.times, motion.angles,
                               OptimizationSettings(solver="interior", max_iter=5))
     assert report.success, report.status
-    assert report.rounds[0]["finished_by_ipopt"]
-    assert report.rounds[0]["iterations"] > 5
+    first, second = report.rounds[:2]
+    assert first["status"] == "max_iter" and not first["finished_by_ipopt"]
+    assert second["finished_by_ipopt"] and second["iterations"] > 5
     ipopt, _ = optimize(r, motion.times, motion.angles, OptimizationSettings(solver="ipopt"))
     assert rms(spline, motion) == pytest.approx(rms(ipopt, motion), rel=1e-2)
     assert verify(Result.from_robot(r, spline, motion.times, motion.angles), 1000.0).passed

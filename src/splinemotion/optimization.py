@@ -520,13 +520,15 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     # the curve the last 1 kHz re-check saw (K, J), its findings' times, its torque ratios
     checked: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
     for round_ in range(settings.lazy_rounds + 1):
+        resumed = bool(report.rounds) and report.rounds[-1]["status"] == "max_iter"
         x, phases, status, elapsed, duals = _solve_round(
             problem, warm, duals if round_ else None, settings, swept and not round_,
-            evaluator, problem.frozen is not held)
+            evaluator, problem.frozen is not held, resumed)
         if status not in GOOD_STATUS and problem.frozen is not held:
             problem.frozen = held  # the local re-solve did not converge: the whole curve
             x, more_phases, status, more, duals = _solve_round(problem, warm, duals, settings,
-                                                               False, evaluator)
+                                                               False, evaluator,
+                                                               resumed=resumed)
             phases, elapsed = phases + more_phases, elapsed + more
         spline = Spline(x, problem.T, problem.start)
         # the 1 kHz re-check: after the first round only where the curve moved and where
@@ -625,13 +627,14 @@ def _check_constraints(constraints: ConstraintPoints, problem: Problem,
 
 def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
                  settings: OptimizationSettings, feasible: bool = False,
-                 evaluator: Evaluator | None = None, local: bool = False):
+                 evaluator: Evaluator | None = None, local: bool = False,
+                 resumed: bool = False):
     """One solve by the chosen backend (``_interior_round`` or ``_ipopt_round``);
     ``local``: a lazy round's re-solve of some control points, the others held. A whole
-    interior-point solve out of iterations is finished by IPOPT from where it stopped (its
-    phase says so): CMU 05_02's raw reference on Talos at half torque, where the interior
-    point's re-solves of the fine level ran 500 iterations twice without converging and
-    IPOPT solved the same problem."""
+    interior-point solve out of iterations in a round that ``resumed`` one out of
+    iterations is finished by IPOPT from where it stopped (its phase says so): CMU 05_02's
+    raw reference on Talos at half torque, where the interior point's re-solves of the fine
+    level ran 500 iterations twice without converging and IPOPT solved the same problem."""
     if settings.solver != "interior":
         return _ipopt_round(problem, warm, duals, settings, feasible)
     if local:
@@ -639,7 +642,7 @@ def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
                                min(LOCAL_ITERATIONS, settings.max_iter))
     x, phases, status, elapsed, _ = _interior_round(problem, warm, settings, evaluator,
                                                     settings.max_iter)
-    if status != "max_iter":
+    if status != "max_iter" or not resumed:
         return x, phases, status, elapsed, None
     x, more, status, more_s, duals = _ipopt_round(problem, x, None, settings)
     return x, phases + [{**phase, "solver": "ipopt"} for phase in more], status, \
