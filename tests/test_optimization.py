@@ -315,7 +315,7 @@ def test_an_interior_solve_out_of_iterations_is_finished_by_ipopt():
     ipopt, _ = optimize(r, motion.times, motion.angles, OptimizationSettings(solver="ipopt"))
     assert rms(spline, motion) == pytest.approx(rms(ipopt, motion), rel=1e-2)
     assert verify(Result.from_robot(r, spline, motion.times, motion.angles), 1000.0).passed
-    default, plain = optimize(r, motion.times, motion.angles,
+    _, plain = optimize(r, motion.times, motion.angles,
                               OptimizationSettings(solver="interior"))
     assert not any(round_["finished_by_ipopt"] for round_ in plain.rounds)
 
