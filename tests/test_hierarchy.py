@@ -1,10 +1,14 @@
 """Hierarchical refinement: the FIR knot-density detector, the error detector, the
 representation gate, refinement and the coarse start."""
 
+from dataclasses import replace
+
 import numpy as np
 
-from conftest import excerpt_motion
+from conftest import clip_path, excerpt_motion
 from splinemotion import bspline
+from splinemotion.bvh import load_clip
+from splinemotion.collision import default_model
 from splinemotion.hierarchy import (
     MIN_COARSE_PERIODS,
     HierarchySettings,
@@ -14,8 +18,9 @@ from splinemotion.hierarchy import (
     representation_marks,
     velocity_zero_crossings,
 )
-from splinemotion.optimization import OptimizationSettings
+from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
+from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
 from splinemotion.verify import verify
 
@@ -115,3 +120,25 @@ def test_coarse_start_reaches_the_direct_solve_optimum():
     summary = verify(Result.from_robot(r, spline, motion.times, motion.angles),
                      1000.0).summary()
     assert summary["passed"], summary
+
+
+def test_the_coarse_levels_rows_start_the_fine_level():
+    """The torque points and contacts the coarse level's rounds added constrain the level
+    at the rate from its first round (the fine level otherwise found them again, or, at
+    half torque on 29 s of CMU motion, pushed a hand 11.7 cm into a capsule no row knew of
+    there)."""
+    r = load_robot("talos", torque_scale=0.5)
+    motion = retarget(load_clip(str(clip_path("cmu_05_10")), 0.0, 2.0), r, mode="raw")
+    model = default_model("talos")
+    settings = OptimizationSettings(solver="interior")
+    _, coarse = optimize(r, motion.times, motion.angles, replace(settings, rate=10.0),
+                         collision=model)
+    assert len(coarse.constraints.torque_times) and coarse.constraints.contacts
+    _, report, levels = refine(r, motion.times, motion.angles, settings,
+                               HierarchySettings(coarse_levels=1), collision=model)
+    assert report.success and levels[0]["kind"] == "coarse"
+    assert np.isin(coarse.constraints.torque_times, report.constraints.torque_times).all()
+    for pair, at in coarse.constraints.contacts.items():
+        assert np.isin(at, report.constraints.contacts[pair]).all(), pair
+    assert report.rounds[0]["contact_constraints"] >= sum(
+        len(at) for at in coarse.constraints.contacts.values())

@@ -542,3 +542,28 @@ def test_the_last_rounds_check_is_the_full_checks():
                                                             settings.lazy_tolerance)[0]
     contacts, _ = _contact_check(Evaluator(r, model), spline, settings.contact_band)
     assert last["contacts_found_1kHz"] == sum(len(t) for t in contacts.values()) == 0
+
+
+@pytest.mark.parametrize("reach", [2, 30])
+def test_a_local_round_freeing_most_of_the_curve_re_solves_all_of_it(reach):
+    """A lazy round re-solves only the control points within ``lazy_reach`` of what it
+    adds, unless that frees more than LOCAL_SHARE of the curve (the interior point's local
+    re-solves are capped): then the whole curve, uncapped."""
+    from splinemotion.bvh import load_clip
+    from splinemotion.collision import default_model
+    from splinemotion.optimization import LOCAL_SHARE
+    from splinemotion.retarget import retarget
+
+    r = load_robot("talos", torque_scale=0.5)
+    motion = retarget(load_clip(str(clip_path("cmu_05_03")), 0.0, 2.0), r, mode="raw")
+    _, report = optimize(r, motion.times, motion.angles,
+                         OptimizationSettings(solver="interior", lazy_reach=reach),
+                         collision=default_model("talos"))
+    assert report.success, report.status
+    K = report.rounds[0]["free_control_points"]
+    later = [round_["free_control_points"] for round_ in report.rounds[1:]]
+    assert later and all(free == K or free <= LOCAL_SHARE * K for free in later), later
+    if reach == 2:
+        assert min(later) < K  # a local round
+    else:
+        assert later == [K] * len(later)

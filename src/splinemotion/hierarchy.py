@@ -174,7 +174,8 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
         fine = bspline.subdivide(spline)
         spline, report = optimize(robot, times, angles,
                                   replace(settings, rate=1.0 / fine.knot_period),
-                                  initial=fine, **optimize_kw)
+                                  initial=fine, constraints=report.constraints,
+                                  **optimize_kw)
     reachable = np.clip(angles, robot.position_lower, robot.position_upper)
     for level in range(hierarchy.levels + 1):
         marks = representation_marks(spline, times, reachable, hierarchy.error_threshold) & (

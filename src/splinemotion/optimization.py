@@ -62,6 +62,10 @@ INTERIOR_CONTACTS = ("exact", "sequential")
 #: re-solved instead (held neighbours can leave a window all but infeasible: CMU 05_05 at
 #: half torque, 500 local iterations without converging where the whole curve took 21)
 LOCAL_ITERATIONS = 50
+#: interior: a lazy round whose re-solve would free more than this share of the free control
+#: points re-solves the whole curve (CMU motion at half torque: local re-solves freeing 87 %
+#: of a 29 s curve ran into LOCAL_ITERATIONS, then the whole curve took 75 iterations)
+LOCAL_SHARE = 0.5
 #: interior: a round whose result has a check point this near its capsule's axis (the share
 #: of its pair's critical distance it is inside) is followed by a whole re-solve from the
 #: sweep's curve
@@ -544,6 +548,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         checked = (x.copy(), np.concatenate([flagged, *contacts.values()]), ratio)
         report.rounds.append({
             "round": round_, "status": status, "solves": len(phases),
+            "free_control_points": problem.K - (0 if problem.frozen is None
+                                                else int(problem.frozen.sum())),
             "finished_by_ipopt": any(p.get("solver") == "ipopt" for p in phases),
             "iterations": sum(p["iter_count"] for p in phases), "solve_s": elapsed,
             "function_evaluations_s": float(sum(p.get(f"t_wall_{k}", 0.0) for p in phases
@@ -597,8 +603,13 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             continue
         # a solved round: the next one re-solves only around what it adds (the rest of the
         # curve is held where this round put it, within every limit there at 1 kHz)
-        problem.frozen = held if not (report.success and settings.lazy_reach) else (
-            _held_rows(problem, np.concatenate(added), settings.lazy_reach, held))
+        problem.frozen = held
+        if report.success and settings.lazy_reach:
+            local = _held_rows(problem, np.concatenate(added), settings.lazy_reach, held)
+            free = problem.K - (0 if held is None else int(held.sum()))
+            # (interior) most of the curve moves: the whole of it, uncapped
+            if settings.solver != "interior" or (~local).sum() <= LOCAL_SHARE * free:
+                problem.frozen = local
     report.timings["total_s"] = time.perf_counter() - started
     report.constraints = ConstraintPoints(problem.extra_times.copy(),
                                           {p: at.copy() for p, at in problem.contacts.items()})
