@@ -355,7 +355,7 @@ class Evaluator:
         return self.clearances(q, pairs)
 
     def close_pairs(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, sample_period: float,
-                    below: float, stride: int = 10) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    below: float, stride: int = 20) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every (sample, pair) of a motion sampled every ``sample_period`` s (postures,
         velocities and accelerations (N, J)) whose clearance is below ``below``: the same
         entries as ``clearances(q) < below``, found with fewer evaluations. Every
@@ -363,7 +363,10 @@ class Evaluator:
         clearance falls at most at the rate ``pair_lever @ |qd|`` (its point and the nearest
         point of its capsule each move at most |qd_j| times their lever to joint j), so only
         the pairs that rate could bring below ``below`` are measured at the samples in
-        between. Returns the samples, pairs and clearances of those entries."""
+        between (10 s of CMU motion at 1 kHz, Talos, idle machine: a stride of 5 / 10 / 20 /
+        40 took 394 / 222 / 98 / 82 ms on the sweep filter's clear curve, 401 / 203 / 168 /
+        234 ms on the clipped reference's, 150,797 entries). Returns the samples, pairs and
+        clearances of those entries."""
         q, qd, qdd = (np.atleast_2d(x) for x in (q, qd, qdd))
         n = len(q)
         if self.any_prismatic or n <= stride:

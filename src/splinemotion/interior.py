@@ -43,8 +43,9 @@ KAPPA_DUAL = 1e10  # duals kept within [mu / (kappa s), kappa mu / s] (IPOPT's k
 
 @dataclass
 class Evaluation:
-    """f, its gradient (K, J) and Gauss-Newton Hessian, and the rows (one ``Windows`` per
-    group, in a fixed order); the derivatives are None when not asked for."""
+    """f, its gradient (K, J) and Gauss-Newton Hessian (read only: the method copies it),
+    and the rows (one ``Windows`` per group, in a fixed order); the derivatives are None
+    when not asked for."""
 
     objective: float
     rows: list[Windows]

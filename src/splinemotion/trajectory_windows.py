@@ -135,7 +135,9 @@ class TrajectoryWindows:
         value = self.scale * float((residual**2).sum()) / self.samples
         gradient = (self.collocation.T @ residual) * (2.0 * self.scale / self.samples) \
             if derivatives else None
-        hessian = self._hessian.copy() if derivatives else None
+        # the constant Hessian of (12) itself without the hand term (the solver copies it)
+        hessian = None if not derivatives else (
+            self._hessian if self.hand is None else self._hessian.copy())
         if self.hand is not None:
             scale, points = self.hand.scale, self.hand.points
             error, jacobian = self.hand.errors(points.state(x, 0), derivatives)
