@@ -10,6 +10,8 @@ from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
 from splinemotion.hierarchy import (
+    COARSE_ACCEPTABLE,
+    COARSE_COMPLEMENTARITY,
     MIN_COARSE_PERIODS,
     HierarchySettings,
     density_marks,
@@ -122,23 +124,33 @@ def test_coarse_start_reaches_the_direct_solve_optimum():
     assert summary["passed"], summary
 
 
-def test_the_coarse_levels_rows_start_the_fine_level():
-    """The torque points and contacts the coarse level's rounds added constrain the level
-    at the rate from its first round (the fine level otherwise found them again, or, at
-    half torque on 29 s of CMU motion, pushed a hand 11.7 cm into a capsule no row knew of
-    there)."""
+def test_the_coarse_level_stops_loosely_and_its_rows_start_the_fine_level():
+    """The coarse level (only the start of the level at the rate) stops at the looser
+    acceptable level (COARSE_ACCEPTABLE, COARSE_COMPLEMENTARITY: fewer iterations than the
+    rate's own stop), the level at the rate at the settings' own; the torque points and
+    contacts the coarse level's rounds added constrain the level at the rate from its first
+    round (the fine level otherwise found them again, or, at half torque on 29 s of CMU
+    motion, pushed a hand 11.7 cm into a capsule no row knew of there)."""
     r = load_robot("talos", torque_scale=0.5)
     motion = retarget(load_clip(str(clip_path("cmu_05_10")), 0.0, 2.0), r, mode="raw")
     model = default_model("talos")
     settings = OptimizationSettings(solver="interior")
-    _, coarse = optimize(r, motion.times, motion.angles, replace(settings, rate=10.0),
-                         collision=model)
+    loose = replace(settings, rate=10.0, interior_acceptable=COARSE_ACCEPTABLE,
+                    interior_acceptable_complementarity=COARSE_COMPLEMENTARITY)
+    _, coarse = optimize(r, motion.times, motion.angles, loose, collision=model)
+    _, tight = optimize(r, motion.times, motion.angles, replace(settings, rate=10.0),
+                        collision=model)
     assert len(coarse.constraints.torque_times) and coarse.constraints.contacts
-    _, report, levels = refine(r, motion.times, motion.angles, settings,
-                               HierarchySettings(coarse_levels=1), collision=model)
+    spline, report, levels = refine(r, motion.times, motion.angles, settings,
+                                    HierarchySettings(coarse_levels=1), collision=model)
     assert report.success and levels[0]["kind"] == "coarse"
+    assert levels[0]["iterations"] == sum(round_["iterations"] for round_ in coarse.rounds) \
+        < sum(round_["iterations"] for round_ in tight.rounds)
     assert np.isin(coarse.constraints.torque_times, report.constraints.torque_times).all()
     for pair, at in coarse.constraints.contacts.items():
         assert np.isin(at, report.constraints.contacts[pair]).all(), pair
     assert report.rounds[0]["contact_constraints"] >= sum(
         len(at) for at in coarse.constraints.contacts.values())
+    summary = verify(Result.from_robot(r, spline, motion.times, motion.angles,
+                                       collision_model=model), 1000.0).summary()
+    assert summary["passed"], summary

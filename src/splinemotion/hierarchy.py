@@ -36,6 +36,13 @@ from splinemotion.robot import Robot
 from splinemotion.validation import Range, at_least, check_ranges
 
 MIN_COARSE_PERIODS = 8  # knot periods of the coarsest grid (fewer: fewer coarse solves)
+#: the interior point's acceptable stop on a coarse level (its result is re-solved whole at the
+#: next rate): the objective down by less than this share over 10 iterations, the mean
+#: complementarity below COARSE_COMPLEMENTARITY (the rate's own solve: 1e-4 and 1e-5). 10 s
+#: of CMU motion at half torque 22 -> 12 s, 29 s 140 -> 99 s, CMU 05_02 12 -> 9 s, the same
+#: RMS to 4 digits (bench/README.md)
+COARSE_ACCEPTABLE = 1e-3
+COARSE_COMPLEMENTARITY = 1e-4
 
 
 @dataclass
@@ -70,6 +77,19 @@ class HierarchySettings:
         while wanted and round(duration * settings.rate / 2**wanted) < MIN_COARSE_PERIODS:
             wanted -= 1
         return wanted
+
+
+def _coarse_stop(settings: OptimizationSettings, rate: float) -> OptimizationSettings:
+    """``settings`` at ``rate`` control points per second; below ``settings.rate`` (a coarse
+    level, only the start of the next) the interior point stops as acceptable once the
+    objective falls by less than COARSE_ACCEPTABLE over 10 iterations and the mean
+    complementarity is below COARSE_COMPLEMENTARITY (unless its acceptable stop is off)."""
+    if rate >= settings.rate - 1e-9 or settings.interior_acceptable == 0.0:
+        return replace(settings, rate=rate)
+    return replace(settings, rate=rate,
+                   interior_acceptable=max(settings.interior_acceptable, COARSE_ACCEPTABLE),
+                   interior_acceptable_complementarity=max(
+                       settings.interior_acceptable_complementarity, COARSE_COMPLEMENTARITY))
 
 
 def velocity_zero_crossings(times: np.ndarray, angles: np.ndarray, taps: int = 9,
@@ -146,7 +166,7 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
     started = time.perf_counter()
     coarse = hierarchy.coarse_for(settings, float(times[-1] - times[0]))
     spline, report = optimize(robot, times, angles,
-                              replace(settings, rate=settings.rate / 2**coarse), **optimize_kw)
+                              _coarse_stop(settings, settings.rate / 2**coarse), **optimize_kw)
     crossings = velocity_zero_crossings(times, angles, hierarchy.fir_taps, hierarchy.fir_cutoff)
     levels = []
 
@@ -173,7 +193,7 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
             break
         fine = bspline.subdivide(spline)
         spline, report = optimize(robot, times, angles,
-                                  replace(settings, rate=1.0 / fine.knot_period),
+                                  _coarse_stop(settings, 1.0 / fine.knot_period),
                                   initial=fine, constraints=report.constraints,
                                   **optimize_kw)
     reachable = np.clip(angles, robot.position_lower, robot.position_upper)

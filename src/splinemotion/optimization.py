@@ -119,6 +119,8 @@ class OptimizationSettings:
     # it also stops ("acceptable") once the objective falls by less than this share over
     # 10 iterations with the rows within 1e-3 of their bounds (0: only at the tolerance)
     interior_acceptable: float = 1e-4
+    # ... and the mean complementarity is below this
+    interior_acceptable_complementarity: float = 1e-5
     # interior: the contact rows linear, moved to each accepted iterate ("sequential": the
     # line search sees no curvature of theirs) or with their curvature ("exact"; more
     # iterations, steps cut short: bench/README.md)
@@ -134,7 +136,8 @@ class OptimizationSettings:
         "lazy_tolerance": Range(0.0, 1.5), "torque_tolerance": Range(0.0, 1.5),
         "max_iter": at_least(1, 1_000_000), "tolerance": Range(0.0, 1.0),
         "print_level": at_least(0, 12), "interior_tolerance": Range(0.0, 1.0),
-        "interior_acceptable": at_least(0.0, 1.0)}
+        "interior_acceptable": at_least(0.0, 1.0),
+        "interior_acceptable_complementarity": Range(0.0, 1.0)}
 
     def __post_init__(self) -> None:
         if self.torque_points is None:
@@ -673,7 +676,8 @@ def _interior_round(problem: Problem, warm: np.ndarray, settings: OptimizationSe
     nlp = TrajectoryWindows(problem, warm, evaluator, linear_contacts=sequential)
     result = interior.solve(nlp, warm, interior.InteriorSettings(
         tolerance=settings.interior_tolerance, max_iter=max_iter,
-        acceptable_decrease=settings.interior_acceptable),
+        acceptable_decrease=settings.interior_acceptable,
+        acceptable_complementarity=settings.interior_acceptable_complementarity),
         _progress_line if settings.progress else None,
         nlp.relinearize if sequential else None)
     if settings.progress:
