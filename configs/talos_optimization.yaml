@@ -17,8 +17,8 @@ optimization:
   lazy_reach: 10            # later rounds re-solve the control points this near to what
                             # they add, the rest held (0: the whole curve every round)
   solver: ipopt             # or interior: the banded interior point (with all four limits
-                            # and its coarse start 2.3-3.7x faster than IPOPT at real
-                            # torque, 3.3-11.6x at half, RMS within 1.01x on 35 of 36 CMU
+                            # and its coarse start 2.1-3.9x faster than IPOPT at real
+                            # torque, 4.5-12.7x at half, RMS within 1.01x on 35 of 36 CMU
                             # runs, 1.14x on one: bench/README.md); with interior, drop
                             # torque_points below (its default is 3)
   tolerance: 1.0e-4         # IPOPT tol (1e-6: 5-10x the iterations for < 0.3 % RMS)
