@@ -79,12 +79,13 @@ class HierarchySettings:
         return wanted
 
 
-def _coarse_stop(settings: OptimizationSettings, rate: float) -> OptimizationSettings:
-    """``settings`` at ``rate`` control points per second; below ``settings.rate`` (a coarse
-    level, only the start of the next) the interior point stops as acceptable once the
-    objective falls by less than COARSE_ACCEPTABLE over 10 iterations and the mean
-    complementarity is below COARSE_COMPLEMENTARITY (unless its acceptable stop is off)."""
-    if rate >= settings.rate - 1e-9 or settings.interior_acceptable == 0.0:
+def _level_settings(settings: OptimizationSettings, rate: float,
+                    coarse: bool) -> OptimizationSettings:
+    """``settings`` at ``rate`` control points per second; on a ``coarse`` level (only the
+    start of the next) the interior point stops as acceptable once the objective falls by
+    less than COARSE_ACCEPTABLE over 10 iterations and the mean complementarity is below
+    COARSE_COMPLEMENTARITY (unless its acceptable stop is off)."""
+    if not coarse or settings.interior_acceptable == 0.0:
         return replace(settings, rate=rate)
     return replace(settings, rate=rate,
                    interior_acceptable=max(settings.interior_acceptable, COARSE_ACCEPTABLE),
@@ -166,7 +167,8 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
     started = time.perf_counter()
     coarse = hierarchy.coarse_for(settings, float(times[-1] - times[0]))
     spline, report = optimize(robot, times, angles,
-                              _coarse_stop(settings, settings.rate / 2**coarse), **optimize_kw)
+                              _level_settings(settings, settings.rate / 2**coarse, coarse > 0),
+                              **optimize_kw)
     crossings = velocity_zero_crossings(times, angles, hierarchy.fir_taps, hierarchy.fir_cutoff)
     levels = []
 
@@ -193,7 +195,8 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
             break
         fine = bspline.subdivide(spline)
         spline, report = optimize(robot, times, angles,
-                                  _coarse_stop(settings, 1.0 / fine.knot_period),
+                                  _level_settings(settings, 1.0 / fine.knot_period,
+                                                  level < coarse - 1),
                                   initial=fine, constraints=report.constraints,
                                   **optimize_kw)
     reachable = np.clip(angles, robot.position_lower, robot.position_upper)

@@ -551,8 +551,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         checked = (x.copy(), np.concatenate([flagged, *contacts.values()]), ratio)
         report.rounds.append({
             "round": round_, "status": status, "solves": len(phases),
-            "free_control_points": problem.K - (0 if problem.frozen is None
-                                                else int(problem.frozen.sum())),
+            "free_control_points": _free_count(problem.K, problem.frozen),
             "finished_by_ipopt": any(p.get("solver") == "ipopt" for p in phases),
             "iterations": sum(p["iter_count"] for p in phases), "solve_s": elapsed,
             "function_evaluations_s": float(sum(p.get(f"t_wall_{k}", 0.0) for p in phases
@@ -609,9 +608,9 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         problem.frozen = held
         if report.success and settings.lazy_reach:
             local = _held_rows(problem, np.concatenate(added), settings.lazy_reach, held)
-            free = problem.K - (0 if held is None else int(held.sum()))
             # (interior) most of the curve moves: the whole of it, uncapped
-            if settings.solver != "interior" or (~local).sum() <= LOCAL_SHARE * free:
+            if settings.solver != "interior" or _free_count(problem.K, local) <= \
+                    LOCAL_SHARE * _free_count(problem.K, held):
                 problem.frozen = local
     report.timings["total_s"] = time.perf_counter() - started
     report.constraints = ConstraintPoints(problem.extra_times.copy(),
@@ -746,6 +745,11 @@ def holdable_start(robot: Robot, control_points: np.ndarray,
         return True
     gravity = pin.computeGeneralizedGravity(robot.model, robot.data, posture)
     return bool(np.all(np.abs(gravity) <= (1.0 - settings.torque_margin) * robot.torque_limit))
+
+
+def _free_count(count: int, held: np.ndarray | None) -> int:
+    """How many of ``count`` rows of control points ``held`` (K,) leaves free (None: all)."""
+    return count - (0 if held is None else int(held.sum()))
 
 
 def _held_rows(problem: Problem, at: np.ndarray, reach: int, held: np.ndarray | None
