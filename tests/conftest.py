@@ -49,10 +49,13 @@ def robot(name: str):
 
 
 @cache
-def excerpt_motion(robot_name: str, duration: float = 2.0, mode: str = "raw"):
-    """The first ``duration`` seconds of the bundled clip, retargeted (by default the raw
-    Theta(n), outside the robot's limits: what the approaches' limits are tested on)."""
-    return retarget(load_clip(None, 0.0, duration), robot(robot_name), mode=mode)
+def excerpt_motion(robot_name: str, duration: float = 2.0, mode: str = "raw",
+                   clip: str | None = None):
+    """The first ``duration`` seconds of ``clip`` (``data/mocap/`` name; None: the bundled
+    clip), retargeted (by default the raw Theta(n), outside the robot's limits: what the
+    approaches' limits are tested on)."""
+    path = None if clip is None else str(clip_path(clip))
+    return retarget(load_clip(path, 0.0, duration), robot(robot_name), mode=mode)
 
 
 def splinemotion_process(*args, **kwargs) -> subprocess.Popen:

@@ -5,9 +5,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from conftest import clip_path, excerpt_motion
+from conftest import excerpt_motion
 from splinemotion import bspline
-from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
 from splinemotion.hierarchy import (
     COARSE_ACCEPTABLE,
@@ -22,7 +21,6 @@ from splinemotion.hierarchy import (
 )
 from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
-from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
 from splinemotion.verify import verify
 
@@ -132,7 +130,7 @@ def test_the_coarse_level_stops_loosely_and_its_rows_start_the_fine_level():
     round (the fine level otherwise found them again, or, at half torque on 29 s of CMU
     motion, pushed a hand 11.7 cm into a capsule no row knew of there)."""
     r = load_robot("talos", torque_scale=0.5)
-    motion = retarget(load_clip(str(clip_path("cmu_05_10")), 0.0, 2.0), r, mode="raw")
+    motion = excerpt_motion("talos", 2.0, clip="cmu_05_10")
     model = default_model("talos")
     settings = OptimizationSettings(solver="interior")
     loose = replace(settings, rate=10.0, interior_acceptable=COARSE_ACCEPTABLE,

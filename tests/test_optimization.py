@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from conftest import clip_path, excerpt_motion, robot
+from conftest import excerpt_motion, robot
 from splinemotion import bspline
 from splinemotion.dynamics import inverse_dynamics
 from splinemotion.optimization import (
@@ -315,8 +315,7 @@ def test_an_interior_solve_out_of_iterations_is_finished_by_ipopt():
     ipopt, _ = optimize(r, motion.times, motion.angles, OptimizationSettings(solver="ipopt"))
     assert rms(spline, motion) == pytest.approx(rms(ipopt, motion), rel=1e-2)
     assert verify(Result.from_robot(r, spline, motion.times, motion.angles), 1000.0).passed
-    _, plain = optimize(r, motion.times, motion.angles,
-                              OptimizationSettings(solver="interior"))
+    _, plain = optimize(r, motion.times, motion.angles, OptimizationSettings(solver="interior"))
     assert not any(round_["finished_by_ipopt"] for round_ in plain.rounds)
 
 
@@ -479,12 +478,10 @@ def test_constraints_from_elsewhere_are_checked_before_solving(constraints, mess
 def two_rounds():
     """1 kHz re-checks after a first round: the first 2 s of CMU 05_10's raw angles, real
     limits, capsules (contacts found after the first round)."""
-    from splinemotion.bvh import load_clip
     from splinemotion.collision import default_model
-    from splinemotion.retarget import retarget
 
     r = load_robot("talos")
-    motion = retarget(load_clip(str(clip_path("cmu_05_10")), 0.0, 2.0), r, mode="raw")
+    motion = excerpt_motion("talos", 2.0, clip="cmu_05_10")
     model = default_model("talos")
     settings = OptimizationSettings(solver="interior")
     spline, report = optimize(r, motion.times, motion.angles, settings, collision=model)
@@ -549,13 +546,11 @@ def test_a_local_round_freeing_most_of_the_curve_re_solves_all_of_it(reach):
     """A lazy round re-solves only the control points within ``lazy_reach`` of what it
     adds, unless that frees more than LOCAL_SHARE of the curve (the interior point's local
     re-solves are capped): then the whole curve, uncapped."""
-    from splinemotion.bvh import load_clip
     from splinemotion.collision import default_model
     from splinemotion.optimization import LOCAL_SHARE
-    from splinemotion.retarget import retarget
 
     r = load_robot("talos", torque_scale=0.5)
-    motion = retarget(load_clip(str(clip_path("cmu_05_03")), 0.0, 2.0), r, mode="raw")
+    motion = excerpt_motion("talos", 2.0, clip="cmu_05_03")  # raw: the same at any torque
     _, report = optimize(r, motion.times, motion.angles,
                          OptimizationSettings(solver="interior", lazy_reach=reach),
                          collision=default_model("talos"))
