@@ -24,7 +24,7 @@ args = parser.parse_args()
 robot = load_robot("g1")
 collision = default_model("g1")
 motion = retarget(load_clip(None, 0.0, args.seconds), robot)
-settings = OptimizationSettings(weight=args.weight)  # solver: ipopt (default) or interior
+settings = OptimizationSettings(weight=args.weight)  # solver: interior (default) or ipopt
 spline, report = optimize(robot, motion.times, motion.angles, settings, motion.hand_frames,
                           motion.hand_positions, collision)
 result = Result.of_motion(robot, spline, motion, collision)

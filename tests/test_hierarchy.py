@@ -4,6 +4,7 @@ representation gate, refinement and the coarse start."""
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from conftest import excerpt_motion
 from splinemotion import bspline
@@ -19,7 +20,7 @@ from splinemotion.hierarchy import (
     representation_marks,
     velocity_zero_crossings,
 )
-from splinemotion.optimization import OptimizationSettings, optimize
+from splinemotion.optimization import GOOD_STATUS, OptimizationSettings, optimize
 from splinemotion.result import Result
 from splinemotion.robot import load_robot
 from splinemotion.verify import verify
@@ -59,13 +60,33 @@ def test_refine_doubles_the_control_points_of_marked_periods():
     r = load_robot("talos", torque_scale=0.5)
     motion = excerpt_motion("talos", 1.0)
     spline, report, levels = refine(r, motion.times, motion.angles,
-                                    OptimizationSettings(rate=10.0),
+                                    OptimizationSettings(rate=10.0, solver="ipopt"),
                                     HierarchySettings(levels=1, error_threshold=0.02))
     assert report.success, report.status
     assert [row["level"] for row in levels] == [0, 1]
+    assert levels[1]["kind"] == "marked"
     assert levels[1]["control_points"] == 2 * levels[0]["control_points"] - 3
     assert 0 < levels[0]["marked_periods"]
     assert levels[1]["rms_error"] <= levels[0]["rms_error"] + 1e-9
+    assert verify(Result.from_robot(r, spline, motion.times, motion.angles),
+                  1000.0).summary()["worst_torque_ratio"] <= 1.01
+
+
+def test_a_marked_level_that_cannot_be_solved_is_not_kept():
+    """The same motion with the interior point: its level-0 curve, held in the unmarked
+    periods, leaves the finer level's torque points (3 per period) no feasible curve (IPOPT
+    from there: infeasible too); the level-0 curve stands, solved and within the limits."""
+    r = load_robot("talos", torque_scale=0.5)
+    motion = excerpt_motion("talos", 1.0)
+    spline, report, levels = refine(r, motion.times, motion.angles,
+                                    OptimizationSettings(rate=10.0, solver="interior"),
+                                    HierarchySettings(levels=1, error_threshold=0.02))
+    assert [row["kind"] for row in levels] == ["marked", "marked, not kept"]
+    assert levels[1]["status"] not in GOOD_STATUS
+    assert report.success, report.status
+    assert spline.control_points.shape[0] == levels[0]["control_points"]
+    assert bspline.rms_error(spline, motion.times, motion.angles) == pytest.approx(
+        levels[0]["rms_error"], abs=1e-12)
     assert verify(Result.from_robot(r, spline, motion.times, motion.angles),
                   1000.0).summary()["worst_torque_ratio"] <= 1.01
 
@@ -91,7 +112,7 @@ def test_representation_marks_the_fast_burst_not_what_the_limits_clip():
 
 
 def test_coarse_levels_default_per_solver_and_shrink_on_short_clips():
-    interior, ipopt = OptimizationSettings(solver="interior"), OptimizationSettings()
+    interior, ipopt = OptimizationSettings(), OptimizationSettings(solver="ipopt")
     assert HierarchySettings().coarse_for(interior, 10.0) == 1
     assert HierarchySettings().coarse_for(ipopt, 10.0) == 0
     assert HierarchySettings(coarse_levels=3).coarse_for(ipopt, 10.0) == 3  # 25 periods

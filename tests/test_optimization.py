@@ -78,7 +78,7 @@ def test_paper_knot_velocity_mode_overshoots_between_knots():
 def test_hand_term_pulls_the_wrist_towards_pos():
     from splinemotion.retarget import IkSettings, _Ik  # noqa: F401  (frames by name)
 
-    r, motion, plain, _, _ = solved(torque=False)
+    r, motion, plain, _, _ = solved(torque=False, weight=0.0)
     _, _, weighted, _, _ = solved(torque=False, weight=50.0)
 
     def hand_error(spline):
@@ -271,7 +271,8 @@ def test_warm_started_round_reaches_the_cold_solution():
     r = load_robot("talos", torque_scale=0.3)  # the torque rows bind on this excerpt
     motion = excerpt_motion("talos", DURATION)
     # no margin: the peaks between the points then go over the limit
-    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(torque_margin=0.0))
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(torque_margin=0.0,
+                                                                          solver="ipopt"))
     x, _, _, duals = problem.solve(None, "objective")
     worst, problem.extra_times = _torque_check(r, bspline.Spline(x, problem.T, problem.start),
                                                1.0)
@@ -292,10 +293,12 @@ def test_a_round_out_of_iterations_resumes_warm():
     r = load_robot("talos", torque_scale=0.5)
     motion = excerpt_motion("talos", DURATION)
     short, report = optimize(r, motion.times, motion.angles,
-                             OptimizationSettings(hessian="objective", max_iter=8))
+                             OptimizationSettings(hessian="objective", max_iter=8,
+                                                  solver="ipopt"))
     assert report.rounds[0]["status"] == "Maximum_Iterations_Exceeded"
     assert report.success and len(report.rounds) > 1
-    full, _ = optimize(r, motion.times, motion.angles, OptimizationSettings(hessian="objective"))
+    full, _ = optimize(r, motion.times, motion.angles, OptimizationSettings(hessian="objective",
+                                                                            solver="ipopt"))
     assert rms(short, motion) == pytest.approx(rms(full, motion), rel=2e-2)
 
 
@@ -326,7 +329,8 @@ def test_local_round_holds_the_rest_and_reaches_the_whole_re_solve():
     r = load_robot("talos", torque_scale=0.3)  # the torque rows bind on this excerpt
     motion = excerpt_motion("talos", 3.0)
     # no margin: the peaks between the points then go over the limit
-    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(torque_margin=0.0))
+    problem = Problem(r, motion.times, motion.angles, OptimizationSettings(torque_margin=0.0,
+                                                                          solver="ipopt"))
     x, _, _, duals = problem.solve(None, "objective")
     worst, flagged = _torque_check(r, bspline.Spline(x, problem.T, problem.start), 1.0)
     assert worst > 1.0 and len(flagged)
@@ -374,7 +378,7 @@ def test_torque_margin_holds_at_the_constraint_points():
     """With ``torque_margin`` m, |tau| (``pinocchio.rnea``) stays within (1 - m) x the limit
     at the knots and mid-periods, and the bound is active there (this excerpt at half
     torque reaches 0.96 x with no margin)."""
-    r, _, spline, report, _ = solved(torque_margin=0.2, lazy_rounds=0)
+    r, _, spline, report, _ = solved(torque_margin=0.2, lazy_rounds=0, solver="ipopt")
     assert report.success, report.status
     assert "within 0.8 x the limit" in report.holds["torque"]
     segments = len(spline.control_points) - 3

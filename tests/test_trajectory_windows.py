@@ -77,7 +77,7 @@ def test_jacobians_match_central_differences():
 
 
 def test_tracking_hessian_is_the_exact_one():
-    r, motion, problem, P, _ = windows_problem()
+    r, motion, problem, P, _ = windows_problem(weight=0.0)  # objective (12) alone
     nlp = TrajectoryWindows(problem, P, None)
     hessian = nlp.objective(P, True)[2].dense()
     B = nlp.collocation.toarray()

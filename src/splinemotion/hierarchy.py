@@ -157,7 +157,8 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
     """Optimize ``angles`` (N, J) rad at ``times`` (N,) s: first at ``settings.rate`` /
     2^c (c = ``hierarchy.coarse_levels``), subdividing every period and re-optimizing the
     whole curve from there c times (the rate again), then per level: mark periods,
-    subdivide (the same curve), re-optimize only the control points of the marked periods.
+    subdivide (the same curve), re-optimize only the control points of the marked periods
+    (a level that solve does not solve is not kept: the last solved level's curve stands).
     Returns the last spline and solve report and one row per solve (marked periods,
     control points, the solve's rounds, iterations and time split, error, time since the
     start)."""
@@ -213,8 +214,16 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
             free[2 * k : 2 * k + 5] = True
         # solved tightly: the start is the previous level's optimum (the same curve), and
         # a loose interior-point stop can end a little above its error
+        previous = spline, report
         spline, report = optimize(robot, times, angles,
                                   replace(settings, rate=1.0 / fine.knot_period,
                                           tolerance=min(settings.tolerance, 1e-6)),
                                   initial=fine, frozen=~free, **optimize_kw)
+        if not report.success:
+            # the held periods' curve can leave the finer torque points no room (the
+            # previous level met its limits only at its own points): that level's curve,
+            # solved and re-checked, stands
+            row(coarse + level + 1, "marked, not kept", marks.sum())
+            spline, report = previous
+            break
     return spline, report, levels

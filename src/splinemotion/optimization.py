@@ -1,5 +1,6 @@
-"""The optimization approach (Section 4.1): control points as CasADi decision variables,
-the limits as hard constraints, solved by IPOPT.
+"""The optimization approach (Section 4.1): control points as decision variables, the limits
+as hard constraints, solved by the banded interior point (``interior``, the default
+``solver``) or by CasADi + IPOPT (``ipopt``: the problem built as a CasADi NLP).
 
 - angle: bounds on every control point (holds for all t: convex hull);
 - velocity: ``guaranteed`` bounds the derivative control points (p[k+1] - p[k]) / T, which
@@ -12,7 +13,7 @@ the limits as hard constraints, solved by IPOPT.
   norm is not differentiable at zero error; the square keeps the kinematic part a convex QP
   and has the same minimizer when the limits are inactive), plus ``weight`` w times the
   squared hand-position error of objective (13) (forward kinematics at every
-  ``hand_stride``-th sample).
+  ``hand_stride``-th sample; w = 30 by default, 0 for objective 12 alone).
 
 - self-collision: the capsule model's clearance >= ``collision_margin`` at the (pair, time)
   contacts (pairs nearer than ``contact_lookahead``) of the clip itself and of the sweep
@@ -93,7 +94,12 @@ class OptimizationSettings:
     # m: pairs this near on the first round's start curves (the clipped decomposition and
     # the sweep filter's curve) are constrained from the first round too
     contact_lookahead: float = 0.005
-    weight: float = 0.0  # w of objective (13)
+    # w of objective (13), rad^2 per m^2 of squared hand error per sample (0: objective
+    # 12, the paper's angles alone; a motion without hand positions has no hand term):
+    # the knee of notebooks/weight_w.ipynb's sweep; on the 36 CMU runs of the feasible
+    # reference it brings the hands' median RMS from 14.5 to 9.1 cm at about the same
+    # time (bench/README.md)
+    weight: float = 30.0
     hand_stride: int = 4
     fixed_end: bool = False
     # "objective": the objective's Hessian only (cheap iterations, but a long tail where the
@@ -112,7 +118,9 @@ class OptimizationSettings:
     max_iter: int = 500
     tolerance: float = 1e-4  # IPOPT tol: 1e-6 took 5-10x the iterations for < 0.3 % RMS
     print_level: int = 0
-    solver: str = "ipopt"
+    # "interior": the banded interior point (``interior``); "ipopt": CasADi + IPOPT, the
+    # reference it is measured against (2-13x slower with all four limits, bench/README.md)
+    solver: str = "interior"
     # the interior point's dual residual at which it stops (scaled objective units, see
     # trajectory_windows: 1e-2 is about IPOPT's tol 1e-4 on the unscaled objective at 5 s)
     interior_tolerance: float = 1e-2
@@ -180,6 +188,7 @@ class OptimizationReport:
     rounds: list[dict] = field(default_factory=list)
     holds: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
+    objective: str = ""  # which objective was minimized: (12), or (13) with its w
     constraints: ConstraintPoints = field(default_factory=ConstraintPoints)
 
 
@@ -472,7 +481,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             problem.contacts = {int(pair): np.unique(np.asarray(at, float)) for pair, at in
                                 constraints.contacts.items()}
     evaluator = Evaluator(robot, collision) if collision is not None else None
-    report = OptimizationReport()
+    report = OptimizationReport(objective=_objective(settings, hand_positions))
     report.holds = {
         "angle": "for all t (control-point bounds, convex hull)",
         "velocity": ("for all t (derivative control points)" if settings.velocity_mode ==
@@ -618,6 +627,16 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     return spline, report
 
 
+def _objective(settings: OptimizationSettings, hand_positions) -> str:
+    """What ``optimize`` minimizes, in words (the report's ``objective``)."""
+    if settings.weight <= 0.0:
+        return "(12): squared angle error"
+    if hand_positions is None:
+        return (f"(12): squared angle error (w = {settings.weight:g} asked, but the motion "
+                "has no hand positions)")
+    return f"(13): squared angle error + {settings.weight:g} x squared hand-position error"
+
+
 def _check_constraints(constraints: ConstraintPoints, problem: Problem,
                        collision: CollisionModel | None) -> None:
     """A ``UserError`` unless every time is finite and on the curve and every contact
@@ -644,10 +663,12 @@ def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
                  resumed: bool = False):
     """One solve by the chosen backend (``_interior_round`` or ``_ipopt_round``);
     ``local``: a lazy round's re-solve of some control points, the others held. A whole
-    interior-point solve out of iterations in a round that ``resumed`` one out of
-    iterations is finished by IPOPT from where it stopped (its phase says so): CMU 05_02's
-    raw reference on Talos at half torque, where the interior point's re-solves of the fine
-    level ran 500 iterations twice without converging and IPOPT solved the same problem."""
+    interior-point solve that stalls (its line search finds no descent), or runs out of
+    iterations in a round that ``resumed`` one out of iterations, is finished by IPOPT from
+    where it stopped (its phase says so): CMU 05_02's raw reference on Talos at half torque,
+    where the interior point's re-solves of the fine level ran 500 iterations twice without
+    converging, and a marked level of ``hierarchy.levels`` (its unmarked periods held) that
+    ran 500 iterations and then stalled; IPOPT solved both."""
     if settings.solver != "interior":
         return _ipopt_round(problem, warm, duals, settings, feasible)
     if local:
@@ -655,7 +676,7 @@ def _solve_round(problem: Problem, warm: np.ndarray, duals: tuple | None,
                                min(LOCAL_ITERATIONS, settings.max_iter))
     x, phases, status, elapsed, _ = _interior_round(problem, warm, settings, evaluator,
                                                     settings.max_iter)
-    if status != "max_iter" or not resumed:
+    if status in GOOD_STATUS or (status == "max_iter" and not resumed):
         return x, phases, status, elapsed, None
     x, more, status, more_s, duals = _ipopt_round(problem, x, None, settings)
     return x, phases + [{**phase, "solver": "ipopt"} for phase in more], status, \

@@ -130,7 +130,7 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
             hand_frames=motion.hand_frames, hand_positions=motion.hand_positions,
             collision=collision)
         details = {"status": solved.status, "success": solved.success,
-                   "rounds": solved.rounds, "levels": levels,
+                   "objective": solved.objective, "rounds": solved.rounds, "levels": levels,
                    "control_points": int(spline.control_points.shape[0])}
         for level in levels:
             marked = ("coarse start, every period re-solved at twice the rate"
@@ -142,7 +142,8 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
                  f"{level['iterations']} iterations, {level['elapsed_s']:.1f} s"
                  + (f", {fallback} round(s) out of iterations finished by IPOPT"
                     if fallback else ""))
-        summary = (f"{config.optimization.solver} {solved.status}, {len(levels)} solve(s), "
+        summary = (f"objective {solved.objective.split(':')[0]}, "
+                   f"{config.optimization.solver} {solved.status}, {len(levels)} solve(s), "
                    f"{sum(level['rounds'] for level in levels)} round(s), "
                    f"{sum(level['iterations'] for level in levels)} iterations")
         settings = {**vars(config.optimization), "hierarchy": vars(config.hierarchy)}
