@@ -2,16 +2,20 @@
 
     python bench/bench_optimize.py [--clips DIR] [--torque-scale 0.5] [--durations 5 10 30]
                                    [--no-collision] [--solvers ipopt interior coarse]
+                                   [--mode feasible|raw] [--weight W]
     python bench/bench_optimize.py --drake [--durations 5 10 30] [--solvers interior]
 
-The 30 s motion is CMU 05_02, 05_05, 05_10 and 05_01 retargeted and played one after the
-other. All four limits, as ``splinemotion run`` solves them: angle, velocity, torque and the
-default capsule model's contacts (``--no-collision``: without the contacts). Each backend
-(``optimization.solver``) side by side on the same motion: wall time, iterations, time in
-function evaluations and (interior point) in linear algebra, re-check rounds, RMS tracking
-error, the 1 kHz verifier's worst ratios (capsules: the least clearance) and the speed-up
-over IPOPT. Each runs through ``hierarchy.refine`` as ``splinemotion run`` does (one row per
-backend: the solves' rounds, iterations and times summed).
+The 30 s motion is CMU 05_02, 05_05, 05_10 and 05_01 retargeted (``--mode``: the feasible
+reference by default, as ``splinemotion run``; ``raw``: the paper's angles, the earlier
+sessions' figures) and played one after the other. All four limits and the objective as
+``splinemotion run`` solves them: angle, velocity, torque and the default capsule model's
+contacts (``--no-collision``: without the contacts), objective (13) with the default w
+(``--weight 0``: objective 12). Each backend (``optimization.solver``) side by side on the
+same motion: wall time, iterations, time in function evaluations and (interior point) in
+linear algebra, re-check rounds, RMS tracking error, the worst hand's RMS distance from the
+performer's (cm), the 1 kHz verifier's worst ratios (capsules: the least clearance) and the
+speed-up over IPOPT. Each runs through ``hierarchy.refine`` as ``splinemotion run`` does (one
+row per backend: the solves' rounds, iterations and times summed).
 
 With ``--drake`` (pip ``drake``, the bench extra): the kinematic-only problem (objective 12,
 angle bounds, velocity bounds for all t, no torque, no collision) solved by ``optimize`` with
@@ -37,7 +41,7 @@ from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
-from splinemotion.verify import verify
+from splinemotion.verify import hand_errors, verify
 
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = ("cmu_05_02", "cmu_05_05", "cmu_05_10", "cmu_05_01")
@@ -49,18 +53,21 @@ BACKENDS = {"ipopt": ({"solver": "ipopt"}, {}),
             "coarse": ({"solver": "interior"}, {"coarse_levels": 1})}
 
 
-def motion_of(robot, clips: Path, duration: float):
-    """The first ``duration`` seconds of the clips in ORDER, played back to back."""
-    times, angles, offset = [], [], 0.0
+def motion_of(robot, clips: Path, duration: float, mode: str = "raw"):
+    """The first ``duration`` seconds of the clips in ORDER retargeted (``mode``), played back
+    to back: times (N,), angles (N, J), the hand frames and their targets (N, H, 3)."""
+    times, angles, hands, offset = [], [], [], 0.0
     for name in ORDER:
-        motion = retarget(load_clip(str(clips / f"{name}.bvh")), robot, mode="raw")
+        motion = retarget(load_clip(str(clips / f"{name}.bvh")), robot, mode=mode)
         keep = motion.times + offset <= duration + 1e-9
         times.append(motion.times[keep] + offset)
         angles.append(motion.angles[keep])
+        hands.append(motion.hand_positions[keep])
         offset = times[-1][-1] + motion.times[1]
         if offset >= duration:
             break
-    return np.concatenate(times), np.concatenate(angles)
+    return (np.concatenate(times), np.concatenate(angles), motion.hand_frames,
+            np.concatenate(hands))
 
 
 def drake_kinematic(robot, times, angles, control_points: int):
@@ -97,7 +104,7 @@ def compare_with_drake(robot, clips: Path, durations, solver: str) -> None:
           f"{'RMS rad':>9}{'ours/Drake':>11}")
     settings = OptimizationSettings(torque=False, **BACKENDS[solver][0])
     for duration in durations:
-        times, angles = motion_of(robot, clips, duration)
+        times, angles, _, _ = motion_of(robot, clips, duration)
         started = time.perf_counter()
         spline, report = optimize(robot, times, angles, settings)
         ours = time.perf_counter() - started
@@ -120,6 +127,10 @@ def main() -> None:
                         help="the kinematic-only problem, side by side with Drake")
     parser.add_argument("--no-collision", action="store_true",
                         help="without the capsule model's contact constraints")
+    parser.add_argument("--mode", default="feasible", choices=["feasible", "raw"],
+                        help="the reference (splinemotion run's default: feasible)")
+    parser.add_argument("--weight", type=float, default=OptimizationSettings().weight,
+                        help="w of objective (13) (the default's; 0: objective 12)")
     args = parser.parse_args()
     robot = load_robot("talos", torque_scale=args.torque_scale)
     if args.drake:
@@ -130,22 +141,28 @@ def main() -> None:
     collision = None if args.no_collision else default_model("talos")
     print(f"machine: {platform.machine()}, 2 cores; python {platform.python_version()}; "
           f"torque x {args.torque_scale}; collision {'off' if collision is None else 'on'}; "
-          f"settings: {OptimizationSettings()}")
+          f"{args.mode} reference, w = {args.weight:g}; settings: {OptimizationSettings()}")
     print(f"{'motion s':>9}{'solver':>11}{'wall s':>8}{'rounds':>7}{'iters':>6}{'f-eval s':>9}"
-          f"{'lin-alg s':>10}{'RMS rad':>9}{'status':>26}{'vel x':>7}{'torque x':>9}"
+          f"{'lin-alg s':>10}{'RMS rad':>9}{'hand cm':>8}{'status':>26}{'vel x':>7}{'torque x':>9}"
           f"{'capsules m':>11}{'vs IPOPT':>9}")
     for duration in args.durations:
-        times, angles = motion_of(robot, Path(args.clips), duration)
+        times, angles, hand_frames, hand_positions = motion_of(robot, Path(args.clips),
+                                                               duration, args.mode)
         walls = {}
         for solver in args.solvers:
             started = time.perf_counter()
             optimization, hierarchy = BACKENDS[solver]
             spline, report, solves = refine(robot, times, angles,
-                                            OptimizationSettings(**optimization),
-                                            HierarchySettings(**hierarchy), collision=collision)
+                                            OptimizationSettings(**optimization,
+                                                                 weight=args.weight),
+                                            HierarchySettings(**hierarchy), collision=collision,
+                                            hand_frames=hand_frames,
+                                            hand_positions=hand_positions)
             wall = walls[solver] = time.perf_counter() - started
-            s = verify(Result.from_robot(robot, spline, times, angles,
-                                         collision_model=collision), 1000.0).summary()
+            result = Result.from_robot(robot, spline, times, angles, hand_frames,
+                                       hand_positions, collision_model=collision)
+            s = verify(result, 1000.0).summary()
+            hand = max(e["rms"] for e in hand_errors(result).values())
             clearance = s.get("min_capsule_clearance")
             speedup = (f"{walls['ipopt'] / wall:.1f}x" if "ipopt" in walls
                        and solver != "ipopt" else "-")
@@ -154,7 +171,7 @@ def main() -> None:
                   f"{sum(r['iterations'] for r in solves):>6d}"
                   f"{sum(r['function_evaluations_s'] for r in solves):>9.2f}"
                   f"{sum(r['linear_algebra_s'] for r in solves):>10.2f}"
-                  f"{bspline.rms_error(spline, times, angles):>9.4f}"
+                  f"{bspline.rms_error(spline, times, angles):>9.4f}{100 * hand:>8.1f}"
                   f"{report.status[:25]:>26}{s['worst_velocity_ratio']:>7.3f}"
                   f"{s['worst_torque_ratio']:>9.3f}"
                   f"{'-' if clearance is None else f'{clearance:.4f}':>11}{speedup:>9}",

@@ -3,7 +3,7 @@
     python bench/bench_tracking.py [--clips DIR] [--robots talos romeo g1] [--torque 1 0.5]
         [--approaches filter filter-reference stream optimization optimization-ipopt
          optimization-interior] [--modes raw feasible]
-        [--meshes] [--weight 0]
+        [--meshes] [--weight W]
     python bench/bench_tracking.py bound [--clips DIR] [--robot talos] [--rates 20 40 80]
         [--collision]
     python bench/bench_tracking.py reference [--clips DIR] [--robots talos romeo g1]
@@ -233,8 +233,8 @@ def main() -> None:
     parser.add_argument("--approaches", nargs="+", default=["filter", "stream", "optimization"])
     parser.add_argument("--modes", nargs="+", default=["raw", "feasible"])
     parser.add_argument("--meshes", action="store_true")
-    parser.add_argument("--weight", type=float, default=0.0,
-                        help="the optimization's w of objective (13) (default 0)")
+    parser.add_argument("--weight", type=float, default=OptimizationSettings().weight,
+                        help="the optimization's w of objective (13) (default: the run's)")
     parser.set_defaults(table=reference_table)
     commands = parser.add_subparsers()
     bound = commands.add_parser("bound", help="the angle+velocity lower bound (raw reference)")

@@ -12,6 +12,7 @@ from splinemotion.bvh import load_clip
 from splinemotion.collision import Evaluator, default_model
 from splinemotion.errors import UserError
 from splinemotion.feasible import FeasibleIk, FeasibleSettings
+from splinemotion.filtering import filter_motion
 from splinemotion.realtime import StreamSettings, stream_motion
 from splinemotion.result import Result
 from splinemotion.retarget import (
@@ -22,7 +23,7 @@ from splinemotion.retarget import (
     retarget,
 )
 from splinemotion.robot import BUILT_IN_ROBOTS, load_robot
-from splinemotion.verify import arm_direction_errors, verify
+from splinemotion.verify import arm_direction_errors, hand_errors, verify
 
 ROBOT_NAMES = BUILT_IN_ROBOTS
 
@@ -38,7 +39,8 @@ def shoulder_to_wrist(r, q, arm):
 @pytest.mark.parametrize("clip", CLIPS)
 def test_every_frame_is_within_the_limits_and_as_continuous_as_the_performer(clip, name):
     """Acceptance: angle limits and capsule clearance (every pair, measured in full) hold at
-    every frame; the largest joint step is within the performer's largest step."""
+    every frame; the largest joint step is within the performer's largest step, and each
+    joint's frame-to-frame speed within its velocity limit (``velocity_share`` 1)."""
     r = robot(name)
     motion = load_clip(str(clip_path(clip)))
     result = retarget(motion, r)
@@ -50,6 +52,26 @@ def test_every_frame_is_within_the_limits_and_as_continuous_as_the_performer(cli
     assert clearance.min() >= 0.0, clearance.min()
     steps = np.abs(np.diff(q, axis=0)).max(axis=1)
     assert steps.max() <= performer_step(motion)
+    speed = np.abs(np.diff(q, axis=0)) / np.diff(result.times)[:, None]
+    assert (speed <= r.velocity_limit * (1.0 + 1e-9)).all(), (speed / r.velocity_limit).max()
+
+
+def test_the_velocity_bound_is_what_keeps_a_fast_dance_within_the_robot_s_speed():
+    """CMU 05_03 (a fast dance) on Talos: without the bound (share 0) the reference's joints
+    move far past their velocity limits; with it, within them, and the sweep filter's hands
+    (which follow the reference joint by joint) come nearer the performer's."""
+    r = robot("talos")
+    clip = load_clip(str(clip_path("cmu_05_03")), 0.0, 2.0)
+    results = {share: retarget(clip, r, feasible=FeasibleSettings(velocity_share=share))
+               for share in (0.0, 1.0)}
+    ratio = {share: m.stats["max_frame_velocity_ratio"] for share, m in results.items()}
+    assert ratio[0.0] > 2.0 and ratio[1.0] <= 1.0 + 1e-9, ratio
+    hands = {}
+    for share, motion in results.items():
+        spline, _ = filter_motion(motion.times, motion.angles, r, default_model("talos"))
+        result = Result.of_motion(r, spline, motion, default_model("talos"))
+        hands[share] = max(e["rms"] for e in hand_errors(result).values())
+    assert hands[1.0] < hands[0.0], hands
 
 
 UPPER_BODY = ("Spine", "Neck", "Head", "Shoulder", "Arm", "Hand")
@@ -118,12 +140,13 @@ def test_a_posture_past_the_gravity_bound_does_not_freeze_the_reference():
     past gravity_ratio x the limit, and rows asking to get back under it pushed every QP into
     the capsule model (measured before the fix: 966 postures turned down, every frame the
     first one). The rows now ask only that it grow no further: the reference follows the
-    performer (its largest step a good part of the performer's), few postures turned down,
-    every frame within the limits and clear."""
+    performer (a joint as fast as a good part of its velocity limit, which bounds the steps
+    here, the performer being faster), few postures turned down, every frame within the
+    limits and clear."""
     r = load_robot("talos", torque_scale=0.5)
     motion = retarget(load_clip(str(clip_path("cmu_05_03")), 0.0, 1.5), r)
     stats = motion.stats
-    assert stats["max_joint_step"] > 0.25 * stats["max_human_step"]
+    assert stats["max_frame_velocity_ratio"] > 0.5
     assert stats["rejected_steps"] < 0.1 * len(motion.times)
     assert (motion.angles >= r.position_lower).all()
     assert (motion.angles <= r.position_upper).all()
@@ -188,7 +211,8 @@ def test_arm_direction_errors_against_closed_forms():
 
 @pytest.mark.parametrize(("key", "value"), [("margin", -0.01), ("activation", 0.001),
                                             ("gravity_ratio", 1.5), ("iterations", 0),
-                                            ("trust_region", float("nan"))])
+                                            ("trust_region", float("nan")),
+                                            ("velocity_share", -1.0)])
 def test_settings_are_checked(key, value):
     with pytest.raises(UserError, match=f"retarget.{key}"):
         FeasibleSettings(**{key: value}).check()

@@ -7,6 +7,7 @@ from conftest import clip_path, excerpt_motion, robot
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import default_model
+from splinemotion.feasible import FeasibleSettings
 from splinemotion.filtering import (
     PREVIEW_TRUST,
     FilterSettings,
@@ -146,11 +147,12 @@ def test_the_preview_brings_the_hands_nearer_on_a_fast_clip():
 
 def test_a_preview_that_cannot_reach_the_limits_is_not_followed():
     """CMU 05_03 (0-2 s) at half Talos' torque: the preview stays past its torque and
-    velocity shares by more than ``PREVIEW_TRUST`` (the reference asks 30 x the torque), so
-    the sweep runs on the reference itself: the same curve as without a preview, and it
-    passes the 1 kHz verifier."""
+    velocity shares by more than ``PREVIEW_TRUST`` (the reference, not held to the velocity
+    limits, asks 30 x the torque), so the sweep runs on the reference itself: the same curve
+    as without a preview, and it passes the 1 kHz verifier."""
     r, model = load_robot("talos", torque_scale=0.5), default_model("talos")
-    motion = retarget(load_clip(str(clip_path("cmu_05_03")), 0.0, 2.0), r)
+    motion = retarget(load_clip(str(clip_path("cmu_05_03")), 0.0, 2.0), r,
+                      feasible=FeasibleSettings(velocity_share=0.0))
     runs = {preview: filter_motion(motion.times, motion.angles, r, model,
                                    FilterSettings(preview=preview))
             for preview in (True, False)}

@@ -9,6 +9,7 @@ from conftest import clip_path
 from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import Evaluator, default_model
+from splinemotion.feasible import FeasibleSettings
 from splinemotion.filtering import PREVIEW_TRUST
 from splinemotion.preview import Preview, PreviewSettings, Rebend
 from splinemotion.retarget import retarget
@@ -20,8 +21,10 @@ RATE = 20.0
 
 def reference(robot, clip="cmu_05_03", start=1.0, duration=1.5):
     """A fast excerpt's feasible reference decomposed at 20 control points/s, within the
-    angle limits: (control points (K, J), knot period s)."""
-    motion = retarget(load_clip(str(clip_path(clip)), start, duration), robot)
+    angle limits but not the velocity limits (``velocity_share`` 0: the dancer's speed, what
+    the preview has to bend): (control points (K, J), knot period s)."""
+    motion = retarget(load_clip(str(clip_path(clip)), start, duration), robot,
+                      feasible=FeasibleSettings(velocity_share=0.0))
     fit = bspline.decompose_redundant(motion.times, motion.angles, RATE)
     points = np.clip(fit.control_points, robot.position_lower, robot.position_upper)
     return points, fit.knot_period

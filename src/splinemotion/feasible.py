@@ -10,7 +10,10 @@ mink-style velocity IK; ``iterations`` for more) subject to
 
 - the angle limits (hard bounds), and a step from the previous frame of at most the
   performer's own step (``retarget.step_bounds``: hard bounds), so the reference is as
-  continuous as the dancer;
+  continuous as the dancer, and of at most ``velocity_share`` x the joint's velocity limit
+  x the frame period: where the dance is faster than the robot's joints, the frame is the
+  posture nearest the performer's among those the robot can reach from the last one (the
+  joints fall behind together, as the task asks, not one by one as a tracker clamps them);
 - the capsule model (``collision``): every pair nearer than ``activation`` gets the row
   clearance >= ``margin``, linearized at the iterate (soft, weighted far above the task);
 - optionally the posture's static gravity torque within ``gravity_ratio`` x the torque limit
@@ -18,7 +21,9 @@ mink-style velocity IK; ``iterations`` for more) subject to
   within it where any start reaches it, a later posture past it is brought back at
   ``gravity_recovery`` (see ``_gravity_rows``).
 
-Where it holds: at every frame, angle limits exactly and capsule clearance >= 0 exactly (a
+Where it holds: at every frame, angle limits exactly, the step within its bounds exactly
+(so the frame-to-frame velocity within ``velocity_share`` x the limit), and capsule
+clearance >= 0 exactly (a
 QP's posture is accepted only after a nonlinear re-check of every pair that could be near;
 a rejected one halves the trust region, and every frame starts from the previous, accepted,
 posture). Between frames nothing is claimed. The gravity rows are soft: not re-checked. A
@@ -67,6 +72,11 @@ class FeasibleSettings:
     #: share of the torque limit per second by which a posture's gravity torque past the
     #: bound must come down (the first frame: all of it, when it can)
     gravity_recovery: float = 1.2
+    #: share of each joint's velocity limit a frame's step may use (x the frame period; 0:
+    #: no such bound, only the performer's step): a reference the robot can follow at its
+    #: speed. On the CMU clips the performer moves Talos' and Romeo's arm joints 3-4 x faster
+    #: than their limits (median over frames of the fastest joint, 0.1 s differences)
+    velocity_share: float = 1.0
     iterations: int = 1  # accepted QPs per frame, each linearized afresh
     first_iterations: int = 60  # QPs for the first frame (from the raw IK's posture)
     trust_region: float = 0.2  # rad: largest joint change of one QP (halved on rejection)
@@ -80,6 +90,7 @@ class FeasibleSettings:
     RANGES: ClassVar[dict[str, Range]] = {
         "hand_position": at_least(0.0, 1e6), "margin": at_least(0.0, 0.1, "m"),
         "activation": Range(0.0, 1.0, unit="m"), "gravity_ratio": Range(0.0, 1.0),
+        "velocity_share": at_least(0.0, 1e6),
         "iterations": at_least(1, 1000), "first_iterations": at_least(1, 10_000),
         "trust_region": Range(0.0, 3.2, unit="rad"), "gravity_recovery": at_least(0.0, 1e6),
         "damping": at_least(0.0, 1e6),
@@ -208,10 +219,14 @@ class FeasibleIk:
     def track(self, previous: np.ndarray, targets: dict, bound: float, seconds: float
               ) -> np.ndarray:
         """The frame ``seconds`` s after ``previous`` (a feasible posture): each joint
-        within ``bound`` rad of ``previous`` and within its limits, ``iterations``
+        within ``bound`` rad of ``previous``, within ``velocity_share`` x its velocity limit
+        x ``seconds`` of it (when the share is > 0) and within its limits, ``iterations``
         trust-region QPs."""
-        lower = np.maximum(self.robot.position_lower, previous - bound)
-        upper = np.minimum(self.robot.position_upper, previous + bound)
+        share = self.settings.velocity_share
+        step = (np.minimum(bound, share * self.robot.velocity_limit * seconds) if share > 0.0
+                else np.full(self.robot.n_joints, bound))
+        lower = np.maximum(self.robot.position_lower, previous - step)
+        upper = np.minimum(self.robot.position_upper, previous + step)
         return self._descend(previous, self._guided(targets, bound, seconds), lower, upper,
                              self.settings.iterations, self.settings.gravity_recovery * seconds)
 

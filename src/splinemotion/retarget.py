@@ -447,6 +447,9 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
     hand_frames, hand_positions = _hand_positions(ik, human, points)
     errors = direction_errors(human, points)
     stats = continuity(angles, human, settings)
+    if n > 1:  # the fastest frame-to-frame joint speed over its limit (feasible: <= share)
+        speed = np.abs(np.diff(angles, axis=0)) / np.diff(human.times)[:, None]
+        stats["max_frame_velocity_ratio"] = float((speed / robot.velocity_limit).max())
     stats.update(skeleton_map=human.skeleton.name, performer_arm_length_m={
         side: length * human.skeleton.metres_per_unit
         for side, length in human.arm_length.items()})
