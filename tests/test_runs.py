@@ -113,3 +113,25 @@ def test_a_robot_spec_file_runs_like_the_bundled_robot(tmp_path):
                                results["bundled"].spline.control_points, rtol=0, atol=1e-12)
     check = verify(results["file"])
     assert check.passed and check.complete
+
+
+def test_the_optimization_s_default_objective_takes_the_performer_s_hands(tmp_path):
+    """`splinemotion run`'s optimization minimizes objective (13) with w = 30 by default and
+    says so in report.json; its hands (the report's own measure: forward kinematics against
+    the performer's scaled hands) are nearer than with `weight: 0` (objective 12), whose
+    joint error against the reference is the smaller one, both within every limit."""
+    reports = {}
+    for name, extra in (("default", ""), ("angles", "optimization: {weight: 0.0}\n")):
+        (tmp_path / f"{name}.yaml").write_text(
+            "robot: talos\nmotion: {bvh: bundled, duration: 1.5}\napproach: optimization\n"
+            f"{extra}plots: false\nanimation: false\noutput: {name}\n")
+        code, reports[name] = run(load_config(tmp_path / f"{name}.yaml"),
+                                  echo=lambda line: None)
+        assert code == 0, reports[name]["limits_at_1kHz"]["failures"]
+    assert reports["default"]["optimization"]["objective"].startswith("(13)")
+    assert " 30 x " in reports["default"]["optimization"]["objective"]
+    assert reports["angles"]["optimization"]["objective"].startswith("(12)")
+    hand = {name: max(e["rms"] for e in r["hand_error_m"].values())
+            for name, r in reports.items()}
+    joint = {name: r["tracking_error"]["rms"] for name, r in reports.items()}
+    assert hand["default"] < hand["angles"] and joint["angles"] < joint["default"], (hand, joint)
