@@ -97,8 +97,8 @@ class OptimizationSettings:
     # w of objective (13), rad^2 per m^2 of squared hand error per sample (0: objective
     # 12, the paper's angles alone; a motion without hand positions has no hand term):
     # the knee of notebooks/weight_w.ipynb's sweep; on the 36 CMU runs of the feasible
-    # reference it brings the hands' median RMS from 14.5 to 9.1 cm at about the same
-    # time (bench/README.md)
+    # reference (before its velocity bound) it brought the hands' median RMS from 14.5 to
+    # 9.1 cm at about the same time (bench/README.md, session 22)
     weight: float = 30.0
     hand_stride: int = 4
     fixed_end: bool = False

@@ -135,7 +135,9 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
         for level in levels:
             marked = ("coarse start, every period re-solved at twice the rate"
                       if level["kind"] == "coarse"
-                      else f"{level['marked_periods']} periods marked")
+                      else f"{level['marked_periods']} periods marked"
+                      + (f", not solved ({level['status']}): the level before kept"
+                         if level["kind"] == "marked, not kept" else ""))
             fallback = level["rounds_finished_by_ipopt"]
             echo(f"      level {level['level']}: {level['control_points']} control points, "
                  f"{marked}, RMS error {level['rms_error']:.4f} rad, "
