@@ -208,6 +208,8 @@ class Problem:
         self.K, self.J = self.initial.control_points.shape
         self.T, self.start = self.initial.knot_period, self.initial.start_time
         self.hand_frames, self.hand_positions = hand_frames, hand_positions
+        # objective (13)'s hand term: a weight and the hands to track
+        self.hand_term = settings.weight > 0 and hand_positions is not None
         self.extra_times = np.zeros(0)  # torque points added lazily (absolute times)
         self.collision = collision
         self.contacts: dict[int, np.ndarray] = {}  # pair -> times, added lazily
@@ -271,7 +273,7 @@ class Problem:
         counted = self._counted(bspline.locate(self.times, self.start, self.T, self.K - 3)[0])
         residual = self._matrix(self.times[counted], 0) @ P - ca.DM(self.angles[counted])
         objective = ca.sumsqr(residual) / len(self.times)
-        if s.weight > 0 and self.hand_positions is not None:
+        if self.hand_term:
             stride = np.zeros(len(self.times), bool)
             stride[:: s.hand_stride] = True
             stride &= counted
@@ -481,7 +483,7 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
             problem.contacts = {int(pair): np.unique(np.asarray(at, float)) for pair, at in
                                 constraints.contacts.items()}
     evaluator = Evaluator(robot, collision) if collision is not None else None
-    report = OptimizationReport(objective=_objective(settings, hand_positions))
+    report = OptimizationReport(objective=_objective(problem))
     report.holds = {
         "angle": "for all t (control-point bounds, convex hull)",
         "velocity": ("for all t (derivative control points)" if settings.velocity_mode ==
@@ -627,14 +629,15 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
     return spline, report
 
 
-def _objective(settings: OptimizationSettings, hand_positions) -> str:
+def _objective(problem: Problem) -> str:
     """What ``optimize`` minimizes, in words (the report's ``objective``)."""
-    if settings.weight <= 0.0:
-        return "(12): squared angle error"
-    if hand_positions is None:
-        return (f"(12): squared angle error (w = {settings.weight:g} asked, but the motion "
-                "has no hand positions)")
-    return f"(13): squared angle error + {settings.weight:g} x squared hand-position error"
+    weight = problem.settings.weight
+    if problem.hand_term:
+        return f"(13): squared angle error + {weight:g} x squared hand-position error"
+    if weight > 0.0:
+        return (f"(12): squared angle error (w = {weight:g} asked, but the motion has no "
+                "hand positions)")
+    return "(12): squared angle error"
 
 
 def _check_constraints(constraints: ConstraintPoints, problem: Problem,

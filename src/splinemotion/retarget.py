@@ -446,10 +446,7 @@ def retarget(motion: bvh.Motion, robot: Robot, settings: IkSettings | None = Non
     points = _robot_points(robot, ik, angles)
     hand_frames, hand_positions = _hand_positions(ik, human, points)
     errors = direction_errors(human, points)
-    stats = continuity(angles, human, settings)
-    if n > 1:  # the fastest frame-to-frame joint speed over its limit (feasible: <= share)
-        speed = np.abs(np.diff(angles, axis=0)) / np.diff(human.times)[:, None]
-        stats["max_frame_velocity_ratio"] = float((speed / robot.velocity_limit).max())
+    stats = continuity(angles, human, settings, robot.velocity_limit)
     stats.update(skeleton_map=human.skeleton.name, performer_arm_length_m={
         side: length * human.skeleton.metres_per_unit
         for side, length in human.arm_length.items()})
@@ -565,10 +562,16 @@ def step_bounds(human: HumanFeatures, settings: IkSettings) -> np.ndarray:
     return np.minimum(local + settings.step_margin, steps.max())
 
 
-def continuity(angles: np.ndarray, human: HumanFeatures, settings: IkSettings) -> dict:
-    """The robot's largest frame-to-frame joint change against the performer's."""
-    robot_step = np.abs(np.diff(angles, axis=0)).max(axis=1)
+def continuity(angles: np.ndarray, human: HumanFeatures, settings: IkSettings,
+               velocity_limit: np.ndarray) -> dict:
+    """The robot's largest frame-to-frame joint change against the performer's, and its
+    fastest frame-to-frame joint speed over ``velocity_limit`` (J,) rad/s (the feasible
+    reference: at most ``velocity_share``)."""
+    change = np.abs(np.diff(angles, axis=0))
+    robot_step = change.max(axis=1)
+    speed = change / np.diff(human.times)[:, None]
     return {"max_joint_step": float(robot_step.max()),
+            "max_frame_velocity_ratio": float((speed / velocity_limit).max()),
             "max_human_step": float(human_steps(human).max()),
             "worst_step_frame": int(robot_step.argmax()),
             "max_step_over_bound": float((robot_step - step_bounds(human, settings)).max())}

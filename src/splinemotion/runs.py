@@ -144,7 +144,7 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
                  f"{level['iterations']} iterations, {level['elapsed_s']:.1f} s"
                  + (f", {fallback} round(s) out of iterations finished by IPOPT"
                     if fallback else ""))
-        summary = (f"objective {solved.objective.split(':')[0]}, "
+        summary = (f"objective {solved.objective}; "
                    f"{config.optimization.solver} {solved.status}, {len(levels)} solve(s), "
                    f"{sum(level['rounds'] for level in levels)} round(s), "
                    f"{sum(level['iterations'] for level in levels)} iterations")

@@ -83,7 +83,7 @@ class TrajectoryWindows:
             self._hessian.blocks[: K - offset, offset, index, index] = \
                 gram.diagonal(-offset)[:, None]
         self.hand = None
-        if s.weight > 0 and problem.hand_positions is not None:
+        if problem.hand_term:
             at = problem.times[:: s.hand_stride]
             self.hand = HandTerm(self.scale * s.weight / len(at), CurvePoints.at(at, t0, T, K),
                                  robot.model, problem.hand_frames,
