@@ -87,9 +87,12 @@ class InteriorSettings:
     box_push: float = 1e-2  # share of a bound's range the start is pushed inside it
     fraction: float = 0.995  # fraction to the boundary
     max_backtracks: int = 30
-    # largest change of a control point a first trial step makes (x's units: rad): the rows'
-    # linearization holds that far; doubled after an accepted first trial, else what the
-    # line search accepted
+    # largest change of a control point a first trial step makes at the start (x's units:
+    # rad): the rows' linearization holds that far; doubled after an accepted first trial,
+    # else what the line search accepted, never below this (a bound that followed the line
+    # search down held the tail of CMU motions to a tenth of the Newton step: 10 s of motion
+    # at the real limits 86 iterations at the rate where 38 reach the same optimum,
+    # bench/README.md)
     max_step: float = 0.1
     # "mehrotra": predictor-corrector; "monotone": mu held until its barrier problem is
     # solved, then decreased (IPOPT's default)
@@ -347,7 +350,7 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
         x, slack = accepted
         moved = trial_step * largest
         trust = (max(2.0 * trust, 2.0 * moved) if trial_step == first_step
-                 else max(moved, 1e-8))
+                 else max(moved, s.max_step))
         if relinearize is not None:
             relinearize(x)
         evaluation = evaluate(x, True)
