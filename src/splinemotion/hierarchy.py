@@ -38,11 +38,12 @@ from splinemotion.validation import Range, at_least, check_ranges
 MIN_COARSE_PERIODS = 8  # knot periods of the coarsest grid (fewer: fewer coarse solves)
 #: the interior point's acceptable stop on a coarse level (its result is re-solved whole at the
 #: next rate): the objective down by less than this share over 10 iterations, the mean
-#: complementarity below COARSE_COMPLEMENTARITY (the rate's own solve: 1e-4 and 1e-5). 10 s
-#: of CMU motion at half torque 22 -> 12 s, 29 s 140 -> 99 s, CMU 05_02 12 -> 9 s, the same
-#: RMS to 4 digits (bench/README.md)
-COARSE_ACCEPTABLE = 1e-3
-COARSE_COMPLEMENTARITY = 1e-4
+#: complementarity below COARSE_COMPLEMENTARITY (the rate's own solve: 1e-3 and 1e-5). Each
+#: of the level's lazy rounds stops there: on CMU motion at half torque 194 -> 111 coarse
+#: iterations at 10 s, 183 -> 93 at 5 s, the same RMS to 3 digits at the rate
+#: (bench/README.md, session 23; 1e-3 and 1e-4 before)
+COARSE_ACCEPTABLE = 1e-2
+COARSE_COMPLEMENTARITY = 1e-3
 
 
 @dataclass

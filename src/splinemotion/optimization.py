@@ -71,6 +71,10 @@ LOCAL_SHARE = 0.5
 #: of its pair's critical distance it is inside) is followed by a whole re-solve from the
 #: sweep's curve
 DEEP_CONTACT = 0.9
+#: samples per knot period at which the start curves' contacts are looked for (twice the
+#: contact rows' quarter-period grid; the 1 kHz re-check finds any shorter ones): 3 of the 7
+#: contact checks of 10 s of CMU motion, 114 ms each at 1 kHz
+SEED_SAMPLES = 8
 
 
 @dataclass
@@ -125,8 +129,10 @@ class OptimizationSettings:
     # trajectory_windows: 1e-2 is about IPOPT's tol 1e-4 on the unscaled objective at 5 s)
     interior_tolerance: float = 1e-2
     # it also stops ("acceptable") once the objective falls by less than this share over
-    # 10 iterations with the rows within 1e-3 of their bounds (0: only at the tolerance)
-    interior_acceptable: float = 1e-4
+    # 10 iterations with the rows within 1e-3 of their bounds (0: only at the tolerance):
+    # the tail the rows' missing curvature leaves; 1e-4 took 38 more iterations on 10 s of
+    # CMU motion for the same RMS to 4 digits (bench/README.md, session 23)
+    interior_acceptable: float = 1e-3
     # ... and the mean complementarity is below this
     interior_acceptable_complementarity: float = 1e-5
     # interior: the contact rows linear, moved to each accepted iterate ("sequential": the
@@ -530,7 +536,8 @@ def optimize(robot: Robot, times: np.ndarray, angles: np.ndarray,
         starts.insert(0, Spline(problem.clipped_start(), problem.T, problem.start))
         for curve in starts:
             near, _ = _contact_check(evaluator, curve, settings.contact_band,
-                                     settings.contact_lookahead)
+                                     settings.contact_lookahead,
+                                     rate=SEED_SAMPLES / problem.T)
             for pair, at in near.items():
                 problem.contacts[pair] = np.union1d(problem.contacts.get(pair, []), at)
     if warm is None:
@@ -813,16 +820,17 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _contact_check(evaluator: Evaluator, spline: Spline, band: float, within: float = 0.0,
-                   only: np.ndarray | None = None) -> tuple[dict[int, np.ndarray], float]:
-    """Per pair in contact (nearer than ``within``) at 1 kHz, constraint times covering each
-    contact interval and a quarter period around it, a quarter period apart (the optimizer
-    would otherwise slide the contact to the next unconstrained instant). At each sample
-    only the pairs within ``band`` of their capsule's deepest contact count (neighbouring
-    check points follow it; the next round's re-check adds any that do not): 3,000
-    constraints instead of 20,000 on CMU 93_03. Also the deepest contact's depth as a share
-    of its pair's critical distance (0 without contacts). ``only`` (samples,) bool: the
-    samples measured (``_recheck_samples``), each run of them on its own."""
-    at = sample_times(spline, 1000.0)
+                   only: np.ndarray | None = None, rate: float = 1000.0
+                   ) -> tuple[dict[int, np.ndarray], float]:
+    """Per pair in contact (nearer than ``within``) at ``rate`` Hz, constraint times
+    covering each contact interval and a quarter period around it, a quarter period apart
+    (the optimizer would otherwise slide the contact to the next unconstrained instant).
+    At each sample only the pairs within ``band`` of their capsule's deepest contact count
+    (neighbouring check points follow it; the next round's re-check adds any that do not):
+    3,000 constraints instead of 20,000 on CMU 93_03. Also the deepest contact's depth as a
+    share of its pair's critical distance (0 without contacts). ``only`` (samples at ``rate``,)
+    bool: the samples measured (``_recheck_samples``), each run of them on its own."""
+    at = sample_times(spline, rate)
     period = float(np.diff(at).max())
     found = []
     for low, high in _runs(np.ones(len(at), bool) if only is None else only):
