@@ -1,6 +1,7 @@
 """Band matrices of windows against dense numpy."""
 
 import numpy as np
+import pytest
 
 from splinemotion.banded import WIDTH, BandMatrix, Windows
 
@@ -79,14 +80,27 @@ def test_apply_and_transpose_match_the_dense_jacobian():
                                A.T @ weights.ravel(), atol=1e-12)
 
 
-def test_gram_of_single_rows_sharing_window_starts_matches_dense():
-    """Contact-like windows: one row each, many on the same start (the stacked path)."""
+@pytest.mark.parametrize("rows", [1, 4])
+def test_rows_of_one_posture_match_the_dense_jacobian(rows):
+    """Contact- and hand-like windows (the rows of the posture sum_c w_c p[first + c], many
+    on the same start): the Gram, the product and its transpose equal the dense matrix's,
+    with each row's Jacobian w_c G on control point first + c."""
     rng = np.random.default_rng(4)
-    K, J = 10, 3
-    windows = random_windows(rng, K, J, 40, 1)
-    weights = rng.uniform(0.0, 3.0, size=(40, 1))
+    K, J, n = 10, 3, 40
+    first = rng.integers(0, K - WIDTH + 1, size=n)
+    w, G = rng.uniform(0.0, 1.0, size=(n, WIDTH)), rng.normal(size=(n, rows, J))
+    windows = Windows(first, rng.normal(size=(n, rows)), point_weights=w, point_jacobian=G)
+    full = Windows(first, windows.value, np.array(
+        [[[w[i, c] * G[i, row] for c in range(WIDTH)] for row in range(rows)]
+         for i in range(n)]))
+    A = dense_jacobian(full, K, J)
+    weights = rng.uniform(0.0, 3.0, size=(n, rows))
     matrix = BandMatrix((K, J))
     matrix.add_gram(windows, weights)
-    A = dense_jacobian(windows, K, J)
     np.testing.assert_allclose(matrix.dense(), A.T @ np.diag(weights.ravel()) @ A,
                                atol=1e-12)
+    step = rng.normal(size=(K, J))
+    np.testing.assert_allclose(windows.apply(step).ravel(), A @ step.ravel(), atol=1e-12)
+    np.testing.assert_allclose(windows.transpose_apply(weights, (K, J)).ravel(),
+                               A.T @ weights.ravel(), atol=1e-12)
+    np.testing.assert_allclose(windows.dense_jacobian(), full.jacobian, atol=0)

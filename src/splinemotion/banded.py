@@ -23,19 +23,25 @@ WIDTH = 4  # control points a window touches
 @dataclass
 class Windows:
     """Rows ``value`` (n, r), each window's on control points ``first[i] .. first[i] + 3``,
-    with Jacobian ``jacobian`` (n, r, 4, J) with respect to those 4 control points, or, for
+    with Jacobian ``jacobian`` (n, r, 4, J) with respect to those 4 control points; or, for
     rows that each move one joint (r = J, row j on joint j), its coefficients ``per_joint``
-    (n, 4, J); both None when only the values were asked for. ``linear``: the rows are
-    linear in the control points."""
+    (n, 4, J); or, for rows of the posture at one time q = sum_c w_c p[first + c] (contacts,
+    hands), its B-spline weights ``point_weights`` w (n, 4) and the rows' Jacobian with
+    respect to q, ``point_jacobian`` (n, r, J). All None when only the values were asked
+    for. ``linear``: the rows are linear in the control points."""
 
     first: np.ndarray
     value: np.ndarray
     jacobian: np.ndarray | None = None
     per_joint: np.ndarray | None = None
     linear: bool = False
+    point_weights: np.ndarray | None = None
+    point_jacobian: np.ndarray | None = None
 
     def dense_jacobian(self) -> np.ndarray:
-        """``jacobian`` (n, r, 4, J); a ValueError for windows with values only."""
+        """The Jacobian (n, r, 4, J); a ValueError for windows with values only."""
+        if self.point_jacobian is not None and self.point_weights is not None:
+            return self.point_weights[:, None, :, None] * self.point_jacobian[:, :, None, :]
         if self.jacobian is None:
             raise ValueError("these windows carry values only, no Jacobian")
         return self.jacobian
@@ -45,12 +51,21 @@ class Windows:
         gathered = step[_gather(self.first)]
         if self.per_joint is not None:
             return np.einsum("ncj,ncj->nj", self.per_joint, gathered)
+        if self.point_jacobian is not None and self.point_weights is not None:
+            # the posture's step, then the rows'
+            posture = np.einsum("nc,ncj->nj", self.point_weights, gathered)
+            return np.einsum("nrj,nj->nr", self.point_jacobian, posture)
         return np.einsum("nrcj,ncj->nr", self.dense_jacobian(), gathered)
 
     def transpose_apply(self, weights: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
         """``A' weights`` for row weights (n, r), as control points (K, J)."""
-        spread = (self.per_joint * weights[:, None, :] if self.per_joint is not None
-                  else np.einsum("nrcj,nr->ncj", self.dense_jacobian(), weights))
+        if self.per_joint is not None:
+            spread = self.per_joint * weights[:, None, :]
+        elif self.point_jacobian is not None and self.point_weights is not None:
+            spread = self.point_weights[:, :, None] * np.einsum(
+                "nrj,nr->nj", self.point_jacobian, weights)[:, None, :]
+        else:
+            spread = np.einsum("nrcj,nr->ncj", self.dense_jacobian(), weights)
         J = shape[1]
         index = (_gather(self.first)[:, :, None] * J + np.arange(J)).ravel()
         return np.bincount(index, spread.ravel(), minlength=shape[0] * J).reshape(shape)
@@ -101,24 +116,13 @@ class BandMatrix:
     def copy(self) -> BandMatrix:
         return BandMatrix(self.shape, self.blocks.copy())
 
-    def add_windows(self, first: np.ndarray, windows: np.ndarray) -> None:
-        """Add symmetric (4J x 4J) ``windows`` (n, 4J, 4J), window i on control points
-        ``first[i] .. first[i] + 3``."""
-        if not len(first):
-            return
-        J = self.shape[1]
-        order, layers = _layer_order(first)
-        split = windows[order].reshape(len(first), WIDTH, J, WIDTH, J)
-        self._add_blocks(np.asarray(first)[order], layers,
-                         lambda d, b: split[:, b + d, :, b, :])
-
     def add_gram(self, windows: Windows, weights: np.ndarray) -> None:
         """Add ``A' diag(weights) A`` of the windows' rows (weights (n, r), >= 0), block
         by block: (n, J, J) products, never the (n, 4J, 4J) windows."""
         if not len(windows.first):
             return
+        order, layers = _layer_order(windows.first)
         if windows.per_joint is not None:  # diagonal blocks
-            order, layers = _layer_order(windows.first)
             per_joint = windows.per_joint[order]
             weighted = per_joint * weights[order][:, None, :]
             index = np.arange(self.shape[1])
@@ -126,22 +130,15 @@ class BandMatrix:
                              lambda d, b: weighted[:, b + d] * per_joint[:, b],
                              diagonal=index)
             return
-        n, r = windows.value.shape
-        if r == 1:  # single rows (contacts), many per window start: one product per start
-            order = _run_order(windows.first)
-            first = windows.first[order]
-            jacobian = windows.dense_jacobian()[order]
-            starts = np.flatnonzero(np.r_[True, first[1:] != first[:-1]])
-            group = np.cumsum(np.r_[False, first[1:] != first[:-1]])
-            slot = np.arange(n) - starts[group]
-            stacked = np.zeros((len(starts), int(slot.max()) + 1, WIDTH * self.shape[1]))
-            stacked[group, slot] = jacobian.reshape(n, -1)
-            scale = np.zeros(stacked.shape[:2])
-            scale[group, slot] = weights[order][:, 0]
-            self.add_windows(first[starts], np.matmul(
-                (stacked * scale[:, :, None]).transpose(0, 2, 1), stacked))
+        if windows.point_jacobian is not None and windows.point_weights is not None:
+            # rows of one posture: block (c, b) = w_c w_b G' diag(weights) G, one (J x J)
+            # product per window (not 10)
+            right = windows.point_jacobian[order]  # (n, r, J)
+            gram = np.matmul((right * weights[order][:, :, None]).transpose(0, 2, 1), right)
+            w = windows.point_weights[order]
+            self._add_blocks(windows.first[order], layers,
+                             lambda d, b: (w[:, b + d] * w[:, b])[:, None, None] * gram)
             return
-        order, layers = _layer_order(windows.first)
         # both factors of each (n, J, r) @ (n, r, J) product contiguous: numpy's stacked
         # matmul on strided slices took twice as long
         right = np.ascontiguousarray(windows.dense_jacobian().transpose(0, 2, 1, 3)[order])

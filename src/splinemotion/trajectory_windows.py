@@ -144,7 +144,7 @@ class TrajectoryWindows:
             value += scale * float((error**2).sum())
             if gradient is not None and hessian is not None and jacobian is not None:
                 windows = Windows(points.first, error.reshape(len(error), -1),
-                                  points.weights[0][:, None, :, None] * jacobian[:, :, None])
+                                  point_weights=points.weights[0], point_jacobian=jacobian)
                 gradient += windows.transpose_apply(2.0 * scale * windows.value, self.shape)
                 hessian.add_gram(windows, np.full(windows.value.shape, 2.0 * scale))
         return value, gradient, hessian
@@ -278,9 +278,9 @@ class _Contacts:
             value = clear[self.posture, self.pairs][:, None] / CLEARANCE_UNIT
             return Windows(self.points.first, value)
         clear, gradient = self.evaluator.pair_gradients(bodies, self.posture, self.pairs)
-        jacobian = self.points.weights[0][:, None, :, None] * gradient[:, None, None, :]
         return Windows(self.points.first, clear[:, None] / CLEARANCE_UNIT,
-                       jacobian / CLEARANCE_UNIT)
+                       point_weights=self.points.weights[0],
+                       point_jacobian=gradient[:, None, :] / CLEARANCE_UNIT)
 
 
 class _LinearContacts:
@@ -300,4 +300,7 @@ class _LinearContacts:
     def windows(self, x, derivatives):
         at = self.at_x0
         value = at.value + at.apply(x - self.x0)
-        return Windows(at.first, value, at.jacobian if derivatives else None, linear=True)
+        if not derivatives:
+            return Windows(at.first, value, linear=True)
+        return Windows(at.first, value, linear=True, point_weights=at.point_weights,
+                       point_jacobian=at.point_jacobian)
