@@ -173,3 +173,28 @@ def test_the_coarse_level_stops_loosely_and_its_rows_start_the_fine_level():
     summary = verify(Result.from_robot(r, spline, motion.times, motion.angles,
                                        collision_model=model), 1000.0).summary()
     assert summary["passed"], summary
+
+
+def test_a_coarse_level_whose_rounds_run_out_still_starts_the_level_at_the_rate():
+    """A coarse level solved, but with contacts or torque points left between its rows when
+    its lazy rounds run out, starts the level at the rate all the same (its curve and every
+    row it found; from scratch, CMU 05_10 at half torque took 6 rounds and 858 iterations at
+    the rate), whose rounds then add what was left: the result passes the 1 kHz check."""
+    r = load_robot("talos", torque_scale=0.5)
+    motion = excerpt_motion("talos", 2.0, clip="cmu_05_10")
+    model = default_model("talos")
+    settings = OptimizationSettings(solver="interior", lazy_rounds=1)
+    _, coarse = optimize(r, motion.times, motion.angles,
+                         replace(settings, rate=10.0, interior_acceptable=COARSE_ACCEPTABLE,
+                                 interior_acceptable_complementarity=COARSE_COMPLEMENTARITY),
+                         collision=model)
+    assert not coarse.success and coarse.rounds[-1]["status"] in GOOD_STATUS, coarse.status
+    spline, report, levels = refine(r, motion.times, motion.angles, settings,
+                                    HierarchySettings(coarse_levels=1), collision=model)
+    assert levels[0]["status"] == coarse.status and report.success, report.status
+    assert report.rounds[0]["contact_constraints"] >= sum(
+        len(at) for at in coarse.constraints.contacts.values())
+    assert np.isin(coarse.constraints.torque_times, report.constraints.torque_times).all()
+    summary = verify(Result.from_robot(r, spline, motion.times, motion.angles,
+                                       collision_model=model), 1000.0).summary()
+    assert summary["passed"], summary

@@ -31,7 +31,8 @@ import scipy.signal
 from splinemotion import bspline
 from splinemotion.bspline import Spline
 from splinemotion.errors import UserError
-from splinemotion.optimization import OptimizationReport, OptimizationSettings, optimize
+from splinemotion.optimization import (GOOD_STATUS, OptimizationReport, OptimizationSettings,
+                                       optimize)
 from splinemotion.robot import Robot
 from splinemotion.validation import Range, at_least, check_ranges
 
@@ -192,9 +193,14 @@ def refine(robot: Robot, times: np.ndarray, angles: np.ndarray,
 
     for level in range(coarse):
         row(level, "coarse", spline.n_segments)
-        if not report.success:  # from scratch at the rate
-            spline, report = optimize(robot, times, angles, settings, **optimize_kw)
+        if not (report.rounds and report.rounds[-1]["status"] in GOOD_STATUS):
+            # not solved: from scratch at the rate, with the rows its rounds found
+            spline, report = optimize(robot, times, angles, settings,
+                                      constraints=report.constraints, **optimize_kw)
             break
+        # solved (if its rounds ran out with contacts or torque points left between the
+        # rows, the next rate's rounds add them: CMU 05_10 on Talos at half torque, from
+        # scratch at the rate instead, 6 rounds and 858 iterations)
         fine = bspline.subdivide(spline)
         spline, report = optimize(robot, times, angles,
                                   _level_settings(settings, 1.0 / fine.knot_period,
