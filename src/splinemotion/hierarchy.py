@@ -31,8 +31,12 @@ import scipy.signal
 from splinemotion import bspline
 from splinemotion.bspline import Spline
 from splinemotion.errors import UserError
-from splinemotion.optimization import (GOOD_STATUS, OptimizationReport, OptimizationSettings,
-                                       optimize)
+from splinemotion.optimization import (
+    GOOD_STATUS,
+    OptimizationReport,
+    OptimizationSettings,
+    optimize,
+)
 from splinemotion.robot import Robot
 from splinemotion.validation import Range, at_least, check_ranges
 
