@@ -89,7 +89,7 @@ def test_rows_of_one_posture_match_the_dense_jacobian(rows):
     K, J, n = 10, 3, 40
     first = rng.integers(0, K - WIDTH + 1, size=n)
     w, G = rng.uniform(0.0, 1.0, size=(n, WIDTH)), rng.normal(size=(n, rows, J))
-    windows = Windows(first, rng.normal(size=(n, rows)), point_weights=w, point_jacobian=G)
+    windows = Windows(first, rng.normal(size=(n, rows)), posture=(w, G))
     full = Windows(first, windows.value, np.array(
         [[[w[i, c] * G[i, row] for c in range(WIDTH)] for row in range(rows)]
          for i in range(n)]))

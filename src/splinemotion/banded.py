@@ -26,22 +26,22 @@ class Windows:
     with Jacobian ``jacobian`` (n, r, 4, J) with respect to those 4 control points; or, for
     rows that each move one joint (r = J, row j on joint j), its coefficients ``per_joint``
     (n, 4, J); or, for rows of the posture at one time q = sum_c w_c p[first + c] (contacts,
-    hands), its B-spline weights ``point_weights`` w (n, 4) and the rows' Jacobian with
-    respect to q, ``point_jacobian`` (n, r, J). All None when only the values were asked
-    for. ``linear``: the rows are linear in the control points."""
+    hands), ``posture``: its B-spline weights w (n, 4) and the rows' Jacobian with respect
+    to q (n, r, J). All None when only the values were asked for. ``linear``: the rows are
+    linear in the control points."""
 
     first: np.ndarray
     value: np.ndarray
     jacobian: np.ndarray | None = None
     per_joint: np.ndarray | None = None
     linear: bool = False
-    point_weights: np.ndarray | None = None
-    point_jacobian: np.ndarray | None = None
+    posture: tuple[np.ndarray, np.ndarray] | None = None
 
     def dense_jacobian(self) -> np.ndarray:
         """The Jacobian (n, r, 4, J); a ValueError for windows with values only."""
-        if self.point_jacobian is not None and self.point_weights is not None:
-            return self.point_weights[:, None, :, None] * self.point_jacobian[:, :, None, :]
+        if self.posture is not None:
+            w, G = self.posture
+            return w[:, None, :, None] * G[:, :, None, :]
         if self.jacobian is None:
             raise ValueError("these windows carry values only, no Jacobian")
         return self.jacobian
@@ -51,19 +51,18 @@ class Windows:
         gathered = step[_gather(self.first)]
         if self.per_joint is not None:
             return np.einsum("ncj,ncj->nj", self.per_joint, gathered)
-        if self.point_jacobian is not None and self.point_weights is not None:
-            # the posture's step, then the rows'
-            posture = np.einsum("nc,ncj->nj", self.point_weights, gathered)
-            return np.einsum("nrj,nj->nr", self.point_jacobian, posture)
+        if self.posture is not None:  # the posture's step, then the rows'
+            w, G = self.posture
+            return np.einsum("nrj,nj->nr", G, np.einsum("nc,ncj->nj", w, gathered))
         return np.einsum("nrcj,ncj->nr", self.dense_jacobian(), gathered)
 
     def transpose_apply(self, weights: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
         """``A' weights`` for row weights (n, r), as control points (K, J)."""
         if self.per_joint is not None:
             spread = self.per_joint * weights[:, None, :]
-        elif self.point_jacobian is not None and self.point_weights is not None:
-            spread = self.point_weights[:, :, None] * np.einsum(
-                "nrj,nr->nj", self.point_jacobian, weights)[:, None, :]
+        elif self.posture is not None:
+            w, G = self.posture
+            spread = w[:, :, None] * np.einsum("nrj,nr->nj", G, weights)[:, None, :]
         else:
             spread = np.einsum("nrcj,nr->ncj", self.dense_jacobian(), weights)
         J = shape[1]
@@ -130,12 +129,11 @@ class BandMatrix:
                              lambda d, b: weighted[:, b + d] * per_joint[:, b],
                              diagonal=index)
             return
-        if windows.point_jacobian is not None and windows.point_weights is not None:
+        if windows.posture is not None:
             # rows of one posture: block (c, b) = w_c w_b G' diag(weights) G, one (J x J)
             # product per window (not 10)
-            right = windows.point_jacobian[order]  # (n, r, J)
+            w, right = (part[order] for part in windows.posture)  # (n, 4), (n, r, J)
             gram = np.matmul((right * weights[order][:, :, None]).transpose(0, 2, 1), right)
-            w = windows.point_weights[order]
             self._add_blocks(windows.first[order], layers,
                              lambda d, b: (w[:, b + d] * w[:, b])[:, None, None] * gram)
             return

@@ -140,8 +140,8 @@ class _Contacts:
             return Windows(self.points.first[posture], value)
         _, gradient = self.evaluator.pair_gradients(bodies, posture, pair)
         return Windows(self.points.first[posture], value,
-                       point_weights=self.points.weights[0][posture],
-                       point_jacobian=gradient[:, None, :] / CLEARANCE_UNIT)
+                       posture=(self.points.weights[0][posture],
+                                gradient[:, None, :] / CLEARANCE_UNIT))
 
 
 class Preview:
@@ -303,9 +303,9 @@ def _free_columns(rows: Windows, held: np.ndarray, chosen: np.ndarray) -> Window
     if rows.per_joint is not None:
         return Windows(first, rows.value[chosen],
                        per_joint=rows.per_joint[chosen] * mask[:, :, None], linear=rows.linear)
-    if rows.point_jacobian is not None and rows.point_weights is not None:
-        return Windows(first, rows.value[chosen], point_weights=rows.point_weights[chosen] * mask,
-                       point_jacobian=rows.point_jacobian[chosen])
+    if rows.posture is not None:
+        w, G = rows.posture
+        return Windows(first, rows.value[chosen], posture=(w[chosen] * mask, G[chosen]))
     return Windows(first, rows.value[chosen],
                    rows.dense_jacobian()[chosen] * mask[:, None, :, None])
 

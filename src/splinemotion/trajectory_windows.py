@@ -144,7 +144,7 @@ class TrajectoryWindows:
             value += scale * float((error**2).sum())
             if gradient is not None and hessian is not None and jacobian is not None:
                 windows = Windows(points.first, error.reshape(len(error), -1),
-                                  point_weights=points.weights[0], point_jacobian=jacobian)
+                                  posture=(points.weights[0], jacobian))
                 gradient += windows.transpose_apply(2.0 * scale * windows.value, self.shape)
                 hessian.add_gram(windows, np.full(windows.value.shape, 2.0 * scale))
         return value, gradient, hessian
@@ -279,8 +279,7 @@ class _Contacts:
             return Windows(self.points.first, value)
         clear, gradient = self.evaluator.pair_gradients(bodies, self.posture, self.pairs)
         return Windows(self.points.first, clear[:, None] / CLEARANCE_UNIT,
-                       point_weights=self.points.weights[0],
-                       point_jacobian=gradient[:, None, :] / CLEARANCE_UNIT)
+                       posture=(self.points.weights[0], gradient[:, None, :] / CLEARANCE_UNIT))
 
 
 class _LinearContacts:
@@ -300,7 +299,5 @@ class _LinearContacts:
     def windows(self, x, derivatives):
         at = self.at_x0
         value = at.value + at.apply(x - self.x0)
-        if not derivatives:
-            return Windows(at.first, value, linear=True)
-        return Windows(at.first, value, linear=True, point_weights=at.point_weights,
-                       point_jacobian=at.point_jacobian)
+        return Windows(at.first, value, linear=True,
+                       posture=at.posture if derivatives else None)
