@@ -46,7 +46,7 @@ def test_paths_are_relative_to_the_config(tmp_path):
     (GOOD + "filter: {velocity_check: exact}\n", "filter.velocity_check must be one of peak, mid"),
     (GOOD + "approach: magic\n", "approach 'magic' unknown; allowed: filter"),
     (GOOD + "stream: {limiter: psychic}\n",
-     "run.yaml: stream.limiter must be one of paper, eq19, joint, got 'psychic'"),
+     "run.yaml: stream.limiter must be one of paper, eq19, joint, horizon, got 'psychic'"),
     (GOOD + "stream: {torque_point: 3}\n", "stream: unknown key 'torque_point'"),
     (GOOD + "optimization: {hessian: newton}\n",
      "run.yaml: optimization.hessian must be one of auto, objective, exact, lbfgs"),

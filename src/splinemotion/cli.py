@@ -130,7 +130,9 @@ def cmd_stream(args: argparse.Namespace) -> int:
     print(f"streamed {report['frames']} frames -> {report['control_points']} control points "
           f"({args.limiter} limiter): {steps['p50']:.3f} ms p50, {steps['p99']:.3f} ms p99 "
           f"per control point; segments final {report['segment_lag_s']['max'] * 1e3:.1f} ms "
-          f"after they end; {report['relaxed_steps']} relaxed; result {args.result}",
+          f"after they end; {report['relaxed_steps']} relaxed"
+          + (f", {report['fallback_steps']} on the previous plan" if args.limiter == "horizon"
+             else "") + f"; result {args.result}",
           file=sys.stderr)
     return 0
 
@@ -159,7 +161,7 @@ def _stream(args: argparse.Namespace, commands: Path | None, result_path: Path,
                           skeleton=skeleton_of(args))
     settings = StreamSettings(rate=args.rate, drive_rate=args.drive_rate, limiter=args.limiter,
                               decomposition=args.decomposition,
-                              velocity_check=args.velocity_check)
+                              velocity_check=args.velocity_check, latency=args.latency)
     collision = default_model(robot.spec.source) if args.collision == "default" else None
     stream = Stream(robot, settings, collision, uniform_frame_period(motion.times))
     names = robot.joint_names
@@ -354,9 +356,14 @@ def parser() -> argparse.ArgumentParser:
     add_reference_arguments(sub)
     stream_defaults = _stream_defaults()
     sub.add_argument("--limiter", default=stream_defaults.limiter,
-                     choices=["paper", "eq19", "joint"],
+                     choices=["paper", "eq19", "joint", "horizon"],
                      help="paper: angle, collision, velocity; eq19: + the paper's torque limit; "
-                     "joint: one QP over all joints with torque (default)")
+                     "joint: one QP over all joints with torque (default); horizon: each "
+                     "point from a checked plan that comes to rest (tracks closer where "
+                     "torque binds, several times slower per point)")
+    sub.add_argument("--latency", type=option(at_least(0.0, 2.0, "s")),
+                     default=stream_defaults.latency,
+                     help="s of frames held back for the horizon limiter to plan with")
     sub.add_argument("--rate", type=option(CONTROL_RATE), default=stream_defaults.rate,
                      help="control points per second")
     sub.add_argument("--drive-rate", type=option(SAMPLE_RATE),

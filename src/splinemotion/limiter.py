@@ -16,7 +16,11 @@ which the limiter alone may alter (the earlier ones are final). Kinds (``LIMITER
   the nonlinear check passes, else it backs off towards the hold point (the previous point, or
   with an acceleration limit the first point of its braking, which its own continuation made
   safe). When the rows leave no room, the bounds stay hard and the torque (then collision)
-  rows give the least (DAQP's weighted soft constraints): ``relaxed`` says where.
+  rows give the least (DAQP's weighted soft constraints): ``relaxed`` says where;
+- ``horizon``: each newest point from a plan over the next periods that comes to rest
+  (``splinemotion.horizon``), checked whole before the point is kept, else the previous
+  plan's next point: no stop within two periods, and the stream may hold samples back to
+  plan with them (``latency``). The first point is the ``joint`` limiter's.
 """
 
 from __future__ import annotations
@@ -30,6 +34,7 @@ import pinocchio as pin
 
 from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
+from splinemotion.horizon import Horizon
 from splinemotion.limits import (
     AngleLimit,
     CollisionLimit,
@@ -43,7 +48,7 @@ from splinemotion.qp import nearest_point
 from splinemotion.robot import Robot
 from splinemotion.validation import Range, at_least, check_ranges
 
-LIMITERS = ("paper", "eq19", "joint")
+LIMITERS = ("paper", "eq19", "joint", "horizon")
 VELOCITY_CHECKS = ("hull", "knots")
 
 #: Slack weights of the joint limiter (per squared relative torque excess, per squared metre
@@ -76,10 +81,13 @@ class LimiterSettings:
     #: ``limit_curve``)
     torque_look_ahead: bool = True
     relinearizations: int = 1  # joint limiter: QP solves per point (later ones: secant rows)
+    #: horizon limiter: how long (s) each plan takes to come to rest after the samples it
+    #: knows (at least 3 periods)
+    horizon_stop: float = 0.4
 
     RANGES: ClassVar[dict[str, Range]] = {
         "torque_points": at_least(1, 100), "collision_samples": at_least(1, 100),
-        "relinearizations": at_least(1, 100)}
+        "relinearizations": at_least(1, 100), "horizon_stop": at_least(0.0, 5.0, "s")}
     CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {"limiter": LIMITERS,
                                                      "velocity_check": VELOCITY_CHECKS}
 
@@ -97,10 +105,13 @@ class Limiter:
     >>> limiter = Limiter(robot, knot_period, LimiterSettings(), collision_model)
     >>> points = limiter.seeds(first, second, count=1)
     >>> points.append(limiter.next_point(points, incoming, time_s))
+
+    ``future``: how many samples after the incoming one the ``horizon`` limiter plans with
+    (``next_point``'s ``future``).
     """
 
     def __init__(self, robot: Robot, knot_period: float, settings: LimiterSettings,
-                 collision: CollisionModel | None = None):
+                 collision: CollisionModel | None = None, future: int = 0):
         settings.check()
         self.robot, self.settings, self.knot_period = robot, settings, knot_period
         s, T = settings, knot_period
@@ -117,19 +128,36 @@ class Limiter:
                                          online_samples=s.collision_samples,
                                          look_ahead=s.look_ahead)
                           if collision is not None and collision.pairs else None)
+        self.horizon = Horizon(
+            robot, T, future, max(int(np.ceil(s.horizon_stop / T - 1e-9)), 3),
+            self.torque if s.torque else None, self.collision) \
+            if s.limiter == "horizon" else None
+        #: horizon limiter: the times of the points whose new plan failed its check (the
+        #: previous plan's next point was taken)
+        self.fallbacks: list[float] = []
         self.relaxed: list[dict] = []  # joint limiter: rows it had to relax, and where
         self._active: dict[str, np.ndarray] | None = None  # the joint limiter's last QP
         self._hold_excess: np.ndarray | None = None  # repeating this point: at most these
 
-    def next_point(self, points: list[np.ndarray], target: np.ndarray, time_s: float
-                   ) -> np.ndarray:
+    def next_point(self, points: list[np.ndarray], target: np.ndarray, time_s: float,
+                   future: np.ndarray | None = None) -> np.ndarray:
         """The limited newest point after the final ``points`` (at least 2) for the incoming
-        ``target`` (J,); ``time_s`` tags what ``relaxed`` records."""
+        ``target`` (J,); ``time_s`` tags what ``relaxed`` records. ``future`` (F, J): the
+        samples after ``target`` that the ``horizon`` limiter plans with (none: it plans
+        towards ``target`` alone)."""
         inside = len(points) >= 3  # else: the first knot only (window[0] unused)
         previous = points[-3:] if inside else [points[0], *points]
         window = np.vstack([*previous, target])
-        if self.settings.limiter == "joint":
+        if self.horizon is not None and inside:
+            ahead = np.zeros((0, len(target))) if future is None else np.asarray(future, float)
+            if not self.horizon.next_point(window, ahead.reshape(-1, len(target))):
+                self.fallbacks.append(time_s)
+        elif self.settings.limiter in ("joint", "horizon"):
             self._joint_limiter(window, inside, target, time_s)
+            if self.horizon is not None:  # the continuation that point was checked with
+                self.horizon.plan = np.vstack([window[3], window[3]]) \
+                    if self.acceleration is None else \
+                    self.acceleration.braking(window[2], window[3])
         else:
             for limit in self._paper_limits():
                 limit.online(window, inside)
@@ -143,7 +171,7 @@ class Limiter:
         collision rows: the first control points are never limited again."""
         bound = self.robot.velocity_limit * self.knot_period
         slope = np.clip(first - second, -bound, bound)
-        joint = self.settings.limiter == "joint" and bool(self._soft_limits())
+        joint = self.settings.limiter in ("joint", "horizon") and bool(self._soft_limits())
         start = self._feasible_start(self.angle.clamp(first)) if joint \
             else self.angle.clamp(first)
         for scale in (1.0, 0.5, 0.25, 0.125, 0.0):
@@ -166,6 +194,8 @@ class Limiter:
         """Drop what the last steps left (the QP's active set, the hold point's excesses):
         the next point belongs to another curve, or to this one from another limiter."""
         self._active, self._hold_excess = None, None
+        if self.horizon is not None:
+            self.horizon.plan = None
 
     def guarantees(self) -> dict:
         """Per limit, where it holds on the curve this limiter makes."""
@@ -180,6 +210,10 @@ class Limiter:
         if self.settings.limiter == "joint" and self.settings.torque:
             holds["torque"] = (f"at {self.settings.torque_points} points per period "
                                "(linearized, re-checked), unless the status reports it relaxed")
+        if self.settings.limiter == "horizon" and self.settings.torque:
+            holds["torque"] = (f"at {self.settings.torque_points} points per period (each "
+                               "point's segment and the plan it can stop along, checked "
+                               "before the point is kept)")
         if self.collision:
             holds["collision"] = (
                 "at points 1/128 of a period apart (a prismatic joint: no lever bound), "

@@ -12,10 +12,13 @@ Decompositions (the stream's first control points):
 - ``two_redundant`` (Fig. 10): two redundant points, so the second sample already completes a
   segment, but the curve itself runs one period behind the input.
 
-A redundant point 2 s_M - s_{M-1} closes the curve at ``finish()``.
+A redundant point 2 s_M - s_{M-1} closes the curve at ``finish()`` (the ``horizon`` limiter:
+the last point's plan, which comes to rest).
 
-The limiter (``splinemotion.limiter``: ``paper``, ``eq19`` or the ``joint`` QP) alters the
-newest point; this module decomposes the stream and sends the commands.
+The limiter (``splinemotion.limiter``: ``paper``, ``eq19``, the ``joint`` QP or the
+``horizon`` plans) alters the newest point; this module decomposes the stream and sends the
+commands. With ``latency`` the stream holds that many seconds of samples back and the
+horizon limiter plans with them: every command is final that much later.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ from splinemotion.collision import CollisionModel
 from splinemotion.errors import UserError
 from splinemotion.limiter import Limiter, LimiterSettings
 from splinemotion.robot import Robot
-from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range
+from splinemotion.validation import CONTROL_RATE, SAMPLE_RATE, Range, at_least
 
 DECOMPOSITIONS = ("redundant", "two_redundant")
 
@@ -45,11 +48,22 @@ class StreamSettings(LimiterSettings):
     drive_rate: float = 200.0  # commands per second
     decomposition: str = "redundant"  # redundant (Fig. 9) | two_redundant (Fig. 10)
     collision: bool = False  # runs: limit the run's collision model too (slow with the default)
+    #: s of samples held back before the newest point is chosen, for the horizon limiter to
+    #: plan with (a delay of as much, rounded to whole periods)
+    latency: float = 0.0
 
     RANGES: ClassVar[dict[str, Range]] = {
-        **LimiterSettings.RANGES, "rate": CONTROL_RATE, "drive_rate": SAMPLE_RATE}
+        **LimiterSettings.RANGES, "rate": CONTROL_RATE, "drive_rate": SAMPLE_RATE,
+        "latency": at_least(0.0, 2.0, "s")}
     CHOICES: ClassVar[dict[str, tuple[str, ...]]] = {
         **LimiterSettings.CHOICES, "decomposition": DECOMPOSITIONS}
+
+    def check(self, prefix: str = "stream") -> None:
+        super().check(prefix)
+        if self.latency > 0.0 and self.limiter != "horizon":
+            raise UserError(f"{prefix}.latency ({self.latency:g} s) is for the horizon "
+                            f"limiter, which plans with the samples held back; "
+                            f"{prefix}.limiter is {self.limiter!r}")
 
 
 @dataclass
@@ -79,6 +93,9 @@ class StreamStatus:
     step_seconds: list[float] = field(default_factory=list)  # limiter + commands, per point
     start_seconds: float = 0.0  # once: the redundant start point(s) and the held posture
     relaxed: list[dict] = field(default_factory=list)  # joint limiter: rows it had to relax
+    #: horizon limiter: times (s) where a new plan failed its check and the previous
+    #: plan's next point was sent
+    fallbacks: list[float] = field(default_factory=list)
     segment_lags: list[float] = field(default_factory=list)  # final_at - end, per segment
 
     def summary(self) -> dict:
@@ -88,6 +105,7 @@ class StreamStatus:
                             "p99": float(np.percentile(steps, 99)), "max": float(steps.max())},
                 "start_ms": 1e3 * self.start_seconds,
                 "relaxed_steps": len(self.relaxed), "relaxed": self.relaxed[:20],
+                "fallback_steps": len(self.fallbacks), "fallbacks": self.fallbacks[:20],
                 "segment_lag_s": {"min": float(min(self.segment_lags, default=0.0)),
                                   "max": float(max(self.segment_lags, default=0.0))}}
 
@@ -120,8 +138,10 @@ class Stream:
         self.settings.check()
         s = self.settings
         self.knot_period = knot_period(s.rate, frame_period)
-        self.limiter = Limiter(robot, self.knot_period, s, collision)
-        self.status = StreamStatus(relaxed=self.limiter.relaxed)
+        self.held_back = int(round(s.latency / self.knot_period))  # samples (latency)
+        self.limiter = Limiter(robot, self.knot_period, s, collision, future=self.held_back)
+        self.status = StreamStatus(relaxed=self.limiter.relaxed,
+                                   fallbacks=self.limiter.fallbacks)
         self._points: list[np.ndarray] = []
         self._samples: list[np.ndarray] = []  # raw control-point samples (before limiting)
         self._start: float | None = None
@@ -180,25 +200,35 @@ class Stream:
     def finish(self) -> Commands:
         """Close the curve with the redundant end point; returns the last commands."""
         self._finished = True
-        if len(self._points) < 3 or self._last is None:
+        if len(self._samples) < 2 or self._last is None:
             raise UserError("the stream needs frames over at least one control-point period "
                             f"({self.knot_period:.3f} s) before finish()")
-        target = 2.0 * self._points[-1] - self._points[-2]
         final_at = self._last[0]
-        commands = self._add(target, final_at, closing=True)
+        parts = [self._add_due(due, final_at)  # the samples held back
+                 for due in range(max(len(self._samples) - self.held_back, 1),
+                                  len(self._samples))]
+        plan = self.limiter.horizon.plan if self.limiter.horizon is not None else None
+        if plan is None:
+            parts.append(self._add(2.0 * self._points[-1] - self._points[-2], final_at,
+                                   closing=True))
+        else:  # the last point's plan to rest, checked with it: the curve ends at rest
+            parts += [self._append(point, final_at, closing=True) for point in plan]
         end = self._origin + (len(self._points) - 4) * self.knot_period
-        return Commands.concatenate([commands, self._commands(end, final_at, last=True)])
+        return Commands.concatenate([*parts, self._commands(end, final_at, last=True)])
 
     # --- decomposition (Section 5.1) -------------------------------------------------------
 
     def _sample(self, sample: np.ndarray, final_at: float) -> Commands:
         self._samples.append(sample)
-        n = len(self._samples)
-        if n < 2:
+        return self._add_due(len(self._samples) - 1 - self.held_back, final_at)
+
+    def _add_due(self, due: int, final_at: float) -> Commands:
+        """The point of sample ``due``, planned with the samples after it."""
+        if due < 1:
             return Commands.empty(self.robot.n_joints)
-        if n == 2:  # the redundant start point(s), now that the direction is known
-            self._points = self._seeds(*self._samples)
-        return self._add(sample, final_at)
+        if due == 1:  # the redundant start point(s), now that the direction is known
+            self._points = self._seeds(self._samples[0], self._samples[1])
+        return self._add(self._samples[due], final_at, np.array(self._samples[due + 1:]))
 
     def _seeds(self, first: np.ndarray, second: np.ndarray) -> list[np.ndarray]:
         """The redundant point(s) before ``first`` (Fig. 9: one, Fig. 10: two), then
@@ -211,9 +241,17 @@ class Stream:
 
     # --- limiting (Section 5.2) ------------------------------------------------------------
 
-    def _add(self, target: np.ndarray, final_at: float, closing: bool = False) -> Commands:
+    def _add(self, target: np.ndarray, final_at: float, future: np.ndarray | None = None,
+             closing: bool = False) -> Commands:
         tick = time.perf_counter()
-        self._points.append(self.limiter.next_point(self._points, target, final_at))
+        point = self.limiter.next_point(self._points, target, final_at, future)
+        return self._append(point, final_at, closing, tick)
+
+    def _append(self, point: np.ndarray, final_at: float, closing: bool = False,
+                tick: float | None = None) -> Commands:
+        """``point`` as the newest control point, and the commands it makes final."""
+        tick = time.perf_counter() if tick is None else tick
+        self._points.append(point)
         self.status.control_points = len(self._points)
         if len(self._points) < 4:
             commands = Commands.empty(self.robot.n_joints)
