@@ -1,8 +1,8 @@
 """How close to the dancer do the approaches stay, with the raw and the feasible reference?
 
     python bench/bench_tracking.py [--clips DIR] [--robots talos romeo g1] [--torque 1 0.5]
-        [--approaches filter filter-reference stream optimization optimization-ipopt
-         optimization-interior] [--modes raw feasible]
+        [--approaches filter filter-reference stream stream-horizon optimization
+         optimization-ipopt optimization-interior] [--modes raw feasible]
         [--meshes] [--weight W]
     python bench/bench_tracking.py bound [--clips DIR] [--robot talos] [--rates 20 40 80]
         [--collision]
@@ -18,7 +18,8 @@ the 1 kHz re-check (``--meshes``: and the collision meshes) passes. Then, per ap
 mode, the largest hand RMS over the grid and how many runs passed. ``filter-reference`` is
 the filter with ``filter.preview: false`` (the sweep of the reference itself, the baseline);
 ``optimization-ipopt`` and ``optimization-interior`` the optimization with that
-``optimization.solver``.
+``optimization.solver``; ``stream-horizon`` the stream with ``stream.limiter: horizon`` and
+``stream.latency: 0.2``.
 
 ``reference``: the reference on its own, per clip, robot, torque scale (the gravity rows)
 and mode: retargeting time per frame (median and 99th percentile, the first frame left
@@ -131,8 +132,11 @@ def reference_table(args: argparse.Namespace) -> None:
                                 config.optimization = replace(  # its own defaults too
                                     config.optimization, solver=approach.split("-", 1)[1],
                                     torque_points=None)
-                            if approach == "stream":
+                            if approach.startswith("stream"):
                                 config.stream.collision = True
+                            if approach == "stream-horizon":  # 0.2 s held back
+                                config.stream = replace(config.stream, limiter="horizon",
+                                                        latency=0.2)
                             config.optimization.weight = args.weight
                             tick = time.perf_counter()
                             code, report = run(config, echo=lambda *_: None)

@@ -7,7 +7,9 @@ motion:
   bvh: bundled
 approach: stream
 stream:
-  limiter: joint          # paper | eq19 | joint
+  limiter: joint          # paper | eq19 | joint | horizon (plans to rest: closer where
+                          # torque binds, 100-300 ms per point on Talos)
+  latency: 0.0            # s of frames held back for the horizon limiter to plan with
   rate: 20.0              # control points per second
   drive_rate: 200.0       # commands per second
   decomposition: redundant  # redundant (Fig. 9) | two_redundant (Fig. 10)
