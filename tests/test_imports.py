@@ -2,6 +2,7 @@
 type checkers only do not), and every module imports on its own."""
 
 import ast
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -85,3 +86,23 @@ def test_every_module_imports_alone():
         "print('ok')\n")
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+
+def test_blas_runs_on_one_thread_whatever_was_imported_first():
+    """numpy (and scipy's BLAS) loaded before splinemotion: still one thread each once it is
+    imported (threadpoolctl); an explicit OPENBLAS_NUM_THREADS is the user's choice."""
+    probe = ("import numpy, scipy.linalg, threadpoolctl; "
+             "count = lambda: max(i['num_threads'] for i in threadpoolctl.threadpool_info() "
+             "if i['user_api'] == 'blas'); before = count(); import splinemotion; "
+             "print(before, count())")
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")}
+    before, after = subprocess.run([sys.executable, "-c", probe], env=env, check=True,
+                                   capture_output=True, text=True).stdout.split()
+    assert int(before) == min(os.cpu_count() or 1, 64)  # what OpenBLAS takes on its own
+    assert int(after) == 1
+    env["OPENBLAS_NUM_THREADS"] = "2"
+    chosen = subprocess.run([sys.executable, "-c", probe], env=env, check=True,
+                            capture_output=True, text=True).stdout.split()
+    assert chosen == ["2", "2"]
