@@ -102,17 +102,19 @@ def limited_robot():
 def solve(approach: str, robot, motion):
     """The approach's curve for ``motion`` on ``robot`` (collision: the capsule model for the
     filter and the stream; the optimization without it, to stay quick)."""
-    collision = default_model("talos") if approach in ("filter", "stream") else None
+    collision = default_model("talos") if approach.startswith(("filter", "stream")) else None
     if approach == "filter":
         return filter_motion(motion.times, motion.angles, robot, collision)[0], collision
-    if approach == "stream":
-        return stream_motion(robot, motion.times, motion.angles, StreamSettings(),
+    if approach.startswith("stream"):
+        settings = StreamSettings(limiter="horizon" if approach == "stream-horizon" else "joint")
+        return stream_motion(robot, motion.times, motion.angles, settings,
                              collision)[0].spline, collision
     settings = OptimizationSettings(solver=approach, collision=False)
     return optimize(robot, motion.times, motion.angles, settings)[0], collision
 
 
-@pytest.mark.parametrize("approach", ["filter", "stream", "ipopt", "interior"])
+@pytest.mark.parametrize("approach", ["filter", "stream", "stream-horizon", "ipopt",
+                                      "interior"])
 def test_each_approach_keeps_the_limit_and_without_it_the_verifier_fails(approach):
     motion = excerpt_motion("talos", 2.0)
     capped = limited_robot()
