@@ -1,11 +1,12 @@
 """Real-time approach: compute per control point, tracking and limits, against Ruckig.
 
     python bench/bench_realtime.py [--clips DIR] [--torque-scale 1.0] [--no-collision]
-                                   [--repeats 3]
+                                   [--repeats 3] [--horizon]
 
 For every CMU clip on Talos (18 joints), the retargeted frames are pushed one by one through
 each limiter (``paper``, ``eq19``, ``joint``, ``joint`` without its stopping-continuation
-look-ahead, and ``joint`` with the default capsule model),
+look-ahead, and ``joint`` with the default capsule model; with ``--horizon`` also the
+``horizon`` limiter with the capsule model and 0.2 s of frames held back),
 and through Ruckig (pip ``ruckig``, the bench extra) enforcing the same velocity limits on the
 same stream: the target is each incoming frame (clipped to the angle limits), with its
 finite-difference velocity, and Ruckig is stepped at the drive rate. Prints per control point
@@ -34,6 +35,7 @@ from splinemotion.verify import torques, verify
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVE_RATE = 200.0
+HORIZON_LATENCY = 0.2  # s of frames the horizon limiter plans with
 
 
 def ruckig_stream(robot, times, angles, control_period):
@@ -83,6 +85,8 @@ def main() -> None:
     parser.add_argument("--no-collision", action="store_true")
     parser.add_argument("--repeats", type=int, default=3,
                         help="runs per stream; the one with the lowest p99 is reported")
+    parser.add_argument("--horizon", action="store_true",
+                        help="the horizon limiter too (with the capsule model, 0.2 s latency)")
     args = parser.parse_args()
     robot = load_robot("talos", torque_scale=args.torque_scale)
     model = None if args.no_collision else default_model("talos")
@@ -96,6 +100,8 @@ def main() -> None:
                 ("joint", None, False)]
     if model is not None:
         limiters.append(("joint", model, True))
+    if args.horizon:
+        limiters.append(("horizon", model, True))
     clips = sorted(Path(args.clips).glob("*.bvh"))
     motions = {clip.stem: retarget(load_clip(str(clip)), load_robot("talos"), mode="raw")
                for clip in clips}
@@ -107,7 +113,9 @@ def main() -> None:
         for name, motion in motions.items():
             for key in limiters:
                 limiter, collision, look_ahead = key
-                settings = StreamSettings(limiter=limiter, look_ahead=look_ahead)
+                settings = StreamSettings(limiter=limiter, look_ahead=look_ahead,
+                                          latency=HORIZON_LATENCY if limiter == "horizon"
+                                          else 0.0)
                 stream = stream_motion(robot, motion.times, motion.angles, settings,
                                        collision)[0]
                 p99 = np.percentile(stream.status.step_seconds, 99)
@@ -125,6 +133,9 @@ def main() -> None:
             error = np.sqrt(((spline.evaluate(times[inside]) - angles[inside]) ** 2).mean())
             note = (f"{len(stream.status.relaxed)} relaxed, start "
                     f"{1e3 * stream.status.start_seconds:.1f} ms")
+            if limiter == "horizon":
+                note += (f", {len(stream.status.fallbacks)} on the previous plan, "
+                         f"{HORIZON_LATENCY:g} s latency")
             if collision is not None:
                 note += f", capsules {summary['min_capsule_clearance']:.3f} m"
             name = limiter + ("" if look_ahead else ", no look-ahead") + (

@@ -108,6 +108,21 @@ def test_stream_writes_commands_and_a_verifiable_curve(tmp_path):
     assert check.stdout.splitlines()[-1].startswith("NOT VERIFIED: angle, velocity, torque hold")
 
 
+def test_horizon_stream_holds_frames_back_and_passes_the_mesh_check(tmp_path):
+    trajectory = tmp_path / "trajectory.npz"
+    out = run("stream", "--duration", "1", "--limiter", "horizon", "--latency", "0.1",
+              "--collision", "default", "--commands", tmp_path / "c.csv", "--result",
+              trajectory)
+    assert out.returncode == 0, out.stderr
+    assert "segments final 150.0 ms after they end; 0 relaxed, " in out.stderr
+    report = json.loads((tmp_path / "stream_report.json").read_text())
+    assert report["settings"]["latency"] == 0.1 and "fallback_steps" in report
+    assert "before the point is kept" in report["guarantees"]["torque"]
+    check = run("verify", trajectory, "--meshes")
+    assert check.returncode == 0, check.stdout
+    assert check.stdout.splitlines()[-1] == "PASS"
+
+
 def test_stream_to_stdout(tmp_path):
     out = run("stream", "--duration", "0.5", "--limiter", "paper", "--result",
               tmp_path / "t.npz")

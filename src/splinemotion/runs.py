@@ -117,7 +117,9 @@ def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
         steps = details["step_ms"]
         summary = (f"{details['control_points']} control points, limiter "
                    f"{config.stream.limiter}: {steps['p50']:.3f} ms p50, {steps['p99']:.3f} ms "
-                   f"p99 per control point, {details['relaxed_steps']} relaxed")
+                   f"p99 per control point, {details['relaxed_steps']} relaxed"
+                   + (f", {details['fallback_steps']} on the previous plan"
+                      if config.stream.limiter == "horizon" else ""))
         settings, holds, timings = vars(config.stream), stream.guarantees(), {}
         for event in details["relaxed"][:5]:
             echo(f"      relaxed at t={event['time']:.2f} s: {event['limit']} at "
