@@ -112,9 +112,11 @@ class Horizon:
 
     def _within_velocity(self, last: np.ndarray, points: np.ndarray) -> np.ndarray:
         """``points`` (n, J) after ``last`` (J,), each step clipped to the velocity limit
-        (the preview's velocity rows are penalties) and within the angle limits."""
+        (the preview's velocity rows are penalties) and within the angle limits. The clip
+        stays a billionth inside the limit: (a + d) - a can round past d, and the check in
+        ``passes`` is exact."""
         robot = self.robot
-        bound = robot.velocity_limit * self.knot_period
+        bound = robot.velocity_limit * self.knot_period * (1.0 - 1e-9)
         out, previous = points.copy(), last
         for k in range(len(out)):
             out[k] = np.clip(previous + np.clip(out[k] - previous, -bound, bound),
