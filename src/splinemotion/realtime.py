@@ -198,7 +198,9 @@ class Stream:
         return Commands.concatenate(parts) if parts else Commands.empty(self.robot.n_joints)
 
     def finish(self) -> Commands:
-        """Close the curve with the redundant end point; returns the last commands."""
+        """Close the curve: the points of the samples held back, then the redundant end
+        point (the horizon limiter: the last point's plan to rest); returns the last
+        commands."""
         self._finished = True
         if len(self._samples) < 2 or self._last is None:
             raise UserError("the stream needs frames over at least one control-point period "
