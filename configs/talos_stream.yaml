@@ -8,7 +8,7 @@ motion:
 approach: stream
 stream:
   limiter: joint          # paper | eq19 | joint | horizon (plans to rest: closer where
-                          # torque binds, 100-300 ms per point on Talos)
+                          # torque binds, ~300 ms per point on Talos: not real time)
   latency: 0.0            # s of frames held back for the horizon limiter to plan with
   rate: 20.0              # control points per second
   drive_rate: 200.0       # commands per second
