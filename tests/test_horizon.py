@@ -118,6 +118,8 @@ def test_latency_delays_the_commands_not_the_curve():
     sent = len(offline.control_points) - 1  # (the offline curve's closing point: not sent)
     np.testing.assert_allclose(stream.spline.control_points[:sent],
                                offline.control_points[:sent], atol=1e-12)
+    # one limiter step per sample after the first (the plan appended at the end is none)
+    assert len(stream.status.step_seconds) == len(offline.control_points) - 3
     # then the last point's plan to rest
     np.testing.assert_allclose(stream.spline.control_points[-3:],
                                stream.spline.control_points[-1:].repeat(3, axis=0))

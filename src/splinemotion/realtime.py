@@ -251,8 +251,9 @@ class Stream:
 
     def _append(self, point: np.ndarray, final_at: float, closing: bool = False,
                 tick: float | None = None) -> Commands:
-        """``point`` as the newest control point, and the commands it makes final."""
-        tick = time.perf_counter() if tick is None else tick
+        """``point`` as the newest control point, and the commands it makes final; with
+        ``tick`` (when the limiter's step began) the step's time is recorded (a point of the
+        last plan, appended at ``finish``, is no step)."""
         self._points.append(point)
         self.status.control_points = len(self._points)
         if len(self._points) < 4:
@@ -262,7 +263,8 @@ class Stream:
             if not closing:  # the closing segment is final when the stream ends
                 self.status.segment_lags.append(final_at - (begin + self.knot_period))
             commands = self._commands(begin, final_at)
-        self.status.step_seconds.append(time.perf_counter() - tick)  # limiter + commands
+        if tick is not None:
+            self.status.step_seconds.append(time.perf_counter() - tick)  # limiter + commands
         return commands
 
     # --- commands ---------------------------------------------------------------------------
