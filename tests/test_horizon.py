@@ -131,6 +131,7 @@ def test_latency_delays_the_commands_not_the_curve():
     (dict(limiter="horizon", latency=float("nan")), "stream.latency must be a finite number"),
     (dict(limiter="horizon", horizon_stop=float("inf")),
      "stream.horizon_stop must be a finite number"),
+    (dict(limiter="horizon", velocity_check="knots"), "stream.velocity_check 'knots': the"),
 ])
 def test_horizon_settings_are_checked(settings, message):
     with pytest.raises(UserError, match=message.replace("(", r"\(").replace(")", r"\)")):

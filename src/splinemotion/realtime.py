@@ -60,6 +60,9 @@ class StreamSettings(LimiterSettings):
 
     def check(self, prefix: str = "stream") -> None:
         super().check(prefix)
+        if self.limiter == "horizon" and self.velocity_check != "hull":
+            raise UserError(f"{prefix}.velocity_check {self.velocity_check!r}: the horizon "
+                            "limiter checks the velocity for all t (hull) on every plan")
         if self.latency > 0.0 and self.limiter != "horizon":
             raise UserError(f"{prefix}.latency ({self.latency:g} s) is for the horizon "
                             f"limiter, which plans with the samples held back; "
