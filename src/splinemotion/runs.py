@@ -6,6 +6,7 @@ not met, where and by how much; ``run`` returns 1 then (0 when every limit holds
 
 from __future__ import annotations
 
+import importlib
 import time
 from pathlib import Path
 from typing import Any
@@ -53,9 +54,21 @@ def run(config: RunConfig, echo=print) -> tuple[int, dict]:
     """Run ``config``; returns (exit code, report). The output folder is written as a
     whole (``output.Transaction``): locked from the start, staged beside it, renamed into
     place when everything is written; an error or interruption leaves the previous one."""
+    _import_writers(config)
     with Transaction() as out:
         code, report = _run(config, out.folder(config.output), echo)
     return code, report
+
+
+def _import_writers(config: RunConfig) -> None:
+    """The figure and animation writers imported before any output is staged: a signal
+    during the import of a C extension (matplotlib's ft2font) aborts Python (exit -6, CI
+    of session 24: SIGTERM 0.5 s into a run's staging) instead of ending the run as an
+    interruption (exit 130, the previous output intact)."""
+    if config.plots:
+        importlib.import_module("splinemotion.plot")
+    if config.animation:
+        importlib.import_module("splinemotion.animate")
 
 
 def _run(config: RunConfig, output: Path, echo) -> tuple[int, dict]:
