@@ -21,10 +21,12 @@ from __future__ import annotations
 import numpy as np
 
 from splinemotion import bspline
-from splinemotion.banded import WIDTH, Windows
+from splinemotion.banded import WIDTH
+from splinemotion.limits.acceleration import AccelerationLimit
+from splinemotion.limits.angle import AngleLimit
 from splinemotion.limits.collision import CollisionLimit
 from splinemotion.limits.torque import TorqueLimit
-from splinemotion.preview import Preview, PreviewSettings
+from splinemotion.preview import Preview, PreviewSettings, WindowRows
 from splinemotion.robot import Robot
 
 #: scale of the rest rows (the last three points' steps, relative to the velocity limit)
@@ -32,40 +34,35 @@ from splinemotion.robot import Robot
 REST_WEIGHT = 30.0
 
 
-class _Rest:
+def _rest(count: int, knot_period: float, velocity_limit: np.ndarray) -> WindowRows:
     """The window's last three control points equal (the plan at rest at its end): its two
     last steps per joint, relative to the velocity limit x ``REST_WEIGHT``."""
-
-    def __init__(self, count: int, knot_period: float, velocity_limit: np.ndarray):
-        scale = REST_WEIGHT / (knot_period * velocity_limit)
-        self.per_joint = np.array([[0.0, 1.0, -1.0, 0.0], [0.0, 0.0, 1.0, -1.0]]
-                                  )[:, :, None] * scale
-        self.first = np.full(2, count - WIDTH)
-
-    def windows(self, x: np.ndarray, derivatives: bool) -> Windows:
-        value = np.einsum("ncj,cj->nj", self.per_joint, x[-WIDTH:])
-        return Windows(self.first, value, per_joint=self.per_joint, linear=True)
+    return WindowRows(count - WIDTH, np.array([[0.0, 1.0, -1.0, 0.0], [0.0, 0.0, 1.0, -1.0]]),
+                      knot_period * velocity_limit / REST_WEIGHT)
 
 
 class Horizon:
     """Plans of ``4 + future + stop`` control points for one robot at one knot period;
-    ``torque`` and ``collision`` are the limits the plans must pass (None: not limited).
+    ``torque``, ``collision`` and ``acceleration`` are limits the plans must pass besides the
+    angle and velocity ones (None: not limited).
 
     >>> horizon = Horizon(robot, knot_period, future=4, stop=8, torque=torque_limit)
     >>> kept = horizon.next_point(window, future_samples)  # window[3] is now the point
     """
 
     def __init__(self, robot: Robot, knot_period: float, future: int, stop: int,
-                 torque: TorqueLimit | None = None, collision: CollisionLimit | None = None):
+                 torque: TorqueLimit | None = None, collision: CollisionLimit | None = None,
+                 acceleration: AccelerationLimit | None = None):
         self.robot, self.knot_period, self.future = robot, knot_period, future
-        self.torque, self.collision = torque, collision
+        self.torque, self.collision, self.acceleration = torque, collision, acceleration
+        self.angle = AngleLimit(robot.position_lower, robot.position_upper)
         count = WIDTH + future + stop
         held = np.zeros(count, bool)
         held[:3] = True
         evaluator = collision.evaluator if collision is not None else None
         self.preview = Preview(robot, knot_period, count,
-                               PreviewSettings(torque=torque is not None), evaluator, held)
-        self.preview.groups.append((_Rest(count, knot_period, robot.velocity_limit), 0.0, 0.0))
+                               PreviewSettings(torque=torque is not None), evaluator, held,
+                               [(_rest(count, knot_period, robot.velocity_limit), 0.0, 0.0)])
         self.shape = (count, robot.n_joints)
         #: the stopping continuation (M >= 2, J) of the last point: the rest of its plan
         self.plan: np.ndarray | None = None
@@ -97,14 +94,12 @@ class Horizon:
         keep every limit: angle and velocity hull (derivative control points) exactly,
         acceleration (second-derivative ones) where a joint has one, torque at the torque
         limit's online points, clearance for all t."""
-        robot, T = self.robot, self.knot_period
         ahead = np.vstack([window[2:], plan])
-        if (ahead < robot.position_lower).any() or (ahead > robot.position_upper).any():
+        if (self.angle.excess(ahead) > 0.0).any() or (np.abs(bspline.derivative_control_points(
+                ahead, self.knot_period)) > self.robot.velocity_limit).any():
             return False
-        if (np.abs(np.diff(ahead, axis=0)) > robot.velocity_limit * T).any():
-            return False
-        accelerations = bspline.knot_accelerations(np.vstack([window[1:], plan]), T)
-        if (np.abs(accelerations) > robot.acceleration_limit).any():
+        if self.acceleration is not None and (self.acceleration.excess(
+                np.vstack([window[1:], plan])) > 0.0).any():
             return False
         if self.torque is not None and self.torque.online_excess(window, True, plan) > 0.0:
             return False

@@ -130,7 +130,7 @@ class Limiter:
                           if collision is not None and collision.pairs else None)
         self.horizon = Horizon(
             robot, T, future, max(int(np.ceil(s.horizon_stop / T - 1e-9)), 3),
-            self.torque if s.torque else None, self.collision) \
+            self.torque if s.torque else None, self.collision, self.acceleration) \
             if s.limiter == "horizon" else None
         #: horizon limiter: the times of the points whose new plan failed its check (the
         #: previous plan's next point was taken)

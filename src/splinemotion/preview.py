@@ -23,6 +23,7 @@ penalties, checked at its points only).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import ClassVar, Protocol
 
@@ -146,7 +147,8 @@ class _Contacts:
 
 class Preview:
     """The preview's rows for K control points of one robot at one knot period (and its
-    capsule model, if any); ``held`` control points keep their values.
+    capsule model, if any); ``held`` control points keep their values; ``extra``: the
+    caller's own row groups with their (lower, upper) bounds.
 
     >>> preview = Preview(robot, knot_period, count, PreviewSettings(), evaluator)
     >>> points, report = preview.bend(reference_points)
@@ -154,7 +156,8 @@ class Preview:
 
     def __init__(self, robot: Robot, knot_period: float, count: int,
                  settings: PreviewSettings, evaluator: Evaluator | None = None,
-                 held: np.ndarray | None = None):
+                 held: np.ndarray | None = None,
+                 extra: Sequence[tuple[_Rows, float, float]] = ()):
         settings.check()
         if count < WIDTH:
             raise ValueError(f"a preview needs at least {WIDTH} control points, got {count}")
@@ -175,11 +178,12 @@ class Preview:
                                              robot.acceleration_limit, knot_period):
             self.groups.append((LinearRows(stencil, limit, self.held), -share, share))
         if not self.held[:3].all():  # the redundant start point on the line (Fig. 9)
-            self.groups.append((_StartLine(knot_period, robot.velocity_limit), 0.0, 0.0))
+            self.groups.append((_start_line(knot_period, robot.velocity_limit), 0.0, 0.0))
         if evaluator is not None and len(evaluator.critical):
             _, points = self._points(settings.contact_points, knot_period)
             self.groups.append((_Contacts(evaluator, points, settings.activation),
                                 settings.margin / CLEARANCE_UNIT, np.inf))
+        self.groups += extra  # the caller's own rows, with their bounds
 
     def _points(self, per_period: int, knot_period: float
                 ) -> tuple[np.ndarray, CurvePoints]:
@@ -276,19 +280,26 @@ class Preview:
         return value, gradient, hessian, worst
 
 
-class _StartLine:
+class WindowRows:
+    """Linear rows sum_c stencil[i, c] p[first + c] / scale (one row per joint and stencil
+    row i) on the one window of control points ``first .. first + 3``: ``stencil`` (n, 4),
+    ``scale`` (J,)."""
+
+    def __init__(self, first: int, stencil: np.ndarray, scale: np.ndarray):
+        self.per_joint = np.asarray(stencil, float)[:, :, None] / scale
+        self.first = np.full(len(self.per_joint), first)
+        self.at = slice(first, first + WIDTH)
+
+    def windows(self, x: np.ndarray, derivatives: bool) -> Windows:
+        value = np.einsum("ncj,cj->nj", self.per_joint, x[self.at])
+        return Windows(self.first, value, per_joint=self.per_joint, linear=True)
+
+
+def _start_line(knot_period: float, velocity_limit: np.ndarray) -> WindowRows:
     """p0 - 2 p1 + p2 = 0 (relative to the velocity limit per period): the redundant first
     point on the line through the next two, as the limiter's seeds rebuild it (Fig. 9), so
     the sweep starts where the preview does."""
-
-    def __init__(self, knot_period: float, velocity_limit: np.ndarray):
-        scale = 1.0 / (knot_period * velocity_limit)
-        self.per_joint = np.array([[scale, -2.0 * scale, scale, np.zeros_like(scale)]])
-        self.first = np.zeros(1, int)
-
-    def windows(self, x: np.ndarray, derivatives: bool) -> Windows:
-        value = np.einsum("ncj,cj->nj", self.per_joint, x[:WIDTH])
-        return Windows(self.first, value, per_joint=self.per_joint, linear=True)
+    return WindowRows(0, np.array([[1.0, -2.0, 1.0, 0.0]]), knot_period * velocity_limit)
 
 
 class _Rows(Protocol):
