@@ -4,6 +4,7 @@
                                    [--no-collision] [--solvers ipopt interior coarse]
                                    [--mode feasible|raw] [--weight W]
     python bench/bench_optimize.py --drake [--durations 5 10 30] [--solvers interior]
+                                   [--repeats 5]
 
 The 30 s motion is CMU 05_02, 05_05, 05_10 and 05_01 retargeted (``--mode``: the feasible
 reference by default, as ``splinemotion run``; ``raw``: the paper's angles, the earlier
@@ -21,7 +22,9 @@ With ``--drake`` (pip ``drake``, the bench extra): the kinematic-only problem (o
 angle bounds, velocity bounds for all t, no torque, no collision) solved by ``optimize`` with
 ``torque: false`` and by Drake's ``KinematicTrajectoryOptimization`` (a clamped cubic B-spline
 with as many control points, duration fixed, the same least-squares cost as a QP) with
-Clarabel, side by side with the time ratio.
+Clarabel, side by side with the time ratio: each the fastest of ``--repeats`` solves (ours:
+the whole ``optimize`` call, problem built; Drake's: ``Solve`` alone, its program built
+before the clock starts).
 """
 
 from __future__ import annotations
@@ -70,9 +73,10 @@ def motion_of(robot, clips: Path, duration: float, mode: str = "raw"):
             np.concatenate(hands))
 
 
-def drake_kinematic(robot, times, angles, control_points: int):
+def drake_kinematic(robot, times, angles, control_points: int, repeats: int = 1):
     """Drake's KinematicTrajectoryOptimization on the kinematic-only problem; returns the
-    solve's wall time, success and the RMS tracking error of its curve."""
+    fastest of ``repeats`` solves' wall time, success and the RMS tracking error of its
+    curve."""
     from pydrake.planning import KinematicTrajectoryOptimization
     from pydrake.solvers import ClarabelSolver
     from scipy.interpolate import BSpline
@@ -91,26 +95,32 @@ def drake_kinematic(robot, times, angles, control_points: int):
     for j in range(robot.n_joints):  # |B p_j - theta_j|^2 as a convex quadratic cost
         prog.AddQuadraticCost(gram, -2.0 * design.T @ angles[:, j], angles[:, j] @ angles[:, j],
                               points[j, :], is_convex=True)
-    started = time.perf_counter()
-    result = ClarabelSolver().Solve(prog)
-    wall = time.perf_counter() - started
+    walls = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = ClarabelSolver().Solve(prog)
+        walls.append(time.perf_counter() - started)
+    wall = min(walls)
     curve = trajopt.ReconstructTrajectory(result)
     values = np.array([curve.value(t - times[0]).ravel() for t in times])
     return wall, result.is_success(), float(np.sqrt(((values - angles) ** 2).mean()))
 
 
-def compare_with_drake(robot, clips: Path, durations, solver: str) -> None:
+def compare_with_drake(robot, clips: Path, durations, solver: str, repeats: int) -> None:
     print(f"{'motion s':>9}{'ours s':>9}{'status':>18}{'RMS rad':>9}{'Drake s':>9}{'ok':>4}"
           f"{'RMS rad':>9}{'ours/Drake':>11}")
     settings = OptimizationSettings(torque=False, **BACKENDS[solver][0])
     for duration in durations:
         times, angles, _, _ = motion_of(robot, clips, duration)
-        started = time.perf_counter()
-        spline, report = optimize(robot, times, angles, settings)
-        ours = time.perf_counter() - started
+        walls = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            spline, report = optimize(robot, times, angles, settings)
+            walls.append(time.perf_counter() - started)
+        ours = min(walls)
         error = np.sqrt(((spline.evaluate(times) - angles) ** 2).mean())
         drake_s, ok, drake_error = drake_kinematic(robot, times, angles,
-                                                   spline.control_points.shape[0])
+                                                   spline.control_points.shape[0], repeats)
         print(f"{times[-1] - times[0]:>9.2f}{ours:>9.3f}{report.status[:17]:>18}{error:>9.4f}"
               f"{drake_s:>9.3f}{'yes' if ok else 'no':>4}{drake_error:>9.4f}"
               f"{ours / drake_s:>11.2f}", flush=True)
@@ -125,6 +135,8 @@ def main() -> None:
                         choices=sorted(BACKENDS))
     parser.add_argument("--drake", action="store_true",
                         help="the kinematic-only problem, side by side with Drake")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="--drake: each side the fastest of this many solves")
     parser.add_argument("--no-collision", action="store_true",
                         help="without the capsule model's contact constraints")
     parser.add_argument("--mode", default="feasible", choices=["feasible", "raw"],
@@ -135,8 +147,10 @@ def main() -> None:
     robot = load_robot("talos", torque_scale=args.torque_scale)
     if args.drake:
         print(f"machine: {platform.machine()}, 2 cores; python {platform.python_version()}; "
-              f"kinematic-only problem (no torque, no collision); solver {args.solvers[0]}")
-        compare_with_drake(robot, Path(args.clips), args.durations, args.solvers[0])
+              f"kinematic-only problem (no torque, no collision); solver {args.solvers[0]}; "
+              f"fastest of {args.repeats}")
+        compare_with_drake(robot, Path(args.clips), args.durations, args.solvers[0],
+                           args.repeats)
         return
     collision = None if args.no_collision else default_model("talos")
     print(f"machine: {platform.machine()}, 2 cores; python {platform.python_version()}; "

@@ -105,15 +105,49 @@ def _gather(first: np.ndarray) -> np.ndarray:
 class BandMatrix:
     """A symmetric (K J x K J) matrix of half-bandwidth ``4 J - 1`` over K x J control
     points, held as its lower blocks: ``blocks[k, d]`` (J x J) is the block of control
-    point k + d's rows and control point k's columns, d = 0..3."""
+    point k + d's rows and control point k's columns, d = 0..3. Until a term couples two
+    joints it holds only the blocks' diagonals ``diagonals`` (K, 4, J) (angle, velocity
+    and acceleration rows, objective 12: an iteration of the kinematic-only problem then
+    copies and factors K 4 J numbers, not K 4 J^2); reading ``blocks`` holds them all from
+    then on."""
 
-    def __init__(self, shape: tuple[int, int], blocks: np.ndarray | None = None):
+    def __init__(self, shape: tuple[int, int], blocks: np.ndarray | None = None,
+                 diagonals: np.ndarray | None = None):
         self.shape = shape
         K, J = shape
-        self.blocks = np.zeros((K, WIDTH, J, J)) if blocks is None else blocks
+        #: whether all the blocks are held (a term may couple two joints)
+        self.coupled = blocks is not None
+        # the blocks (K, 4, J, J) if coupled, else their diagonals (K, 4, J)
+        self._held: np.ndarray = blocks if blocks is not None else (
+            np.zeros((K, WIDTH, J)) if diagonals is None else diagonals)
+
+    @property
+    def blocks(self) -> np.ndarray:
+        """The lower blocks (K, 4, J, J), all held from the first read on."""
+        if not self.coupled:
+            self._held, self.coupled = self._full(), True
+        return self._held
+
+    def _full(self) -> np.ndarray:
+        if self.coupled:
+            return self._held
+        K, J = self.shape
+        index = np.arange(J)
+        full = np.zeros((K, WIDTH, J, J))
+        full[:, :, index, index] = self._held
+        return full
 
     def copy(self) -> BandMatrix:
-        return BandMatrix(self.shape, self.blocks.copy())
+        if self.coupled:
+            return BandMatrix(self.shape, self._held.copy())
+        return BandMatrix(self.shape, diagonals=self._held.copy())
+
+    def finite(self) -> bool:
+        return bool(np.isfinite(self._held).all())
+
+    def diagonal_scale(self) -> float:
+        """The largest magnitude in the diagonal blocks (0 if empty)."""
+        return float(np.abs(self._held[:, 0]).max(initial=0.0))
 
     def add_gram(self, windows: Windows, weights: np.ndarray) -> None:
         """Add ``A' diag(weights) A`` of the windows' rows (weights (n, r), >= 0), block
@@ -121,58 +155,42 @@ class BandMatrix:
         if not len(windows.first):
             return
         order, layers = _layer_order(windows.first)
+        first = windows.first[order]
         if windows.per_joint is not None:  # diagonal blocks
             per_joint = windows.per_joint[order]
             weighted = per_joint * weights[order][:, None, :]
-            index = np.arange(self.shape[1])
-            self._add_blocks(windows.first[order], layers,
-                             lambda d, b: weighted[:, b + d] * per_joint[:, b],
-                             diagonal=index)
+            K, J = self.shape
+            diagonals = np.zeros((K, WIDTH, J)) if self.coupled else self._held
+            _add_blocks(diagonals, first, layers,
+                        lambda d, b: weighted[:, b + d] * per_joint[:, b])
+            if self.coupled:
+                index = np.arange(J)
+                self._held[:, :, index, index] += diagonals
             return
+        blocks = self.blocks
         if windows.posture is not None:
             # rows of one posture: block (c, b) = w_c w_b G' diag(weights) G, one (J x J)
             # product per window (not 10)
             w, right = (part[order] for part in windows.posture)  # (n, 4), (n, r, J)
             gram = np.matmul((right * weights[order][:, :, None]).transpose(0, 2, 1), right)
-            self._add_blocks(windows.first[order], layers,
-                             lambda d, b: (w[:, b + d] * w[:, b])[:, None, None] * gram)
+            _add_blocks(blocks, first, layers,
+                        lambda d, b: (w[:, b + d] * w[:, b])[:, None, None] * gram)
             return
         # both factors of each (n, J, r) @ (n, r, J) product contiguous: numpy's stacked
         # matmul on strided slices took twice as long
         right = np.ascontiguousarray(windows.dense_jacobian().transpose(0, 2, 1, 3)[order])
         left = np.ascontiguousarray((right * weights[order][:, None, :, None])
                                     .transpose(0, 1, 3, 2))  # (n, 4, J, r)
-        self._add_blocks(windows.first[order], layers,
-                         lambda d, b: np.matmul(left[:, b + d], right[:, b]))
-
-    def _add_blocks(self, first: np.ndarray, layers: np.ndarray, block,
-                    diagonal: np.ndarray | None = None) -> None:
-        """Add ``block(d, b)`` (n, J, J), or (n, J) on the ``diagonal``, of every window to
-        the lower block (first + b + d, first + b); ``first`` in layers (``_layer_order``,
-        bounds ``layers``): no two windows of a layer share a start."""
-        cuts = []
-        for low, high in zip(layers[:-1], layers[1:]):
-            at = first[low:high]
-            # consecutive starts (the common case): slices instead of index arrays
-            run = at[-1] - at[0] == len(at) - 1
-            cuts.append((low, high, at, run))
-        for d in range(WIDTH):
-            for b in range(WIDTH - d):
-                values = block(d, b)
-                for low, high, at, run in cuts:
-                    rows = slice(at[0] + b, at[-1] + b + 1) if run else at + b
-                    if diagonal is None:
-                        self.blocks[rows, d] += values[low:high]
-                    elif run:
-                        self.blocks[rows, d, diagonal, diagonal] += values[low:high]
-                    else:
-                        self.blocks[(at + b)[:, None], d, diagonal, diagonal] += \
-                            values[low:high]
+        _add_blocks(blocks, first, layers,
+                    lambda d, b: np.matmul(left[:, b + d], right[:, b]))
 
     def add_diagonal(self, values: np.ndarray) -> None:
         K, J = self.shape
+        if not self.coupled:
+            self._held[:, 0] += np.reshape(values, (K, J))
+            return
         index = np.arange(J)
-        self.blocks[:, 0, index, index] += np.reshape(values, (K, J))
+        self._held[:, 0, index, index] += np.reshape(values, (K, J))
 
     @property
     def band(self) -> np.ndarray:
@@ -180,7 +198,7 @@ class BandMatrix:
         K, J = self.shape
         source, target = _band_entries(K, J)
         band = np.zeros((WIDTH * J, K * J))
-        band.ravel()[target] = self.blocks.ravel()[source]
+        band.ravel()[target] = self._full().ravel()[source]
         return band
 
     def dense(self) -> np.ndarray:
@@ -195,21 +213,36 @@ class BandMatrix:
 
     def factor(self) -> Factor:
         """The banded Cholesky factor; ``numpy.linalg.LinAlgError`` if A is not positive
-        definite. When no term couples two joints (every block diagonal: angle, velocity and
-        acceleration rows, objective 12) the joints are factored apart, joint-major with
-        half-bandwidth 3 (K J 16 flops instead of K J (4 J)^2)."""
+        definite. When no term couples two joints (``coupled`` False) the joints are
+        factored apart, joint-major with half-bandwidth 3 (K J 16 flops instead of
+        K J (4 J)^2)."""
         K, J = self.shape
-        index = np.arange(J)
-        diagonal = self.blocks[:, :, index, index]  # (K, 4, J)
-        separable = J > 1 and np.count_nonzero(self.blocks) == np.count_nonzero(diagonal)
-        if not separable:
+        if J == 1 or self.coupled:
             return Factor(self.shape, scipy.linalg.cholesky_banded(
                 self.band, lower=True, check_finite=False), joint_major=False)
         band = np.zeros((WIDTH, J, K))  # band[d, j, k] = A[(j, k + d), (j, k)]
         for d in range(WIDTH):
-            band[d, :, : K - d] = diagonal[: K - d, d].T
+            band[d, :, : K - d] = self._held[: K - d, d].T
         return Factor(self.shape, scipy.linalg.cholesky_banded(
             band.reshape(WIDTH, J * K), lower=True, check_finite=False), joint_major=True)
+
+
+def _add_blocks(target: np.ndarray, first: np.ndarray, layers: np.ndarray, block) -> None:
+    """Add ``block(d, b)`` (n, ...) of every window to ``target[first + b, d]`` (``target``
+    (K, 4, ...): the lower blocks, or their diagonals); ``first`` in layers
+    (``_layer_order``, bounds ``layers``): no two windows of a layer share a start."""
+    cuts = []
+    for low, high in zip(layers[:-1], layers[1:]):
+        at = first[low:high]
+        # consecutive starts (the common case): slices instead of index arrays
+        run = at[-1] - at[0] == len(at) - 1
+        cuts.append((low, high, at, run))
+    for d in range(WIDTH):
+        for b in range(WIDTH - d):
+            values = block(d, b)
+            for low, high, at, run in cuts:
+                rows = slice(at[0] + b, at[-1] + b + 1) if run else at + b
+                target[rows, d] += values[low:high]
 
 
 @dataclass

@@ -126,40 +126,67 @@ class InteriorResult:
 
 
 def _fraction_to_boundary(value: np.ndarray, change: np.ndarray, fraction: float) -> float:
-    shrinking = change < 0
-    if not shrinking.any():
-        return 1.0
-    return float(min(1.0, fraction * np.min(-value[shrinking] / change[shrinking])))
+    """The longest step in (0, 1] that keeps ``value + step change`` at least ``1 -
+    fraction`` of ``value`` (> 0) on every entry."""
+    shrink = float((-change / value).max(initial=0.0))
+    return 1.0 if shrink <= fraction else fraction / shrink
 
 
 class _Sides:
-    """Lower and upper bounds of a vector, the sides that exist, and the vector's
-    distances to them (1 where a side is absent)."""
+    """The lower and upper bounds of a vector that exist (finite), as one flat vector of
+    sides: the lower ones, then the upper ones. A vector's distances to its sides, a change
+    of it as the sides' changes, and per-side values gathered back onto the vector."""
 
     def __init__(self, lower: np.ndarray, upper: np.ndarray):
+        lower, upper = np.ravel(lower), np.ravel(upper)
+        self.size = len(lower)
         self.has_lower, self.has_upper = np.isfinite(lower), np.isfinite(upper)
-        self.lower = np.where(self.has_lower, lower, 0.0)
-        self.upper = np.where(self.has_upper, upper, 0.0)
-        self.count = int(self.has_lower.sum() + self.has_upper.sum())
+        self.lower_index = np.flatnonzero(self.has_lower)
+        self.upper_index = np.flatnonzero(self.has_upper)
+        self.lower, self.upper = lower[self.lower_index], upper[self.upper_index]
+        self.split = len(self.lower_index)
+        self.count = self.split + len(self.upper_index)
 
-    def slacks(self, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return (np.where(self.has_lower, value - self.lower, 1.0),
-                np.where(self.has_upper, self.upper - value, 1.0))
+    def slacks(self, value: np.ndarray) -> np.ndarray:
+        """Distances (count,) of ``value`` (flattened) to its sides."""
+        value = np.ravel(value)
+        return np.concatenate([value[self.lower_index] - self.lower,
+                               self.upper - value[self.upper_index]])
+
+    def changes(self, change: np.ndarray) -> np.ndarray:
+        """The distances' change (count,) for a change of the vector."""
+        change = np.ravel(change)
+        return np.concatenate([change[self.lower_index], -change[self.upper_index]])
+
+    def signed(self, per_side: np.ndarray) -> np.ndarray:
+        """Per element (size,): its lower side's value minus its upper side's (a bound's
+        multiplier: z_lower - z_upper)."""
+        return self._gather(per_side, -1.0)
+
+    def total(self, per_side: np.ndarray) -> np.ndarray:
+        """Per element (size,): the sum of its sides' values."""
+        return self._gather(per_side, 1.0)
+
+    def _gather(self, per_side: np.ndarray, sign: float) -> np.ndarray:
+        out = np.zeros(self.size)
+        out[self.lower_index] = per_side[: self.split]
+        out[self.upper_index] += sign * per_side[self.split:]
+        return out
 
     def push_inside(self, value: np.ndarray, push: np.ndarray) -> np.ndarray:
-        """``value`` moved at least ``push`` inside each side (the middle if too narrow)."""
+        """``value`` (size,) moved at least ``push`` inside each side (the middle if too
+        narrow)."""
+        lower = np.full(self.size, -np.inf)
+        upper = np.full(self.size, np.inf)
+        lower[self.lower_index], upper[self.upper_index] = self.lower, self.upper
         both = self.has_lower & self.has_upper
-        room = np.where(both, np.minimum(push, 0.5 * (self.upper - self.lower)), push)
-        value = np.where(self.has_lower, np.maximum(value, self.lower + room), value)
-        return np.where(self.has_upper, np.minimum(value, self.upper - room), value)
+        room = np.where(both, np.minimum(push, 0.5 * (upper - lower)), push)
+        value = np.where(self.has_lower, np.maximum(value, lower + room), value)
+        return np.where(self.has_upper, np.minimum(value, upper - room), value)
 
-    def inside(self, value: np.ndarray) -> bool:
-        low, high = self.slacks(value)
-        return bool((low > 0).all() and (high > 0).all())
-
-    def log_barrier(self, value: np.ndarray) -> float:
-        low, high = self.slacks(value)
-        return float(np.log(low[self.has_lower]).sum() + np.log(high[self.has_upper]).sum())
+    def excess(self, value: np.ndarray) -> float:
+        """Largest excess of ``value`` past its sides (0 inside)."""
+        return float(max(0.0, -self.slacks(value).min(initial=0.0)))
 
 
 class _Layout:
@@ -189,35 +216,56 @@ class _Layout:
 
 
 @dataclass
+class _Bounds:
+    """The sides of the rows (g(x) against their bounds, through the slacks) and of the box,
+    one flat vector of sides: the rows' (``rows.count``), then the box's."""
+
+    rows: _Sides
+    box: _Sides
+
+    @property
+    def count(self) -> int:
+        return self.rows.count + self.box.count
+
+    def slacks(self, slack: np.ndarray, x: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.rows.slacks(slack), self.box.slacks(x)])
+
+    def changes(self, ds: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        return np.concatenate([self.rows.changes(ds), self.box.changes(dx)])
+
+    def parts(self, per_side: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return per_side[: self.rows.count], per_side[self.rows.count:]
+
+
+@dataclass
 class _Newton:
     """One iteration's factored Newton matrix and the terms of its right-hand sides."""
 
     factor: Factor
     layout: _Layout
+    bounds: _Bounds
     rows: list[Windows]
     residual: np.ndarray  # the dual residual (K, J)
-    sides: list[np.ndarray]  # the slacks of the rows' and the box's lower and upper sides
-    z: list[np.ndarray]  # their multipliers
-    has: list[np.ndarray]  # which sides exist
+    sides: np.ndarray  # the distances to the rows' and the box's sides (``_Bounds``)
+    z: np.ndarray  # their multipliers
     sigma_rows: np.ndarray  # z / s of the rows, both sides
     fixed: np.ndarray  # the held control points
 
-    def direction(self, c: list[np.ndarray], gap: np.ndarray):
+    def direction(self, c: np.ndarray, gap: np.ndarray):
         """The step for complementarity targets ``c`` (per side: target - s z) and row
         residual ``gap`` (g - s): dx, the slacks' step, the sides' changes and the duals'
         changes."""
-        sides, layout = self.sides, self.layout
+        bounds, layout = self.bounds, self.layout
+        on_rows, on_box = bounds.parts(c / self.sides)
         rhs = (-self.residual + layout.transpose_apply(
-            self.rows, c[0] / sides[0] - c[1] / sides[1] - self.sigma_rows * gap)
-            + c[2] / sides[2] - c[3] / sides[3])
+            self.rows, bounds.rows.signed(on_rows) - self.sigma_rows * gap)
+            + bounds.box.signed(on_box).reshape(self.residual.shape))
         rhs[self.fixed] = 0.0
         dx = self.factor.solve(rhs)
         dx[self.fixed] = 0.0
         ds = layout.apply(self.rows, dx) + gap
-        has = self.has
-        steps = [ds * has[0], -ds * has[1], dx * has[2], -dx * has[3]]
-        return dx, ds, steps, [(ci - zi * d) / v for ci, zi, d, v in
-                               zip(c, self.z, steps, sides)]
+        steps = bounds.changes(ds, dx)
+        return dx, ds, steps, (c - self.z * steps) / self.sides
 
 
 def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings | None = None,
@@ -234,7 +282,8 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
     fixed = lower >= upper
     box = _Sides(np.where(fixed, -np.inf, lower), np.where(fixed, np.inf, upper))
     span = np.where(np.isfinite(upper - lower), upper - lower, 1.0)
-    x = np.where(fixed, lower, box.push_inside(np.asarray(start, float), s.box_push * span))
+    x = np.where(fixed, lower, box.push_inside(np.asarray(start, float).ravel(),
+                                                 s.box_push * span.ravel()).reshape(shape))
 
     def evaluate(point, derivatives):
         tick = time.perf_counter()
@@ -242,34 +291,36 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
         timings["evaluations_s"] += time.perf_counter() - tick
         return out
 
-    bounds = problem.row_bounds()
-    rows = _Sides(np.concatenate([b[0].ravel() for b in bounds] or [np.zeros(0)]),
-                  np.concatenate([b[1].ravel() for b in bounds] or [np.zeros(0)]))
+    row_bounds = problem.row_bounds()
+    row_lower, row_upper = (np.concatenate([b[i].ravel() for b in row_bounds] or
+                                           [np.zeros(0)]) for i in (0, 1))
+    rows = _Sides(row_lower, row_upper)
+    bounds = _Bounds(rows, box)
 
-    layout = _Layout(shape, bounds)
+    layout = _Layout(shape, row_bounds)
     flat, split = layout.flat, layout.split
 
     evaluation = evaluate(x, True)
     value = flat([w.value for w in evaluation.rows])
-    row_span = np.where(rows.has_lower & rows.has_upper, rows.upper - rows.lower, 1.0)
+    row_span = np.where(rows.has_lower & rows.has_upper, row_upper - row_lower, 1.0)
     slack = rows.push_inside(value, s.box_push * row_span)
     mu = s.mu_init
-    sides = [*rows.slacks(slack), *box.slacks(x)]
-    has = [rows.has_lower, rows.has_upper, box.has_lower, box.has_upper]
-    z = [mu / v * h for v, h in zip(sides, has)]
-    count = max(rows.count + box.count, 1)
+    sides = bounds.slacks(slack, x)
+    z = mu / sides
+    count = max(bounds.count, 1)
     weight = 0.0  # of the merit's l1 term
     history: list[float] = []  # the objective at each iteration
     trust = s.max_step
     status, iteration = "max_iter", 0
     for iteration in range(1, s.max_iter + 1):
-        sides = [*rows.slacks(slack), *box.slacks(x)]
-        y = z[0] - z[1]  # the rows' multipliers
+        sides = bounds.slacks(slack, x)
+        z_rows, z_box = bounds.parts(z)
+        y = rows.signed(z_rows)  # the rows' multipliers
         residual = (evaluation.gradient - layout.transpose_apply(evaluation.rows, y)
-                    - (z[2] - z[3]))
+                    - box.signed(z_box).reshape(shape))
         residual[fixed] = 0.0
         primal = value - slack
-        mu_now = sum(float((v * zi).sum()) for v, zi in zip(sides, z)) / count
+        mu_now = float(sides @ z) / count
         dual_error = float(np.abs(residual).max(initial=0.0))
         infeasibility = float(np.abs(primal).max(initial=0.0))
         if dual_error <= s.tolerance and mu_now <= s.complementarity \
@@ -278,7 +329,7 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
             break
         history.append(evaluation.objective)
         if (s.acceptable_decrease > 0 and len(history) > s.acceptable_window
-                and _violation(rows, value) <= s.acceptable_feasibility
+                and rows.excess(value) <= s.acceptable_feasibility
                 and mu_now <= s.acceptable_complementarity
                 and history[-1 - s.acceptable_window] - history[-1]
                 <= s.acceptable_decrease * abs(history[-1])):
@@ -286,63 +337,62 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
             break
         if s.mu_strategy == "monotone":
             # held until its barrier problem is solved, then decreased (IPOPT's rule)
-            while (max(dual_error, infeasibility, max(float(np.abs(v * zi - mu * h).max(
-                    initial=0.0)) for v, zi, h in zip(sides, z, has))) <= 10.0 * mu
+            while (max(dual_error, infeasibility,
+                       float(np.abs(sides * z - mu).max(initial=0.0))) <= 10.0 * mu
                    and mu > 0.1 * s.complementarity):
                 mu = max(0.1 * s.complementarity, min(0.2 * mu, mu**1.5))
         tick = time.perf_counter()
         matrix = evaluation.hessian.copy()
         with np.errstate(over="ignore", invalid="ignore"):  # checked below
-            sigma_rows = z[0] / sides[0] + z[1] / sides[1]
+            sigma_rows, sigma_box = bounds.parts(z / sides)
+            sigma_rows = rows.total(sigma_rows)
             for w, part in zip(evaluation.rows, split(sigma_rows)):
                 matrix.add_gram(w, part)
-            box_sigma = np.where(fixed, 0.0, z[2] / sides[2] + z[3] / sides[3])
-            matrix.add_diagonal(box_sigma)
-        if not (np.isfinite(matrix.blocks).all() and np.isfinite(residual).all()):
+            matrix.add_diagonal(box.total(sigma_box))
+        if not (matrix.finite() and np.isfinite(residual).all()):
             status = "diverged"  # a multiplier or a row's curvature overflowed
             break
-        scale = max(float(np.abs(matrix.blocks[:, 0]).max(initial=1.0)), 1.0)
+        scale = max(matrix.diagonal_scale(), 1.0)
         matrix.add_diagonal(np.where(fixed, 1e12 * scale, 0.0))
         timings["assembly_s"] += time.perf_counter() - tick
         tick = time.perf_counter()
         factor = _factor(matrix, scale)
 
-        newton = _Newton(factor, layout, evaluation.rows, residual, sides, z, has,
+        newton = _Newton(factor, layout, bounds, evaluation.rows, residual, sides, z,
                          sigma_rows, fixed)
         direction = newton.direction
-        centring = [-(v * zi) * h for v, zi, h in zip(sides, z, has)]
+        centring = -(sides * z)
         if s.mu_strategy == "mehrotra":  # the affine step's products set mu and correct
             _, _, steps, dz = direction(centring, primal)
-            a_p = min(_fraction_to_boundary(v, d, 1.0) for v, d in zip(sides, steps))
-            a_d = min(_fraction_to_boundary(zi, d, 1.0) for zi, d in zip(z, dz))
-            mu_affine = sum(float(((v + a_p * d) * (zi + a_d * e)).sum()) for v, d, zi, e in
-                            zip(sides, steps, z, dz)) / count
+            a_p = _fraction_to_boundary(sides, steps, 1.0)
+            a_d = _fraction_to_boundary(z, dz, 1.0)
+            mu_affine = float((sides + a_p * steps) @ (z + a_d * dz)) / count
             mu = max(mu_now * min(1.0, (mu_affine / max(mu_now, 1e-300)) ** 3),
                      0.1 * s.complementarity)
-            c = [(mu + ci - d * e) * h for ci, d, e, h in zip(centring, steps, dz, has)]
+            c = mu + centring - steps * dz
         else:
-            c = [(mu + ci) * h for ci, h in zip(centring, has)]
+            c = mu + centring
         dx, ds, steps, dz = direction(c, primal)
         timings["factor_solve_s"] += time.perf_counter() - tick
         fraction = max(s.fraction, 1.0 - mu)
-        step = min(_fraction_to_boundary(v, d, fraction) for v, d in zip(sides, steps))
-        dual_step = min(_fraction_to_boundary(zi, d, fraction) for zi, d in zip(z, dz))
+        step = _fraction_to_boundary(sides, steps, fraction)
+        dual_step = _fraction_to_boundary(z, dz, fraction)
         # the l1 merit; its weight above the multipliers makes the step a descent direction
-        weight = max(weight, 1.1 * float(np.abs(y + dual_step * (dz[0] - dz[1])).max(
-            initial=0.0)) + 1e-6)
-        slope = _slope(evaluation.gradient, dx, steps, sides, has, mu, weight, primal)
+        weight = max(weight, 1.1 * float(np.abs(
+            y + dual_step * rows.signed(bounds.parts(dz)[0])).max(initial=0.0)) + 1e-6)
+        slope = _slope(evaluation.gradient, dx, steps, sides, mu, weight, primal)
         if slope >= 0 and s.mu_strategy == "mehrotra":  # the corrector spoiled descent
-            c = [(mu + ci) * h for ci, h in zip(centring, has)]
+            c = mu + centring
             dx, ds, steps, dz = direction(c, primal)
-            step = min(_fraction_to_boundary(v, d, fraction) for v, d in zip(sides, steps))
-            dual_step = min(_fraction_to_boundary(zi, d, fraction) for zi, d in zip(z, dz))
-            slope = _slope(evaluation.gradient, dx, steps, sides, has, mu, weight, primal)
+            step = _fraction_to_boundary(sides, steps, fraction)
+            dual_step = _fraction_to_boundary(z, dz, fraction)
+            slope = _slope(evaluation.gradient, dx, steps, sides, mu, weight, primal)
         # the trust region: no control point moves more than ``trust`` at the first trial
         largest = float(np.abs(dx).max(initial=0.0))
         first_step = min(step, trust / largest) if largest > 0 else step
-        current = _merit(evaluation.objective, value, slack, x, rows, box, mu, weight)
+        current = _merit(evaluation.objective, value, slack, x, bounds, mu, weight)
         accepted, trial_step, corrected = _line_search(
-            evaluate, layout, direction, x, slack, dx, ds, primal, c, sides, rows, box, mu,
+            evaluate, layout, direction, x, slack, dx, ds, primal, c, sides, bounds, mu,
             weight, current, slope, first_step, fraction, s.max_backtracks)
         if accepted is None:
             status = "stalled"
@@ -355,20 +405,18 @@ def solve(problem: BandedProblem, start: np.ndarray, settings: InteriorSettings 
             relinearize(x)
         evaluation = evaluate(x, True)
         value = flat([w.value for w in evaluation.rows])
-        sides = [*rows.slacks(slack), *box.slacks(x)]
+        sides = bounds.slacks(slack, x)
         # the duals, kept within [mu / (kappa s), kappa mu / s] (IPOPT's safeguard)
-        z = [np.where(h, np.clip(zi + dual_step * d, mu / (KAPPA_DUAL * v),
-                                 KAPPA_DUAL * mu / v), 0.0)
-             for zi, d, v, h in zip(z, dz, sides, has)]
+        z = np.clip(z + dual_step * dz, mu / (KAPPA_DUAL * sides), KAPPA_DUAL * mu / sides)
         if progress is not None:
-            progress(Progress(iteration, evaluation.objective, _violation(rows, value),
+            progress(Progress(iteration, evaluation.objective, rows.excess(value),
                               dual_error, mu_now, time.perf_counter() - began))
     timings["total_s"] = time.perf_counter() - began
-    return InteriorResult(x, status, iteration, evaluation.objective,
-                          _violation(rows, value), timings)
+    return InteriorResult(x, status, iteration, evaluation.objective, rows.excess(value),
+                          timings)
 
 
-def _line_search(evaluate, layout, direction, x, slack, dx, ds, primal, c, sides, rows, box,
+def _line_search(evaluate, layout, direction, x, slack, dx, ds, primal, c, sides, bounds,
                  mu, weight, current, slope, first_step, fraction, backtracks):
     """Backtracking from ``first_step`` on the merit (Armijo), with one second-order
     correction after the first trial (IPOPT's: the rows' residual after that step, added to
@@ -379,48 +427,40 @@ def _line_search(evaluate, layout, direction, x, slack, dx, ds, primal, c, sides
         trial_x, trial_slack = x + trial_step * dx, slack + trial_step * ds
         trial = evaluate(trial_x, False)
         trial_value = layout.flat([w.value for w in trial.rows])
-        if _merit(trial.objective, trial_value, trial_slack, trial_x, rows, box, mu,
+        if _merit(trial.objective, trial_value, trial_slack, trial_x, bounds, mu,
                   weight) <= current + 1e-4 * trial_step * min(slope, 0.0):
             return (trial_x, trial_slack), trial_step, corrected
         if not corrected:
             corrected = True
             soc_dx, soc_ds, soc_steps, _ = direction(
                 c, trial_step * primal + trial_value - trial_slack)
-            soc_step = min(_fraction_to_boundary(v, d, fraction) for v, d in
-                           zip(sides, soc_steps))
+            soc_step = _fraction_to_boundary(sides, soc_steps, fraction)
             soc_x, soc_slack = x + soc_step * soc_dx, slack + soc_step * soc_ds
             soc = evaluate(soc_x, False)
             if _merit(soc.objective, layout.flat([w.value for w in soc.rows]), soc_slack,
-                      soc_x, rows, box, mu, weight) <= current + 1e-4 * first_step * min(
+                      soc_x, bounds, mu, weight) <= current + 1e-4 * first_step * min(
                           slope, 0.0):
                 return (soc_x, soc_slack), soc_step, corrected
         trial_step *= 0.5
     return None, trial_step, corrected
 
 
-def _slope(gradient, dx, steps, sides, has, mu, weight, primal) -> float:
+def _slope(gradient, dx, steps, sides, mu, weight, primal) -> float:
     """The merit's directional derivative along the step (the rows' residual vanishing at a
     full step)."""
-    return (float((gradient * dx).sum())
-            - mu * sum(float((d / v)[h].sum()) for d, v, h in zip(steps, sides, has))
+    return (float((gradient * dx).sum()) - mu * float((steps / sides).sum())
             - weight * float(np.abs(primal).sum()))
 
 
 def _merit(objective: float, value: np.ndarray, slack: np.ndarray, x: np.ndarray,
-           rows: _Sides, box: _Sides, mu: float, weight: float) -> float:
+           bounds: _Bounds, mu: float, weight: float) -> float:
     """f - mu (log barrier of the slacks and the box) + weight |g(x) - s|_1 (inf outside
     the bounds)."""
-    if not (rows.inside(slack) and box.inside(x)):
+    sides = bounds.slacks(slack, x)
+    if not (sides > 0).all():
         return np.inf
-    return (objective - mu * (rows.log_barrier(slack) + box.log_barrier(x))
-            + weight * float(np.abs(value - slack).sum()))
-
-
-def _violation(rows: _Sides, value: np.ndarray) -> float:
-    """Largest excess of the rows past their bounds (0 inside)."""
-    over = np.maximum(np.where(rows.has_lower, rows.lower - value, 0.0),
-                      np.where(rows.has_upper, value - rows.upper, 0.0))
-    return float(over.max(initial=0.0))
+    return objective - mu * float(np.log(sides).sum()) + weight * float(
+        np.abs(value - slack).sum())
 
 
 def _factor(matrix: BandMatrix, scale: float) -> Factor:

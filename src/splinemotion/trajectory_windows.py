@@ -77,11 +77,10 @@ class TrajectoryWindows:
         self.angles = problem.angles
         gram = (self.collocation.T @ self.collocation).tocsr() * (2.0 * self.scale
                                                                   / self.samples)
-        self._hessian = BandMatrix(self.shape)
-        index = np.arange(J)
+        diagonals = np.zeros((K, WIDTH, J))
         for offset in range(WIDTH):  # (B'B)[k + d, k] on every joint's diagonal
-            self._hessian.blocks[: K - offset, offset, index, index] = \
-                gram.diagonal(-offset)[:, None]
+            diagonals[: K - offset, offset] = gram.diagonal(-offset)[:, None]
+        self._hessian = BandMatrix(self.shape, diagonals=diagonals)
         self.hand = None
         if problem.hand_term:
             at = problem.times[:: s.hand_stride]

@@ -75,7 +75,7 @@ class CollisionLimit:
         limits, replace the paper's one-joint-at-a-time search, which can push a joint to
         its limit for one pair and collide another."""
         k = min(int(np.floor(at)), control_points.shape[0] - 4)
-        weights = bspline.basis_weights(at - k)[0]
+        weights = bspline.basis_weights(np.array([at - k]))[0]
         n = k + int(np.argmax(weights))
         if free is not None and not free[n]:
             return False
