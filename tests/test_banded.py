@@ -81,13 +81,20 @@ def test_apply_and_transpose_match_the_dense_jacobian():
 
 
 @pytest.mark.parametrize("rows", [1, 4])
-def test_rows_of_one_posture_match_the_dense_jacobian(rows):
+@pytest.mark.parametrize("starts", ["shared", "mostly distinct"])
+def test_rows_of_one_posture_match_the_dense_jacobian(rows, starts):
     """Contact- and hand-like windows (the rows of the posture sum_c w_c p[first + c], many
-    on the same start): the Gram, the product and its transpose equal the dense matrix's,
-    with each row's Jacobian w_c G on control point first + c."""
+    on the same start (the Gram stacked per start) or fewer than two per start (one product
+    per window)): the Gram, the product and its transpose equal the dense matrix's, with
+    each row's Jacobian w_c G on control point first + c."""
     rng = np.random.default_rng(4)
-    K, J, n = 10, 3, 40
-    first = rng.integers(0, K - WIDTH + 1, size=n)
+    K, J = 10, 3
+    if starts == "shared":
+        n = 40
+        first = rng.integers(0, K - WIDTH + 1, size=n)
+    else:  # 7 starts, one of them twice
+        first = np.r_[rng.permutation(K - WIDTH + 1), 2]
+        n = len(first)
     w, G = rng.uniform(0.0, 1.0, size=(n, WIDTH)), rng.normal(size=(n, rows, J))
     windows = Windows(first, rng.normal(size=(n, rows)), posture=(w, G))
     full = Windows(first, windows.value, np.array(

@@ -151,38 +151,75 @@ class BandMatrix:
 
     def add_gram(self, windows: Windows, weights: np.ndarray) -> None:
         """Add ``A' diag(weights) A`` of the windows' rows (weights (n, r), >= 0), block
-        by block: (n, J, J) products, never the (n, 4J, 4J) windows."""
+        by block, never a dense (K J x K J) matrix: rows that each move one joint on the
+        blocks' diagonals; rows of one posture with fewer than two windows per start as
+        (J x J) products per window; other rows stacked per start."""
         if not len(windows.first):
             return
-        order, layers = _layer_order(windows.first)
-        first = windows.first[order]
-        if windows.per_joint is not None:  # diagonal blocks
-            per_joint = windows.per_joint[order]
-            weighted = per_joint * weights[order][:, None, :]
-            K, J = self.shape
-            diagonals = np.zeros((K, WIDTH, J)) if self.coupled else self._held
-            _add_blocks(diagonals, first, layers,
-                        lambda d, b: weighted[:, b + d] * per_joint[:, b])
-            if self.coupled:
-                index = np.arange(J)
-                self._held[:, :, index, index] += diagonals
-            return
+        if windows.per_joint is not None:
+            self._add_per_joint(windows.first, windows.per_joint, weights)
+        elif windows.posture is not None and 2 * np.unique(windows.first).size > len(
+                windows.first):
+            self._add_posture(windows.first, *windows.posture, weights)
+        else:
+            self._add_stacked(windows, weights)
+
+    def _add_per_joint(self, first: np.ndarray, per_joint: np.ndarray,
+                       weights: np.ndarray) -> None:
+        order, layers = _layer_order(first)
+        per_joint = per_joint[order]
+        weighted = per_joint * weights[order][:, None, :]
+        K, J = self.shape
+        diagonals = np.zeros((K, WIDTH, J)) if self.coupled else self._held
+        _add_blocks(diagonals, first[order], layers,
+                    lambda d, b: weighted[:, b + d] * per_joint[:, b])
+        if self.coupled:
+            index = np.arange(J)
+            self._held[:, :, index, index] += diagonals
+
+    def _add_posture(self, first: np.ndarray, basis: np.ndarray, jacobian: np.ndarray,
+                     weights: np.ndarray) -> None:
+        """Block (c, b) = w_c w_b G' diag(weights) G: one (J x J) product per window (the
+        hand term's samples, 1.5 per start at 10 s: stacked, each start's (4 J x 4 J)
+        product cost more)."""
+        order, layers = _layer_order(first)
+        w, right = basis[order], jacobian[order]  # (n, 4), (n, r, J)
+        gram = np.matmul((right * weights[order][:, :, None]).transpose(0, 2, 1), right)
+        _add_blocks(self.blocks, first[order], layers,
+                    lambda d, b: (w[:, b + d] * w[:, b])[:, None, None] * gram)
+
+    def _add_stacked(self, windows: Windows, weights: np.ndarray) -> None:
+        """The rows of the windows on one start stacked, sqrt(weights) times their Jacobian
+        (S r, 4 J), S the median number of windows per start (more: further stacks): one
+        (4 J x S r) @ (S r x 4 J) product per stack. 10 s of motion, Talos: 606 torque points
+        13.7 -> 6.6 ms (10 (J x r) @ (r x J) products per window before), 558 contacts on 92
+        starts 3.2 -> 2.2 ms (the posture's products)."""
         blocks = self.blocks
-        if windows.posture is not None:
-            # rows of one posture: block (c, b) = w_c w_b G' diag(weights) G, one (J x J)
-            # product per window (not 10)
-            w, right = (part[order] for part in windows.posture)  # (n, 4), (n, r, J)
-            gram = np.matmul((right * weights[order][:, :, None]).transpose(0, 2, 1), right)
-            _add_blocks(blocks, first, layers,
-                        lambda d, b: (w[:, b + d] * w[:, b])[:, None, None] * gram)
-            return
-        # both factors of each (n, J, r) @ (n, r, J) product contiguous: numpy's stacked
-        # matmul on strided slices took twice as long
-        right = np.ascontiguousarray(windows.dense_jacobian().transpose(0, 2, 1, 3)[order])
-        left = np.ascontiguousarray((right * weights[order][:, None, :, None])
-                                    .transpose(0, 1, 3, 2))  # (n, 4, J, r)
-        _add_blocks(blocks, first, layers,
-                    lambda d, b: np.matmul(left[:, b + d], right[:, b]))
+        K, J = self.shape
+        n, r = weights.shape
+        order = _run_order(windows.first)
+        first = windows.first[order]
+        scaled = (np.sqrt(weights)[:, :, None, None] * windows.dense_jacobian()).reshape(
+            n, r, WIDTH * J)[order]
+        change = np.r_[True, first[1:] != first[:-1]]
+        run = np.cumsum(change) - 1
+        starts = np.flatnonzero(change)
+        rank = np.arange(n) - starts[run]  # the window's place among those on its start
+        depth = max(int(np.median(np.diff(np.r_[starts, n]))), 1)
+        for stack in range(int(rank.max()) // depth + 1):
+            chosen = np.flatnonzero(rank // depth == stack)
+            group = np.unique(run[chosen], return_inverse=True)[1]
+            padded = np.zeros((int(group.max()) + 1, depth, r, WIDTH * J))
+            padded[group, rank[chosen] % depth] = scaled[chosen]
+            rows = padded.reshape(len(padded), depth * r, WIDTH * J)
+            gram = np.matmul(rows.transpose(0, 2, 1), rows)  # (stacks, 4 J, 4 J)
+            at = first[chosen][np.r_[True, np.diff(group) > 0]]  # each stack's start
+            consecutive = at[-1] - at[0] == len(at) - 1
+            for d in range(WIDTH):
+                for b in range(WIDTH - d):
+                    target = slice(at[0] + b, at[-1] + b + 1) if consecutive else at + b
+                    blocks[target, d] += gram[:, (b + d) * J:(b + d + 1) * J,
+                                              b * J:(b + 1) * J]
 
     def add_diagonal(self, values: np.ndarray) -> None:
         K, J = self.shape
