@@ -106,10 +106,10 @@ class BandMatrix:
     """A symmetric (K J x K J) matrix of half-bandwidth ``4 J - 1`` over K x J control
     points, held as its lower blocks: ``blocks[k, d]`` (J x J) is the block of control
     point k + d's rows and control point k's columns, d = 0..3. Until a term couples two
-    joints it holds only the blocks' diagonals ``diagonals`` (K, 4, J) (angle, velocity
-    and acceleration rows, objective 12: an iteration of the kinematic-only problem then
-    copies and factors K 4 J numbers, not K 4 J^2); reading ``blocks`` holds them all from
-    then on."""
+    joints it holds only the blocks' diagonals (K, 4, J) (the ``diagonals`` argument; angle,
+    velocity and acceleration rows and objective 12 never couple them: an iteration of the
+    kinematic-only problem then copies and factors K 4 J numbers, not K 4 J^2); reading
+    ``blocks`` holds them all from then on."""
 
     def __init__(self, shape: tuple[int, int], blocks: np.ndarray | None = None,
                  diagonals: np.ndarray | None = None):
