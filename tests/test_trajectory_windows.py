@@ -102,6 +102,23 @@ def test_hand_term_is_forward_kinematics():
     assert nlp.objective(P, False)[0] > tracking.objective(P, False)[0] + 1e-3
 
 
+def test_held_control_points_leave_the_objective_and_its_free_gradient_unchanged():
+    """A re-solve with most control points held evaluates the hand term only where a free
+    point moves the posture; the held samples' share is a constant: the objective, and its
+    gradient on the free points, equal the whole problem's at the same curve."""
+    r, motion, problem, P, nlp = windows_problem(weight=3.0)
+    rng = np.random.default_rng(7)
+    x = P + rng.normal(scale=0.05, size=P.shape)
+    problem.frozen = np.ones(problem.K, bool)
+    problem.frozen[4:7] = False
+    local = TrajectoryWindows(problem, x, None)
+    assert len(local.hand.points.first) < len(nlp.hand.points.first) and local.held_hands > 0
+    whole, gradient, _ = nlp.objective(x, True)
+    value, free_gradient, _ = local.objective(x, True)
+    assert np.isclose(value, whole, rtol=1e-12)
+    np.testing.assert_allclose(free_gradient[4:7], gradient[4:7], rtol=1e-10, atol=1e-12)
+
+
 def test_hand_term_jacobian_is_pinocchios_frame_jacobian():
     r, motion, problem, P, nlp = windows_problem(weight=3.0)
     rng = np.random.default_rng(4)

@@ -82,11 +82,20 @@ class TrajectoryWindows:
             diagonals[: K - offset, offset] = gram.diagonal(-offset)[:, None]
         self._hessian = BandMatrix(self.shape, diagonals=diagonals)
         self.hand = None
+        self.held_hands = 0.0  # the hand term of the samples on held control points alone
         if problem.hand_term:
             at = problem.times[:: s.hand_stride]
-            self.hand = HandTerm(self.scale * s.weight / len(at), CurvePoints.at(at, t0, T, K),
-                                 robot.model, problem.hand_frames,
-                                 problem.hand_positions[:: s.hand_stride])
+            goal = problem.hand_positions[:: s.hand_stride]
+            scale = self.scale * s.weight / len(at)
+            moving = self._moving(at, problem, mask=True)
+            if moving.any():
+                self.hand = HandTerm(scale, CurvePoints.at(at[moving], t0, T, K),
+                                     robot.model, problem.hand_frames, goal[moving])
+            if not moving.all():  # a constant: evaluated once, where those points are held
+                fixed = HandTerm(scale, CurvePoints.at(at[~moving], t0, T, K), robot.model,
+                                 problem.hand_frames, goal[~moving])
+                error, _ = fixed.errors(fixed.points.state(pinned, 0), False)
+                self.held_hands = scale * float((error**2).sum())
         self.data = robot.model.createData()
         self.groups: list[_Group] = []
         # only the rows a free control point moves: a row on held ones alone is a constant
@@ -131,7 +140,7 @@ class TrajectoryWindows:
         """The scaled objective (12) + w (13), its gradient (K, J) and Gauss-Newton
         Hessian."""
         residual = self.collocation @ x - self.angles
-        value = self.scale * float((residual**2).sum()) / self.samples
+        value = self.scale * float((residual**2).sum()) / self.samples + self.held_hands
         gradient = (self.collocation.T @ residual) * (2.0 * self.scale / self.samples) \
             if derivatives else None
         # the constant Hessian of (12) itself without the hand term (the solver copies it)
