@@ -202,3 +202,31 @@ def test_an_acceptable_stop_has_the_rows_within_their_bounds_and_the_optimum_nea
     assert result.status == "acceptable"
     assert result.violation <= settings.acceptable_feasibility
     assert result.objective == pytest.approx(ipopt_optimum(problem, -np.inf, 0.5), rel=1e-3)
+
+
+class NanRows:
+    """A box-bounded least squares whose rows evaluate to NaN everywhere."""
+
+    shape = (6, 1)
+    lower, upper = np.full((6, 1), -1.0), np.full((6, 1), 1.0)
+
+    def row_bounds(self):
+        return [(np.full((3, 1), -1.0), np.full((3, 1), 1.0))]
+
+    def evaluate(self, x, derivatives):
+        target = np.linspace(-2.0, 2.0, 6)[:, None]
+        hessian = BandMatrix(self.shape)
+        hessian.add_diagonal(np.full(self.shape, 2.0))
+        rows = Windows(np.arange(3), np.full((3, 1), np.nan), per_joint=np.ones((3, WIDTH, 1)),
+                       linear=True)
+        return Evaluation(float(((x - target) ** 2).sum()), [rows],
+                          2.0 * (x - target) if derivatives else None,
+                          hessian if derivatives else None)
+
+
+def test_rows_that_evaluate_to_nan_are_neither_success_nor_within_their_bounds():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = solve(NanRows(), np.zeros((6, 1)))
+    assert not result.success
+    assert not result.violation <= 0.0  # NaN: never read as within the bounds

@@ -185,8 +185,9 @@ class _Sides:
         return np.where(self.has_upper, np.minimum(value, upper - room), value)
 
     def excess(self, value: np.ndarray) -> float:
-        """Largest excess of ``value`` past its sides (0 inside)."""
-        return float(max(0.0, -self.slacks(value).min(initial=0.0)))
+        """Largest excess of ``value`` past its sides (0 inside; NaN if a value is NaN:
+        never read as within the bounds)."""
+        return float(np.max(-self.slacks(value), initial=0.0))
 
 
 class _Layout:
