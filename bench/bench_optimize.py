@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import platform
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +74,16 @@ def motion_of(robot, clips: Path, duration: float, mode: str = "raw"):
             np.concatenate(hands))
 
 
+def fastest(call, repeats: int):
+    """The fastest wall time (s) of ``repeats`` calls of ``call`` and the last one's result."""
+    walls = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result = call()
+        walls.append(time.perf_counter() - started)
+    return min(walls), result
+
+
 def drake_kinematic(robot, times, angles, control_points: int, repeats: int = 1):
     """Drake's KinematicTrajectoryOptimization on the kinematic-only problem; returns the
     fastest of ``repeats`` solves' wall time, success and the RMS tracking error of its
@@ -95,12 +106,7 @@ def drake_kinematic(robot, times, angles, control_points: int, repeats: int = 1)
     for j in range(robot.n_joints):  # |B p_j - theta_j|^2 as a convex quadratic cost
         prog.AddQuadraticCost(gram, -2.0 * design.T @ angles[:, j], angles[:, j] @ angles[:, j],
                               points[j, :], is_convex=True)
-    walls = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        result = ClarabelSolver().Solve(prog)
-        walls.append(time.perf_counter() - started)
-    wall = min(walls)
+    wall, result = fastest(lambda: ClarabelSolver().Solve(prog), repeats)
     curve = trajopt.ReconstructTrajectory(result)
     values = np.array([curve.value(t - times[0]).ravel() for t in times])
     return wall, result.is_success(), float(np.sqrt(((values - angles) ** 2).mean()))
@@ -112,12 +118,8 @@ def compare_with_drake(robot, clips: Path, durations, solver: str, repeats: int)
     settings = OptimizationSettings(torque=False, **BACKENDS[solver][0])
     for duration in durations:
         times, angles, _, _ = motion_of(robot, clips, duration)
-        walls = []
-        for _ in range(repeats):
-            started = time.perf_counter()
-            spline, report = optimize(robot, times, angles, settings)
-            walls.append(time.perf_counter() - started)
-        ours = min(walls)
+        ours, (spline, report) = fastest(partial(optimize, robot, times, angles, settings),
+                                         repeats)
         error = np.sqrt(((spline.evaluate(times) - angles) ** 2).mean())
         drake_s, ok, drake_error = drake_kinematic(robot, times, angles,
                                                    spline.control_points.shape[0], repeats)

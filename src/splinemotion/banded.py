@@ -194,8 +194,7 @@ class BandMatrix:
         (4 J x S r) @ (S r x 4 J) product per stack. 10 s of motion, Talos: 606 torque points
         13.7 -> 6.6 ms (10 (J x r) @ (r x J) products per window before), 558 contacts on 92
         starts 3.2 -> 2.2 ms (the posture's products)."""
-        blocks = self.blocks
-        K, J = self.shape
+        blocks, J = self.blocks, self.shape[1]
         n, r = weights.shape
         order = _run_order(windows.first)
         first = windows.first[order]

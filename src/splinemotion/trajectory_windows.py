@@ -11,6 +11,7 @@ barrier parameter and tolerances mean the same on every clip).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
@@ -87,15 +88,15 @@ class TrajectoryWindows:
             at = problem.times[:: s.hand_stride]
             goal = problem.hand_positions[:: s.hand_stride]
             scale = self.scale * s.weight / len(at)
+            hands = HandTerm(scale, CurvePoints.at(at, t0, T, K), robot.model,
+                             problem.hand_frames, goal)
             moving = self._moving(at, problem, mask=True)
-            if moving.any():
-                self.hand = HandTerm(scale, CurvePoints.at(at[moving], t0, T, K),
-                                     robot.model, problem.hand_frames, goal[moving])
             if not moving.all():  # a constant: evaluated once, where those points are held
-                fixed = HandTerm(scale, CurvePoints.at(at[~moving], t0, T, K), robot.model,
-                                 problem.hand_frames, goal[~moving])
-                error, _ = fixed.errors(fixed.points.state(pinned, 0), False)
+                held_hands = hands.subset(~moving)
+                error, _ = held_hands.errors(held_hands.points.state(pinned, 0), False)
                 self.held_hands = scale * float((error**2).sum())
+            if moving.any():
+                self.hand = hands if moving.all() else hands.subset(moving)
         self.data = robot.model.createData()
         self.groups: list[_Group] = []
         # only the rows a free control point moves: a row on held ones alone is a constant
@@ -174,6 +175,14 @@ class HandTerm:
                  frames: list[str], goal: np.ndarray):
         self.scale, self.points, self.goal = scale, points, goal
         self.tree = TreeKinematics(model, [model.getFrameId(f) for f in frames])
+
+    def subset(self, keep: np.ndarray) -> HandTerm:
+        """The term at the sample points ``keep`` (bool) selects, its scale and kinematics
+        shared."""
+        out = copy.copy(self)
+        out.points = CurvePoints(self.points.first[keep], self.points.weights[:, keep])
+        out.goal = self.goal[keep]
+        return out
 
     def errors(self, q: np.ndarray, derivatives: bool
                ) -> tuple[np.ndarray, np.ndarray | None]:
