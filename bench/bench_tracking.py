@@ -8,6 +8,8 @@
         [--collision]
     python bench/bench_tracking.py reference [--clips DIR] [--robots talos romeo g1]
         [--torque 1 0.5] [--modes raw feasible]
+    python bench/bench_tracking.py hands [--clips DIR] [--robots talos romeo g1]
+        [--torque 1 0.5] [--weights 30 1e4]
 
 The default table (issue 16): for every clip, robot, torque scale and reference mode, the
 reference's own retargeting time (ms per frame, median) and, per approach run through
@@ -41,6 +43,15 @@ Prints, per clip, the clip-only fit's RMS error and the bound with its ratio to 
 ``--collision`` also the optimizer's result within the angle, velocity and self-collision
 limits (the default capsule model; no torque): a local optimum, not a bound, but what
 staying clear of the robot's own body costs the tracking on that clip.
+
+``hands``: how close to the performer's hands do the robot's limits let the hands come?
+Per clip, robot and torque scale, the optimization of objective (13) from the feasible
+reference (``splinemotion run``'s, 20 control points per second) at each w of ``--weights``
+(a large w: the hands all but alone in the objective), with the angle and velocity limits
+only, then with the torque limits too (no collision, which only adds constraints): the worst
+hand's RMS distance (cm) from the performer's scaled hands at the clip's frames, and the
+solve's status. Local optima of a nonconvex problem (forward kinematics), not proofs: what a
+curve within those limits reached when the hands were all it was asked for.
 """
 
 from __future__ import annotations
@@ -61,6 +72,7 @@ from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import Evaluator, default_model
 from splinemotion.config import LimitSettings, MotionSource, RunConfig
+from splinemotion.kinematics import TreeKinematics
 from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
 from splinemotion.retarget import retarget
@@ -229,6 +241,44 @@ def bound_table(args: argparse.Namespace) -> None:
         print(f"| {path.stem} | {reference:.4f} | " + " | ".join(cells) + " |", flush=True)
 
 
+def worst_hand_cm(robot, spline, times, frames, goal) -> float:
+    """The worst hand's RMS distance (cm) of ``spline``'s hands from ``goal`` (N, H, 3)."""
+    model = robot.model
+    tree = TreeKinematics(model, [model.getFrameId(f) for f in frames])
+    _, positions, _ = tree.placements(spline.evaluate(times, 0))
+    distance = np.linalg.norm(positions - goal, axis=2)
+    return 100.0 * float(np.sqrt((distance**2).mean(axis=0)).max())
+
+
+def hands_table(args: argparse.Namespace) -> None:
+    """The hands the limits allow (see module)."""
+    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
+    columns = [f"{limits}, w = {w:g}" for limits in ("angle + velocity", "+ torque")
+               for w in args.weights]
+    print("| clip | robot | torque | " + " | ".join(f"{c}: hand cm" for c in columns) + " |")
+    print("|---|---|---|" + "---|" * len(columns))
+    for path in sorted(Path(args.clips).glob("*.bvh")):
+        clip = load_clip(str(path))
+        for robot_name in args.robots:
+            for scale in args.torque:
+                robot = load_robot(robot_name, torque_scale=scale)
+                motion = retarget(clip, robot, mode="feasible")
+                cells = []
+                for torque in (False, True):
+                    for w in args.weights:
+                        spline, report = optimize(
+                            robot, motion.times, motion.angles,
+                            OptimizationSettings(torque=torque, weight=w, hand_stride=1),
+                            hand_frames=motion.hand_frames,
+                            hand_positions=motion.hand_positions)
+                        cm = worst_hand_cm(robot, spline, motion.times, motion.hand_frames,
+                                           motion.hand_positions)
+                        cells.append(f"{cm:.1f}" + ("" if report.success
+                                                    else f" ({report.status})"))
+                print(f"| {path.stem} | {robot_name} | {scale:g} | " + " | ".join(cells)
+                      + " |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clips", default=str(ROOT / "data/mocap"))
@@ -254,6 +304,12 @@ def main() -> None:
     reference.add_argument("--torque", type=float, nargs="+", default=[1.0, 0.5])
     reference.add_argument("--modes", nargs="+", default=["raw", "feasible"])
     reference.set_defaults(table=retarget_table)
+    hands = commands.add_parser("hands", help="the hands the limits allow (hand term first)")
+    hands.add_argument("--clips", default=str(ROOT / "data/mocap"))
+    hands.add_argument("--robots", nargs="+", default=["talos", "romeo", "g1"])
+    hands.add_argument("--torque", type=float, nargs="+", default=[1.0, 0.5])
+    hands.add_argument("--weights", type=float, nargs="+", default=[30.0, 1e4])
+    hands.set_defaults(table=hands_table)
     args = parser.parse_args()
     args.table(args)
 
