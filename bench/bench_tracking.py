@@ -72,13 +72,12 @@ from splinemotion import bspline
 from splinemotion.bvh import load_clip
 from splinemotion.collision import Evaluator, default_model
 from splinemotion.config import LimitSettings, MotionSource, RunConfig
-from splinemotion.kinematics import TreeKinematics
 from splinemotion.optimization import OptimizationSettings, optimize
 from splinemotion.result import Result
 from splinemotion.retarget import retarget
 from splinemotion.robot import load_robot
 from splinemotion.runs import run
-from splinemotion.verify import clip_only_fit, sample_times, verify
+from splinemotion.verify import clip_only_fit, hand_errors, sample_times, verify
 
 ROOT = Path(__file__).resolve().parents[1]
 VELOCITY_TOLERANCE = 1.005  # the verifier's
@@ -241,15 +240,6 @@ def bound_table(args: argparse.Namespace) -> None:
         print(f"| {path.stem} | {reference:.4f} | " + " | ".join(cells) + " |", flush=True)
 
 
-def worst_hand_cm(robot, spline, times, frames, goal) -> float:
-    """The worst hand's RMS distance (cm) of ``spline``'s hands from ``goal`` (N, H, 3)."""
-    model = robot.model
-    tree = TreeKinematics(model, [model.getFrameId(f) for f in frames])
-    _, positions, _ = tree.placements(spline.evaluate(times, 0))
-    distance = np.linalg.norm(positions - goal, axis=2)
-    return 100.0 * float(np.sqrt((distance**2).mean(axis=0)).max())
-
-
 def hands_table(args: argparse.Namespace) -> None:
     """The hands the limits allow (see module)."""
     print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores")
@@ -271,8 +261,9 @@ def hands_table(args: argparse.Namespace) -> None:
                             OptimizationSettings(torque=torque, weight=w, hand_stride=1),
                             hand_frames=motion.hand_frames,
                             hand_positions=motion.hand_positions)
-                        cm = worst_hand_cm(robot, spline, motion.times, motion.hand_frames,
-                                           motion.hand_positions)
+                        result = Result.from_robot(robot, spline, motion.times, motion.angles,
+                                                   motion.hand_frames, motion.hand_positions)
+                        cm = 100.0 * max(e["rms"] for e in hand_errors(result).values())
                         cells.append(f"{cm:.1f}" + ("" if report.success
                                                     else f" ({report.status})"))
                 print(f"| {path.stem} | {robot_name} | {scale:g} | " + " | ".join(cells)
