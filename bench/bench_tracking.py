@@ -271,10 +271,12 @@ def hands_table(args: argparse.Namespace) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--clips", default=str(ROOT / "data/mocap"))
-    parser.add_argument("--robots", nargs="+", default=["talos", "romeo", "g1"])
-    parser.add_argument("--torque", type=float, nargs="+", default=[1.0, 0.5])
+    # the clips, robots and torque scales every table but ``bound`` runs over
+    grid = argparse.ArgumentParser(add_help=False)
+    grid.add_argument("--clips", default=str(ROOT / "data/mocap"))
+    grid.add_argument("--robots", nargs="+", default=["talos", "romeo", "g1"])
+    grid.add_argument("--torque", type=float, nargs="+", default=[1.0, 0.5])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], parents=[grid])
     parser.add_argument("--approaches", nargs="+", default=["filter", "stream", "optimization"])
     parser.add_argument("--modes", nargs="+", default=["raw", "feasible"])
     parser.add_argument("--meshes", action="store_true")
@@ -289,16 +291,12 @@ def main() -> None:
     bound.add_argument("--collision", action="store_true",
                        help="also optimize within angle, velocity and collision (no torque)")
     bound.set_defaults(table=bound_table)
-    reference = commands.add_parser("reference", help="the reference on its own")
-    reference.add_argument("--clips", default=str(ROOT / "data/mocap"))
-    reference.add_argument("--robots", nargs="+", default=["talos", "romeo", "g1"])
-    reference.add_argument("--torque", type=float, nargs="+", default=[1.0, 0.5])
+    reference = commands.add_parser("reference", help="the reference on its own",
+                                    parents=[grid])
     reference.add_argument("--modes", nargs="+", default=["raw", "feasible"])
     reference.set_defaults(table=retarget_table)
-    hands = commands.add_parser("hands", help="the hands the limits allow (hand term first)")
-    hands.add_argument("--clips", default=str(ROOT / "data/mocap"))
-    hands.add_argument("--robots", nargs="+", default=["talos", "romeo", "g1"])
-    hands.add_argument("--torque", type=float, nargs="+", default=[1.0, 0.5])
+    hands = commands.add_parser("hands", help="the hands the limits allow (hand term first)",
+                                parents=[grid])
     hands.add_argument("--weights", type=float, nargs="+", default=[30.0, 1e4])
     hands.set_defaults(table=hands_table)
     args = parser.parse_args()
