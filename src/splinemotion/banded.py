@@ -207,12 +207,14 @@ class BandMatrix:
         depth = max(int(np.median(np.diff(np.r_[starts, n]))), 1)
         for stack in range(int(rank.max()) // depth + 1):
             chosen = np.flatnonzero(rank // depth == stack)
-            group = np.unique(run[chosen], return_inverse=True)[1]
-            padded = np.zeros((int(group.max()) + 1, depth, r, WIDTH * J))
+            # each start's first window among the chosen (their runs are sorted)
+            opens = np.r_[True, np.diff(run[chosen]) > 0]
+            group = np.cumsum(opens) - 1
+            padded = np.zeros((int(group[-1]) + 1, depth, r, WIDTH * J))
             padded[group, rank[chosen] % depth] = scaled[chosen]
             rows = padded.reshape(len(padded), depth * r, WIDTH * J)
             gram = np.matmul(rows.transpose(0, 2, 1), rows)  # (stacks, 4 J, 4 J)
-            at = first[chosen][np.r_[True, np.diff(group) > 0]]  # each stack's start
+            at = first[chosen][opens]  # each stack's start
             consecutive = at[-1] - at[0] == len(at) - 1
             for d in range(WIDTH):
                 for b in range(WIDTH - d):
